@@ -1,0 +1,37 @@
+"""The virtual BS2's device interface: how simulated hardware sees the Stamp's pins.
+
+A device is attached to a Machine and receives the pins' output events, each stamped with the
+virtual time (microseconds since reset) at which it *starts*. When the program reads an input
+pin (IN0..IN15, INS, PULSIN, RCTIME, COUNT, SERIN, BUTTON, ...) the machine asks its devices for
+the level at the virtual time of the read; the first device that answers (not None) wins, and an
+undriven input reads 0.
+
+Every method has a do-nothing default, so a device overrides only what it cares about. Events
+are delivered in virtual-time order. Pin numbers are 0..15; DEBUG and SEROUT 16 are reported as
+serial bytes on pin 16.
+"""
+
+from __future__ import annotations
+
+
+class Device:
+    """Base class for anything plugged into the virtual BS2's pins."""
+
+    def level(self, t_us: float, pin: int, value: int, output: bool) -> None:
+        """The pin's driven state changed: `value` 0/1, `output` False when it became an input."""
+
+    def pulse(self, t_us: float, pin: int, width_us: float) -> None:
+        """PULSOUT: the pin is inverted for `width_us` starting at `t_us`, then restored."""
+
+    def tone(self, t_us: float, pin: int, duration_us: float, freq1: int, freq2: int) -> None:
+        """FREQOUT / DTMFOUT burst: `freq2` is 0 for a single tone (frequencies as the program gave them)."""
+
+    def serial(self, t_us: float, pin: int, byte: int, baud: int) -> None:
+        """One byte sent by SEROUT on `pin`, or by DEBUG (pin 16, 9600 baud)."""
+
+    def sample(self, t_us: float, pin: int) -> int | None:
+        """Level (0/1) this device drives on input `pin` at `t_us`, or None if it does not drive it."""
+        return None
+
+    def finish(self, t_us: float) -> None:
+        """The machine stopped running at `t_us` (END, STOP, time limit): flush state up to then."""
