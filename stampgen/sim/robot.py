@@ -1,0 +1,370 @@
+"""The simulated Boe-Bot: servos, kinematics, IR pairs, whiskers and piezo on the BS2's pins.
+
+`BoeBot` is a `stampgen.vm.devices.Device`. The virtual BS2 tells it about PULSOUTs, FREQOUTs
+and pin reads, each stamped with virtual time; the robot moves between those instants by exact
+integration of the unicycle (robot.md eq. 1), so its path depends only on what the firmware
+did and when, never on a host time step.
+
+Model (numbers from ../shared/spec/robot.md §4; each is a field of `RobotParams`):
+
+* Servos: left wheel on P13 (forward for widths above 750), right wheel on P12 (forward below
+  750). A pulse's width sets the wheel's target speed through the servo curve (the design
+  package's transfer curve: dead band, saturation) shifted by a per-servo trim, when the pulse
+  *ends*. The motor is driven for `hold_ms` after each pulse; if no new pulse arrives by then
+  the target drops to 0 (a servo whose pulses stop, stops; one fed too slowly runs slower).
+  The wheel follows its target through a first-order lag of time constant `tau_s`.
+* Kinematics: v = (v_R + v_L)/2, ω = (v_R − v_L)/L. Between breakpoints (pin events, pulse
+  ends, hold expiries) both wheels relax exponentially towards constant targets, so θ(t) has a
+  closed form and x, y are integrated with 4-point Gauss–Legendre on sub-intervals no longer
+  than τ/2 (relative error about 1e-12); once the lag has settled the closed-form arc is used.
+* IR: LEDs on P8 (left) and P2 (right), receivers on P9 and P0, mounted `ir_offset_cm` from the
+  axle midpoint, yawed ±`ir_yaw_deg` outward, seeing a cone of half-angle `ir_half_angle_deg`.
+  A FREQOUT burst on an LED pin lights it; the receiver reads 0 (active low) for
+  `ir_window_us` after the burst if an obstacle surface lies in the cone within
+  R = `ir_range_cm` · √(S(f) · reflectance), S = the receiver's relative sensitivity at the
+  frequency (RBB p.296 table; a FREQOUT above 32768 Hz also emits 65536 − f, and the better of
+  the two counts). Otherwise it reads 1.
+* Whiskers: P5 (left) and P7 (right), wires of `whisker_length_cm` from `whisker_base_cm`,
+  yawed ±`whisker_yaw_deg`; a wire touching an obstacle pulls its pin to 0.
+* Piezo: every burst on P4 is recorded as (t_s, duration_s, f1, f2).
+* Noise (all off by default, all drawn from one seeded generator): per-wheel speed gain spread,
+  per-read IR misses and false detections, a heading random walk.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from stampgen.design.robot import DEFAULT_ROBOT, Robot
+from stampgen.sim.geometry import cone_distance, segment_hits_shape
+from stampgen.sim.world import Pose, World
+from stampgen.vm.devices import Device
+
+LEFT_SERVO, RIGHT_SERVO = 13, 12
+LEFT_LED, RIGHT_LED = 8, 2
+LEFT_IR, RIGHT_IR = 9, 0
+LEFT_WHISKER, RIGHT_WHISKER = 5, 7
+PIEZO = 4
+
+#: Relative sensitivity of the Boe-Bot's IR receiver vs carrier frequency (RBB p.296).
+IR_SENSITIVITY: tuple[tuple[float, float], ...] = (
+    (34000, 0.14),
+    (35000, 0.30),
+    (36000, 0.50),
+    (37000, 0.76),
+    (38000, 1.00),
+    (39000, 0.80),
+    (40000, 0.55),
+    (41000, 0.35),
+    (42000, 0.16),
+)
+
+
+# 4-point Gauss–Legendre nodes and weights on [0, 1] (exact for polynomials of degree 7)
+_GL_A = math.sqrt(3.0 / 7.0 - 2.0 / 7.0 * math.sqrt(6.0 / 5.0))
+_GL_B = math.sqrt(3.0 / 7.0 + 2.0 / 7.0 * math.sqrt(6.0 / 5.0))
+_GL_WA = (18.0 + math.sqrt(30.0)) / 72.0
+_GL_WB = (18.0 - math.sqrt(30.0)) / 72.0
+_GL = (
+    ((1.0 - _GL_B) / 2.0, _GL_WB),
+    ((1.0 - _GL_A) / 2.0, _GL_WA),
+    ((1.0 + _GL_A) / 2.0, _GL_WA),
+    ((1.0 + _GL_B) / 2.0, _GL_WB),
+)
+
+
+def ir_sensitivity(freq_hz: float) -> float:
+    """Receiver sensitivity (0..1) for a FREQOUT frequency, including the 65536 − f harmonic."""
+
+    def table(f: float) -> float:
+        pts = IR_SENSITIVITY
+        if f <= pts[0][0] or f >= pts[-1][0]:
+            return 0.0
+        for (f0, s0), (f1, s1) in zip(pts, pts[1:], strict=False):
+            if f0 <= f <= f1:
+                return s0 + (s1 - s0) * (f - f0) / (f1 - f0)
+        return 0.0  # pragma: no cover - unreachable
+
+    if freq_hz <= 0:
+        return 0.0
+    return max(table(freq_hz), table(65536.0 - freq_hz) if freq_hz < 65536 else 0.0)
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """What the simulator adds to the design's Boe-Bot model (cm, s, degrees, PULSOUT units).
+
+    The wheel geometry and the servo curves come from `stampgen.design.robot.Robot` (the same
+    model, or calibration, the firmware was designed with); `trim_left`/`trim_right` move a
+    servo's centre so the simulated robot can differ from the one the firmware assumes.
+    """
+
+    tau_s: float = 0.06
+    hold_ms: float = 25.0
+    body_radius_cm: float = 7.0
+    trim_left: float = 0.0
+    trim_right: float = 0.0
+    ir_offset_cm: tuple[float, float] = (5.0, 3.0)
+    ir_yaw_deg: float = 25.0
+    ir_half_angle_deg: float = 20.0
+    ir_range_cm: float = 25.0
+    ir_window_us: float = 1000.0
+    whisker_base_cm: tuple[float, float] = (5.0, 3.0)
+    whisker_yaw_deg: float = 25.0
+    whisker_length_cm: float = 6.0
+    seed: int | None = None
+    speed_spread: float = 0.0
+    ir_miss: float = 0.0
+    ir_false: float = 0.0
+    heading_walk_deg: float = 0.0
+
+
+@dataclass
+class Sample:
+    """One trace row: the pose when the left servo got a pulse, and what the firmware sent/read."""
+
+    t_s: float
+    x: float
+    y: float
+    theta: float
+    left_width: float
+    right_width: float
+    ir_left: int
+    ir_right: int
+
+
+@dataclass
+class _Beam:
+    until_us: float = -1.0
+    start_us: float = 0.0
+    seen: bool = False
+
+
+@dataclass
+class BoeBot(Device):
+    """A Boe-Bot in a world, driven by the virtual BS2's pins."""
+
+    world: World
+    robot: Robot = DEFAULT_ROBOT
+    params: RobotParams = field(default_factory=RobotParams)
+    start: Pose | None = None
+
+    def __post_init__(self) -> None:
+        p = self.params
+        pose = self.start or self.world.start
+        self.t_us = 0.0
+        self.x, self.y, self.theta = pose.x, pose.y, pose.theta
+        self.v_left = self.v_right = 0.0
+        self._cmd = [0.0, 0.0]  # target wheel speeds while driven (left, right)
+        self._drive_until = [-1.0, -1.0]
+        self._pending: list[tuple[float, int, float]] = []  # (effective µs, side, speed)
+        self.widths = [0.0, 0.0]
+        self._beams = {LEFT_IR: _Beam(), RIGHT_IR: _Beam()}
+        self.ir_last = [1, 1]
+        self.samples: list[Sample] = []
+        self.tones: list[tuple[float, float, int, int]] = []
+        self.events = 0
+        self._rng = random.Random(p.seed)
+        self._gain = [1.0, 1.0]
+        if p.speed_spread > 0:
+            self._gain = [max(0.0, self._rng.gauss(1.0, p.speed_spread)) for _ in range(2)]
+        self._tau_us = p.tau_s * 1e6
+        self._half_l = self.robot.wheelbase_cm / 2.0
+        self._speed_tables = [
+            self._speed_table("left", p.trim_left),
+            self._speed_table("right", p.trim_right),
+        ]
+        self._hold_us = p.hold_ms * 1000.0
+        self._walk = math.radians(p.heading_walk_deg) / 1000.0  # per √µs
+        self._last_left_pulse = -1e18
+        self._ir_yaw = math.radians(p.ir_yaw_deg)
+        self._ir_half = math.radians(p.ir_half_angle_deg)
+        self._wh_yaw = math.radians(p.whisker_yaw_deg)
+
+    # ---- the device interface ----------------------------------------------------------------
+
+    def pulse(self, t_us: float, pin: int, width_us: float) -> None:
+        if pin != LEFT_SERVO and pin != RIGHT_SERVO:
+            return
+        self.events += 1
+        self.advance(t_us)
+        side = 0 if pin == LEFT_SERVO else 1
+        width = width_us / 2.0
+        self.widths[side] = width
+        if side == 0:
+            self._last_left_pulse = t_us
+            self._record(t_us)
+        elif t_us - self._last_left_pulse > 100_000.0:
+            self._record(t_us)  # a program that only drives the right wheel still leaves a trace
+        table = self._speed_tables[side]
+        n = int(width)
+        if n == width and 0 <= n < len(table):
+            speed = table[n]
+        else:  # pragma: no cover - PULSOUT widths are whole 2 µs units
+            speed = self._speed_table_value(side, width)
+        self._pending.append((t_us + width_us, side, speed * self._gain[side]))
+        if len(self._pending) > 1:
+            self._pending.sort()
+
+    def tone(self, t_us: float, pin: int, duration_us: float, freq1: int, freq2: int) -> None:
+        self.events += 1
+        if pin == PIEZO:
+            self.tones.append((t_us / 1e6, duration_us / 1e6, freq1, freq2))
+            return
+        if pin != LEFT_LED and pin != RIGHT_LED:
+            return
+        end = t_us + duration_us
+        self.advance(end)
+        receiver = LEFT_IR if pin == LEFT_LED else RIGHT_IR
+        sens = max(ir_sensitivity(freq1), ir_sensitivity(freq2))
+        seen = sens > 0.0 and self._ir_sees(+1.0 if pin == LEFT_LED else -1.0, sens)
+        if self.params.ir_miss and seen and self._rng.random() < self.params.ir_miss:
+            seen = False
+        if self.params.ir_false and not seen and self._rng.random() < self.params.ir_false:
+            seen = True
+        beam = self._beams[receiver]
+        beam.start_us, beam.until_us, beam.seen = end, end + self.params.ir_window_us, seen
+
+    def sample(self, t_us: float, pin: int) -> int | None:
+        if pin == LEFT_IR or pin == RIGHT_IR:
+            beam = self._beams[pin]
+            level = 0 if beam.seen and beam.start_us <= t_us <= beam.until_us else 1
+            self.ir_last[0 if pin == LEFT_IR else 1] = level
+            return level
+        if pin == LEFT_WHISKER or pin == RIGHT_WHISKER:
+            self.advance(t_us)
+            return 0 if self.whisker_pressed(+1.0 if pin == LEFT_WHISKER else -1.0) else 1
+        return None
+
+    def finish(self, t_us: float) -> None:
+        self.advance(t_us)
+        self._record(t_us)
+
+    # ---- servos ----------------------------------------------------------------------------------
+
+    def _servo_robot(self, side: str, trim: float) -> Robot:
+        servo = self.robot.servo(side)
+        moved = replace(servo, center=servo.center + trim)
+        return replace(self.robot, **{side: moved})
+
+    def _speed_table(self, side: str, trim: float) -> list[float]:
+        """Forward wheel speed (cm/s) for every whole PULSOUT width 0..2047, looked up per pulse."""
+        widths = np.arange(2048, dtype=np.float64)
+        return [float(v) for v in self._servo_robot(side, trim).wheel_speed(side, widths)]
+
+    def _speed_table_value(self, side: str, width: float) -> float:
+        trim = self.params.trim_left if side == "left" else self.params.trim_right
+        return float(self._servo_robot(side, trim).wheel_speed(side, [width])[0])
+
+    # ---- sensors -------------------------------------------------------------------------------
+
+    def _ir_sees(self, side: float, sensitivity: float) -> bool:
+        p = self.params
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        ox, oy = p.ir_offset_cm[0], side * p.ir_offset_cm[1]
+        ax, ay = self.x + c * ox - s * oy, self.y + s * ox + c * oy
+        heading = self.theta + side * self._ir_yaw
+        for shape in self.world.sensed:
+            reach = p.ir_range_cm * math.sqrt(sensitivity * shape.reflectance)
+            if cone_distance(ax, ay, heading, self._ir_half, shape) <= reach:
+                return True
+        return False
+
+    def whisker_pressed(self, side: float) -> bool:
+        """Does the left (+1) or right (−1) whisker touch anything at the current pose?"""
+        p = self.params
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        bx, by = p.whisker_base_cm[0], side * p.whisker_base_cm[1]
+        a = (self.x + c * bx - s * by, self.y + s * bx + c * by)
+        h = self.theta + side * self._wh_yaw
+        b = (a[0] + p.whisker_length_cm * math.cos(h), a[1] + p.whisker_length_cm * math.sin(h))
+        return any(segment_hits_shape(a, b, shape) for shape in self.world.sensed)
+
+    # ---- motion ----------------------------------------------------------------------------------
+
+    def _record(self, t_us: float) -> None:
+        self.samples.append(
+            Sample(
+                t_us / 1e6,
+                self.x,
+                self.y,
+                self.theta,
+                self.widths[0],
+                self.widths[1],
+                self.ir_last[0],
+                self.ir_last[1],
+            )
+        )
+
+    def advance(self, t_us: float) -> None:
+        """Move the robot forward in virtual time to `t_us` (never backwards)."""
+        pend = self._pending
+        while self.t_us < t_us:
+            while pend and pend[0][0] <= self.t_us:  # a pulse has ended: new wheel target
+                _, side, speed = pend.pop(0)
+                self._cmd[side] = speed
+                self._drive_until[side] = self.t_us + self._hold_us
+            t_next = t_us
+            if pend and pend[0][0] < t_next:
+                t_next = pend[0][0]
+            for until in self._drive_until:
+                if self.t_us < until < t_next:
+                    t_next = until
+            target_l = self._cmd[0] if self.t_us < self._drive_until[0] else 0.0
+            target_r = self._cmd[1] if self.t_us < self._drive_until[1] else 0.0
+            self._move(t_next - self.t_us, target_l, target_r)
+            self.t_us = t_next
+
+    def _move(self, h: float, target_l: float, target_r: float) -> None:
+        """Integrate h µs with both wheels relaxing towards the given targets (cm/s)."""
+        half_l = self._half_l
+        cv = (target_r + target_l) / 2.0 * 1e-6  # cm/µs
+        cw = (target_r - target_l) / (2.0 * half_l) * 1e-6  # rad/µs
+        dl, dr = self.v_left - target_l, self.v_right - target_r
+        tau = self._tau_us
+        if (abs(dl) < 1e-9 and abs(dr) < 1e-9) or tau <= 0.0:
+            self.v_left, self.v_right = target_l, target_r
+            self._arc(h, cv, cw)
+        else:
+            dv = (dr + dl) / 2.0 * 1e-6
+            dw = (dr - dl) / (2.0 * half_l) * 1e-6
+            lag_h = min(h, 30.0 * tau)  # after 30 τ the lag is below 1e-13 of its start
+            n = max(1, math.ceil(2.0 * lag_h / tau))
+            step = lag_h / n
+            x, y, th0 = self.x, self.y, self.theta
+            for k in range(n):
+                s0 = k * step
+                for node, weight in _GL:
+                    s = s0 + node * step
+                    e = math.exp(-s / tau)
+                    th = th0 + cw * s + dw * tau * (1.0 - e)
+                    v = cv + dv * e
+                    x += weight * step * v * math.cos(th)
+                    y += weight * step * v * math.sin(th)
+            e = math.exp(-lag_h / tau)
+            self.x, self.y = x, y
+            self.theta = th0 + cw * lag_h + dw * tau * (1.0 - e)
+            self.v_left, self.v_right = target_l + dl * e, target_r + dr * e
+            if lag_h < h:
+                self.v_left, self.v_right = target_l, target_r
+                self._arc(h - lag_h, cv, cw)
+        if self._walk:
+            self.theta += self._rng.gauss(0.0, self._walk * math.sqrt(h))
+
+    def _arc(self, h: float, v: float, w: float) -> None:
+        """Exact constant-speed motion: a circular arc (a straight line when ω ≈ 0)."""
+        th = self.theta
+        dth = w * h
+        if abs(dth) < 1e-7:
+            mid = th + dth / 2.0
+            self.x += v * h * math.cos(mid)
+            self.y += v * h * math.sin(mid)
+        else:
+            r = v / w
+            self.x += r * (math.sin(th + dth) - math.sin(th))
+            self.y -= r * (math.cos(th + dth) - math.cos(th))
+        self.theta = th + dth
