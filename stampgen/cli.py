@@ -54,3 +54,232 @@ def main() -> None:
 
 
 # ---- commands are registered below, one section per sub-package -----------------------------
+
+
+# ---- bridge (issue 5): flash, identify, ports, monitor, virtual-stamp ------------------------
+from stampgen.bridge.errors import EXIT_CODES as _BRIDGE_EXIT_CODES  # noqa: E402 (tiny module)
+
+_BRIDGE_CODES_HELP = "\b\nExit codes:\n" + "\n".join(
+    f"  {code:>3}  {text}" for code, text in _BRIDGE_EXIT_CODES)
+_MODELS = ["BS2", "BS2e", "BS2sx", "BS2p", "BS2pe", "BS2px"]
+
+
+def _port_option(fn: F) -> F:
+    return click.option(
+        "--port", "-p", metavar="PORT",
+        help="Serial port or pyserial URL: COM3, /dev/ttyUSB0, bs2sim://, rfc2217://HOST:PORT, "
+             "socket://HOST:PORT. Default: $STAMPGEN_PORT, else the only Parallax/FTDI adapter.",
+    )(fn)  # type: ignore[return-value]
+
+
+def _identify_options(fn: F) -> F:
+    fn = click.option("--retries", type=click.IntRange(1, 20), default=3, show_default=True,
+                      help="Identification rounds (each probes every model after a reset).")(fn)
+    fn = click.option("--id-timeout", type=click.FloatRange(0.01, 10), default=0.25,
+                      show_default=True, metavar="S",
+                      help="Seconds to wait for each ID echo/reply.")(fn)
+    fn = click.option("--trace", is_flag=True,
+                      help="Print every byte sent and received, with timestamps (stderr).")(fn)
+    return fn
+
+
+def _monitor_options(fn: F) -> F:
+    fn = click.option("--raw", is_flag=True,
+                      help="Write the DEBUG bytes unchanged (no control-code handling).")(fn)
+    fn = click.option("--duration", type=click.FloatRange(0), metavar="S",
+                      help="Stop monitoring after S seconds (default: until Ctrl-]).")(fn)
+    fn = click.option("--no-echo", is_flag=True,
+                      help="Hide the hardware echo of the keys you type (DEBUGIN).")(fn)
+    return fn
+
+
+@main.command("flash", epilog=_BRIDGE_CODES_HELP)
+@click.argument("program", type=click.Path(dir_okay=False))
+@_port_option
+@click.option("--monitor", "-m", is_flag=True, help="Show the program's DEBUG output afterwards.")
+@click.option("--stamp", type=click.Choice(_MODELS, case_sensitive=False),
+              help="Target model of an image file (sources name it in {$STAMP}). Default BS2.")
+@click.option("--slot", type=click.IntRange(0, 7), default=0, show_default=True,
+              help="Program slot on multi-slot models (BS2e/sx/p/pe/px).")
+@click.option("--packet-timeout", type=click.FloatRange(0.05, 30), default=1.0,
+              show_default=True, metavar="S", help="Seconds to wait for a packet's echo and ACK.")
+@click.option("--no-progress", is_flag=True, help="No progress bar.")
+@_identify_options
+@_monitor_options
+@expected_errors
+def flash_cmd(**options: Any) -> None:
+    """Download PROGRAM to a BASIC Stamp and start it.
+
+    PROGRAM is PBASIC source (.bs2: tokenized, its {$STAMP} directive must match the Stamp), a
+    packets file (`stampgen tokenize --packets FILE`, or a stampbc .tok: 18-byte packets end to
+    end), a 2048-byte EEPROM image (.bin: all 128 blocks are sent) or a corpus .json.
+
+    \b
+    The Stamp is reset (DTR pulse inside a BREAK), identified (model and firmware, retried),
+    each packet is sent and must come back echoed and acknowledged, then the 0x00 sign-off
+    starts the program. Success is reported only when every packet was acknowledged.
+
+    \b
+    Examples:
+      stampgen flash firmware/path_k1_1_k2_10.bs2 --monitor
+      stampgen flash prog.pkt --port /dev/ttyUSB0
+      stampgen flash prog.bs2 --port bs2sim://        # a virtual Stamp in this process
+      STAMPGEN_PORT=COM4 stampgen flash prog.bs2
+    """
+    from stampgen.bridge import commands
+
+    commands.flash(**options)
+
+
+@main.command("identify", epilog=_BRIDGE_CODES_HELP)
+@_port_option
+@_identify_options
+@expected_errors
+def identify_cmd(**options: Any) -> None:
+    """Reset the Stamp and report its model and firmware version.
+
+    \b
+    Probes the BS2 ('B','S','2', version request), then the BS2e, BS2sx, BS2p, BS2pe and BS2px,
+    each after its own reset, and signs off so the Stamp runs its program again.
+
+    \b
+    Examples:
+      stampgen identify --port /dev/ttyUSB0
+      stampgen identify --port rfc2217://127.0.0.1:4000 --trace
+    """
+    from stampgen.bridge import commands
+
+    commands.identify(**options)
+
+
+@main.command("ports")
+@click.option("--all", "show_all", is_flag=True,
+              help="Also list macOS /dev/tty.* twins and Bluetooth ports.")
+@expected_errors
+def ports_cmd(show_all: bool) -> None:
+    """List serial ports with description and VID:PID; likely Stamp adapters marked '*'.
+
+    \b
+    A '*' marks a Parallax board or an FTDI adapter (VID 0403); when exactly one is present,
+    --port may be omitted everywhere.  Example:  stampgen ports
+    """
+    from stampgen.bridge import commands
+
+    commands.list_ports(show_all)
+
+
+@main.command("monitor")
+@_port_option
+@_monitor_options
+@click.option("--reset", is_flag=True, help="Restart the Stamp's program first (DTR pulse).")
+@expected_errors
+def monitor_cmd(**options: Any) -> None:
+    """DEBUG terminal: show the Stamp's DEBUG output, send keystrokes for DEBUGIN.
+
+    \b
+    On a terminal the control codes act: CLS, HOME, CRSRXY, CRSRX/Y, cursor moves, CLREOL,
+    CLRDN, BELL, BKSP, TAB, CR/LF.  Piped, CR becomes a newline and the rest is dropped;
+    --raw writes the bytes unchanged.  Ctrl-] quits.  Input piped into stdin is sent to the
+    Stamp.  Opening the port does not reset the Stamp (DTR is kept low), except on a
+    pseudo-terminal virtual Stamp, where every open counts as one.
+
+    \b
+    Examples:
+      stampgen monitor --port /dev/ttyUSB0
+      echo 42 | stampgen monitor --port /dev/pts/3 --duration 5
+    """
+    from stampgen.bridge import commands
+
+    commands.monitor(**options)
+
+
+@main.command("virtual-stamp")
+@click.option("--pty", "use_pty", is_flag=True,
+              help="Serve on a new pseudo-terminal; its path is printed on stdout (POSIX).")
+@click.option("--rfc2217", metavar="[HOST:]PORT",
+              help="Serve over RFC 2217 (carries DTR and BREAK); 127.0.0.1 unless HOST is given; "
+                   "port 0 picks a free one. The URL is printed on stdout.")
+@click.option("--instant", is_flag=True, help="No wire timing (default: real 9600-baud pacing).")
+@click.option("--model", type=click.Choice(_MODELS, case_sensitive=False), default="BS2",
+              show_default=True, help="Which module to be.")
+@click.option("--fault", "faults", multiple=True, metavar="SPEC",
+              help="Fault injection, repeatable: noecho, noreply, model=NAME, nak1[@N], nak2[@N], "
+                   "noack[@N], garbage[=COUNT], close[@N].")
+@click.option("--eeprom", type=click.Path(dir_okay=False), metavar="FILE",
+              help="Keep the EEPROM in FILE (loaded at start, saved after every download).")
+@click.option("--image", "image_path", type=click.Path(dir_okay=False, exists=True),
+              metavar="FILE", help="Start with this program in EEPROM (any input flash accepts).")
+@click.option("--link", metavar="PATH", help="With --pty: also make PATH a symlink to the pty.")
+@expected_errors
+def virtual_stamp_cmd(**options: Any) -> None:
+    """Serve a virtual BASIC Stamp 2 that speaks the download protocol, for any downloader.
+
+    It echoes every byte, answers identification as a BS2 with firmware 1.0, checks each
+    packet's checksum, writes its EEPROM, and after the sign-off runs the image on the virtual
+    BS2, streaming DEBUG output back and taking DEBUGIN input.  On a pty (no DTR/BREAK) the
+    host's receive flush is the reset signal (protocol.md section 8).
+
+    \b
+    Examples:
+      stampgen virtual-stamp --pty                      # prints e.g. /dev/pts/7
+      stampgen flash prog.bs2 --port /dev/pts/7 --monitor
+      stampgen virtual-stamp --rfc2217 4000 --fault nak2@3
+      stampgen flash prog.bs2 --port rfc2217://127.0.0.1:4000
+    """
+    from stampgen.bridge import commands
+
+    commands.virtual_stamp(**options)
+
+
+# ---- virtual BS2 (stampgen.vm) ----------------------------------------------------------------
+
+
+@main.command("emulate")
+@click.argument("program", type=click.Path(exists=True, dir_okay=False), metavar="SRC.bs2|IMAGE.bin")
+@click.option("--max-time", type=click.FloatRange(min=0), default=10.0, show_default=True,
+              metavar="SECONDS", help="Stop after this much virtual time.")
+@click.option("--input", "input_text", metavar="TEXT",
+              help=r"What DEBUGIN/SERIN 16 receives; escapes \r \n \t \\ \xHH are understood.")
+@click.option("--input-file", type=click.Path(exists=True, dir_okay=False), metavar="FILE",
+              help="Take the DEBUGIN input bytes from FILE instead.")
+@click.option("--trace", "trace_path", type=click.Path(dir_okay=False), metavar="FILE.csv",
+              help="Write every pin event with its virtual time to FILE.csv.")
+@click.option("--stats", is_flag=True,
+              help='Print {"statements", "virtual_s", "wall_s", ...} as one JSON line on stderr.')
+@expected_errors
+def emulate_cmd(program: str, max_time: float, input_text: str | None, input_file: str | None,
+                trace_path: str | None, stats: bool) -> None:
+    """Run a program on the virtual BS2; DEBUG output goes to stdout as it is produced.
+
+    PROGRAM is PBASIC source (tokenized first), a 2048-byte EEPROM image, or a corpus JSON file.
+    The program runs until END/STOP, until --max-time seconds of virtual time, or until it
+    waits for more input than was given. Time is virtual: a PAUSE 1000 takes no wall time.
+
+    \b
+    Examples:
+      stampgen emulate firmware/main.bs2 --max-time 2
+      stampgen emulate prog.bs2 --input '42\r' --stats
+      stampgen emulate image.bin --trace pins.csv
+    """
+    from stampgen.vm import cli as vm_cli
+
+    vm_cli.emulate_command(program, max_time, input_text, input_file, trace_path, stats)
+
+
+@main.command("disasm")
+@click.argument("program", type=click.Path(exists=True, dir_okay=False), metavar="IMAGE|SRC")
+@expected_errors
+def disasm_cmd(program: str) -> None:
+    """List the decoded program of an image or source, with bit addresses.
+
+    Shows the start address, the GOSUB return slots and every instruction reachable from the
+    start, as the virtual BS2 decodes it: the tool to debug the tokenizer and the VM.
+
+    \b
+    Examples:
+      stampgen disasm firmware/main.bs2
+      stampgen disasm image.bin
+    """
+    from stampgen.vm import cli as vm_cli
+
+    vm_cli.disasm_command(program)

@@ -1,0 +1,159 @@
+"""What the bridge's CLI commands do, once click has parsed their options."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Sequence
+
+import click
+
+from stampgen.bridge import ports as ports_mod
+from stampgen.bridge import protocol
+from stampgen.bridge.errors import BridgeError
+from stampgen.bridge.session import ProgressBar, Timeouts
+from stampgen.errors import UsageError
+
+
+def _note(text: str) -> None:
+    click.echo(f"stampgen: {text}", err=True)
+
+
+def _trace(enabled: bool):  # type: ignore[no-untyped-def]
+    return (lambda text: click.echo(text, err=True)) if enabled else None
+
+
+def _stamp(name: str | None) -> protocol.Model | None:
+    return protocol.model_by_name(name) if name else None
+
+
+def flash(
+    program: str,
+    port: str | None,
+    monitor: bool,
+    stamp: str | None,
+    slot: int,
+    retries: int,
+    id_timeout: float,
+    packet_timeout: float,
+    no_progress: bool,
+    trace: bool,
+    raw: bool,
+    duration: float | None,
+    no_echo: bool,
+) -> None:
+    from stampgen.bridge import image, session
+    from stampgen.bridge.monitor import run_monitor
+    from stampgen.bridge.transport import SerialLink
+
+    loaded = image.load(program, _stamp(stamp))  # a bad file fails before the port is touched
+    device = ports_mod.choose_port(port)
+    timeouts = Timeouts(id_s=id_timeout, packet_s=packet_timeout, attempts=retries)
+    bar = ProgressBar(enabled=not no_progress)
+    with SerialLink(device, trace=_trace(trace)) as link:
+        try:
+            result = session.flash_on(
+                link, loaded, slot=slot, timeouts=timeouts, progress=bar, note=_note
+            )
+        finally:
+            bar.done()
+        click.echo(
+            f"flashed {len(loaded.packets)} packets ({loaded.size} bytes) of {loaded.origin} "
+            f"to the {result.identity.describe()} on {device} in {result.seconds:.2f} s "
+            f"(download {result.download_seconds:.2f} s); every packet acknowledged",
+            err=True,
+        )
+        if monitor:
+            _note("DEBUG output follows (Ctrl-] quits)")
+            run_monitor(link, raw=raw, duration=duration, echo=not no_echo, stdin=_stdin())
+
+
+def identify(port: str | None, retries: int, id_timeout: float, trace: bool) -> None:
+    from stampgen.bridge import session
+
+    device = ports_mod.choose_port(port)
+    identity = session.identify(
+        device,
+        timeouts=Timeouts(id_s=id_timeout, attempts=retries),
+        trace=_trace(trace),
+        note=_note,
+    )
+    click.echo(
+        f"{identity.variant} firmware {identity.version} on {device} (reply 0x{identity.reply:02X})"
+    )
+
+
+def list_ports(show_all: bool) -> None:
+    found = ports_mod.list_ports(include_all=show_all)
+    if not found:
+        click.echo("no serial ports found", err=True)
+        return
+    for port in found:
+        click.echo(ports_mod.describe(port))
+    if any(p.likely for p in found):
+        click.echo("(* = likely Stamp adapter: Parallax board or FTDI)", err=True)
+
+
+def monitor(
+    port: str | None, raw: bool, duration: float | None, no_echo: bool, reset: bool
+) -> None:
+    from stampgen.bridge.monitor import run_monitor
+    from stampgen.bridge.transport import SerialLink
+
+    device = ports_mod.choose_port(port)
+    with SerialLink(device) as link:
+        if reset:
+            link.pulse_reset()
+        if sys.stdout.isatty():
+            _note(f"monitoring {device} at 9600 baud (Ctrl-] quits)")
+        run_monitor(link, raw=raw, duration=duration, echo=not no_echo, stdin=_stdin())
+
+
+def _stdin():  # type: ignore[no-untyped-def]
+    try:
+        return sys.stdin.buffer
+    except AttributeError:
+        return None
+
+
+def virtual_stamp(
+    use_pty: bool,
+    rfc2217: str | None,
+    instant: bool,
+    model: str,
+    faults: Sequence[str],
+    eeprom: str | None,
+    image_path: str | None,
+    link: str | None,
+) -> None:
+    from stampgen.bridge import servers
+    from stampgen.bridge.urlhandler import protocol_bs2sim
+
+    if use_pty == bool(rfc2217):
+        raise UsageError("give exactly one of --pty or --rfc2217 [HOST:]PORT")
+    options: dict[str, list[str]] = {"model": [model], "fault": list(faults)}
+    if instant:
+        options["instant"] = [""]
+    if eeprom:
+        options["eeprom"] = [eeprom]
+    if image_path:
+        options["image"] = [image_path]
+    try:
+        stamp = protocol_bs2sim.make_stamp(options, now=time.monotonic())
+    except BridgeError:
+        raise
+    announce = _announce
+    if use_pty:
+        servers.serve_pty(stamp, announce=announce, say=servers.stderr_say, link=link)
+    else:
+        address = servers.parse_host_port(rfc2217 or "")
+        name = f"rfc2217-server-{os.getpid()}"
+        protocol_bs2sim._SHARED[name] = stamp
+        servers.serve_rfc2217(
+            f"bs2sim://{name}", address, announce=announce, say=servers.stderr_say
+        )
+
+
+def _announce(text: str) -> None:
+    print(text, flush=True)

@@ -1,0 +1,259 @@
+"""The DEBUG terminal: the Stamp's control characters rendered, keystrokes sent as DEBUGIN.
+
+`DebugRenderer` is pure: bytes in, text out, with state for the argument bytes of CRSRXY,
+CRSRX and CRSRY (they may arrive in separate reads).  Two renderings:
+
+* ``ansi`` (stdout is a terminal): each control code becomes its ANSI/VT100 escape
+  (protocol.md 7's table: CLS, HOME, CRSRXY, cursor moves, BELL, BKSP, TAB, LF, CLREOL,
+  CLRDN, CR, CRSRX, CRSRY);
+* ``text`` (a pipe or file): CR is a newline (CR LF / LF CR count once), TAB stays a tab,
+  the other control codes and their arguments are dropped.
+
+`--raw` bypasses the renderer and writes the bytes as they came.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+import time
+from collections.abc import Callable
+from typing import BinaryIO, Protocol
+
+CTRL_RIGHT_BRACKET = 0x1D  # Ctrl-]: quit, like telnet and miniterm
+
+(
+    CLS,
+    HOME,
+    CRSRXY,
+    CRSRLF,
+    CRSRRT,
+    CRSRUP,
+    CRSRDN,
+    BELL,
+    BKSP,
+    TAB,
+    LF,
+    CLREOL,
+    CLRDN,
+    CR,
+    CRSRX,
+    CRSRY,
+) = range(16)
+
+_ANSI_SIMPLE = {
+    CLS: "\x1b[2J\x1b[H",
+    HOME: "\x1b[H",
+    CRSRLF: "\x1b[D",
+    CRSRRT: "\x1b[C",
+    CRSRUP: "\x1b[A",
+    CRSRDN: "\x1b[B",
+    BELL: "\a",
+    BKSP: "\b \b",
+    TAB: "\t",
+    LF: "\x1bD",  # IND: down one line, same column, scrolls at the bottom
+    CLREOL: "\x1b[K",
+    CLRDN: "\x1b[J",
+    CR: "\r\n",
+}
+_ARGS = {CRSRXY: 2, CRSRX: 1, CRSRY: 1}
+
+
+class DebugRenderer:
+    """Stateful translation of the DEBUG byte stream (see the module doc)."""
+
+    def __init__(self, mode: str = "text") -> None:
+        if mode not in ("ansi", "text"):
+            raise ValueError("mode must be 'ansi' or 'text'")
+        self.mode = mode
+        self._pending: int | None = None  # control code waiting for its arguments
+        self._args: list[int] = []
+        self._last = -1
+
+    def feed(self, data: bytes) -> str:
+        out: list[str] = []
+        for byte in data:
+            if self._pending is not None:
+                self._args.append(byte)
+                if len(self._args) == _ARGS[self._pending]:
+                    out.append(self._cursor(self._pending, self._args))
+                    self._pending = None
+                    self._args = []
+                self._last = -1
+                continue
+            if byte in _ARGS:
+                self._pending = byte
+            elif byte < 16:
+                out.append(self._control(byte))
+            else:
+                out.append(chr(byte))  # latin-1: the Debug Terminal shows bytes as characters
+            self._last = byte
+        return "".join(out)
+
+    def _control(self, byte: int) -> str:
+        if self.mode == "ansi":
+            if byte == LF and self._last == CR:
+                return ""  # CR already moved to the next line
+            return _ANSI_SIMPLE.get(byte, "")
+        if byte == CR or byte == LF:
+            if (byte == LF and self._last == CR) or (byte == CR and self._last == LF):
+                self._last = -1
+                return ""
+            return "\n"
+        if byte == TAB:
+            return "\t"
+        return ""
+
+    def _cursor(self, code: int, args: list[int]) -> str:
+        if self.mode != "ansi":
+            return ""
+        if code == CRSRXY:
+            return f"\x1b[{args[1] + 1};{args[0] + 1}H"
+        if code == CRSRX:
+            return f"\x1b[{args[0] + 1}G"
+        return f"\x1b[{args[0] + 1}d"
+
+
+class EchoFilter:
+    """Removes the hardware echo of what we typed, when the user asked for --no-echo."""
+
+    def __init__(self) -> None:
+        self._pending = bytearray()
+        self._lock = threading.Lock()
+
+    def sent(self, data: bytes) -> None:
+        with self._lock:
+            self._pending += data
+
+    def filter(self, data: bytes) -> bytes:
+        with self._lock:
+            out = bytearray()
+            for byte in data:
+                if self._pending and self._pending[0] == byte:
+                    del self._pending[0]
+                else:
+                    out.append(byte)
+            return bytes(out)
+
+
+class StreamLink(Protocol):
+    def read_available(self, wait: float = ...) -> bytes: ...
+
+    def write(self, data: bytes) -> None: ...
+
+
+class _Keyboard:
+    """Keystrokes from stdin: raw single keys on a terminal, plain bytes from a pipe."""
+
+    def __init__(
+        self, stdin: BinaryIO | None, on_key: Callable[[bytes], None], on_quit: Callable[[], None]
+    ) -> None:
+        self.stdin = stdin
+        self.on_key = on_key
+        self.on_quit = on_quit
+        self._restore: Callable[[], None] | None = None
+
+    def start(self) -> None:
+        if self.stdin is None:
+            return
+        try:
+            fd = self.stdin.fileno()
+            is_tty = os.isatty(fd)
+        except (OSError, ValueError, AttributeError):
+            fd, is_tty = -1, False
+        if is_tty and os.name == "posix":
+            import termios
+            import tty
+
+            saved = termios.tcgetattr(fd)
+            tty.setcbreak(fd)
+            self._restore = lambda: termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+        threading.Thread(target=self._loop, args=(fd, is_tty), daemon=True).start()
+
+    def _loop(self, fd: int, is_tty: bool) -> None:
+        try:
+            while True:
+                if is_tty and os.name == "nt":  # pragma: no cover - Windows console
+                    import msvcrt
+
+                    data = msvcrt.getch()
+                elif fd >= 0:
+                    data = os.read(fd, 1 if is_tty else 256)
+                else:
+                    assert self.stdin is not None
+                    data = self.stdin.read(1)
+                if not data:
+                    return  # EOF: keep monitoring, just no more input
+                if is_tty and CTRL_RIGHT_BRACKET in data:
+                    self.on_quit()
+                    return
+                self.on_key(data)
+        except (OSError, ValueError):
+            return
+        except Exception:  # noqa: BLE001 - e.g. pytest's stdin refusing reads
+            return
+
+    def stop(self) -> None:
+        if self._restore is not None:
+            self._restore()
+            self._restore = None
+
+
+def run_monitor(
+    link: StreamLink,
+    *,
+    out: BinaryIO | None = None,
+    raw: bool = False,
+    ansi: bool | None = None,
+    duration: float | None = None,
+    echo: bool = True,
+    stdin: BinaryIO | None = None,
+    initial: bytes = b"",
+) -> int:
+    """Show the DEBUG stream until Ctrl-], `duration` seconds, or the port goes away.
+
+    Returns the number of bytes received.  PortLost propagates to the caller.
+    """
+    stream = out if out is not None else sys.stdout.buffer
+    if ansi is None:
+        ansi = getattr(stream, "isatty", lambda: False)()
+    renderer = DebugRenderer("ansi" if ansi else "text")
+    echo_filter = None if echo else EchoFilter()
+    quit_flag = threading.Event()
+
+    def send(data: bytes) -> None:
+        if echo_filter is not None:
+            echo_filter.sent(data)
+        try:
+            link.write(data)
+        except Exception:  # noqa: BLE001 - the reader loop reports a lost port
+            quit_flag.set()
+
+    keyboard = _Keyboard(stdin, send, quit_flag.set)
+    keyboard.start()
+    received = 0
+    end = None if duration is None else time.monotonic() + duration
+
+    def show(data: bytes) -> None:
+        if echo_filter is not None:
+            data = echo_filter.filter(data)
+        if raw:
+            stream.write(data)
+        else:
+            stream.write(renderer.feed(data).encode("utf-8", "replace"))
+        stream.flush()
+
+    try:
+        if initial:
+            received += len(initial)
+            show(initial)
+        while not quit_flag.is_set() and (end is None or time.monotonic() < end):
+            wait = 0.05 if end is None else max(0.0, min(0.05, end - time.monotonic()))
+            data = link.read_available(wait)
+            if data:
+                received += len(data)
+                show(data)
+    finally:
+        keyboard.stop()
+    return received

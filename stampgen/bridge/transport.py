@@ -1,0 +1,234 @@
+"""The real link: a pyserial port with the reset sequence, timeouts and clear open errors.
+
+Every port name or URL goes through `serial.serial_for_url` (so `rfc2217://`, `socket://` and
+our `bs2sim://` work wherever a device does), opened with exclusive access and DTR deasserted
+before open so that opening does not itself reset the Stamp.  Reads block until the requested
+bytes are there or the deadline passes: there is no fixed sleep per byte or per packet.
+"""
+
+from __future__ import annotations
+
+import errno
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import serial
+
+from stampgen.bridge import errors
+from stampgen.bridge.protocol import hexb
+
+#: pyserial read slice; a read returns as soon as its bytes are in, this only bounds the wait.
+POLL_S = 0.05
+
+
+def register_url_handlers() -> None:
+    """Make `bs2sim://` known to pyserial (idempotent)."""
+    package = "stampgen.bridge.urlhandler"
+    if package not in serial.protocol_handler_packages:
+        serial.protocol_handler_packages.append(package)
+
+
+@dataclass(frozen=True)
+class ResetTiming:
+    """Attention sequence, protocol.md section 2 (minimums 2/36/20 ms; we add a margin)."""
+
+    settle_s: float = 0.005  # DTR deasserted before the pulse (SBL)
+    atn_pulse_s: float = 0.005  # DTR asserted inside the BREAK
+    break_hold_s: float = 0.040  # BREAK kept after DTR is released
+    relax_s: float = 0.020  # after the BREAK, before the RX flush
+
+
+def open_error(exc: BaseException, port: str, platform: str = sys.platform) -> errors.BridgeError:
+    """Turn pyserial's open failure into one line that names the fix."""
+    text = str(exc)
+    code = getattr(exc, "errno", None)
+    low = text.lower()
+    if "exclusively lock" in low or code in (errno.EBUSY, errno.EAGAIN) or "resource busy" in low:
+        return errors.PortBusy(
+            f"{port} is busy: another program (a serial terminal, the Parallax editor, another "
+            "stampgen) has it open; close that program and try again"
+        )
+    if "access is denied" in low and platform.startswith("win"):
+        return errors.PortBusy(
+            f"{port}: access is denied, usually because another program has the port open; "
+            "close it and try again"
+        )
+    if code == errno.EACCES or "permission denied" in low:
+        if platform.startswith("linux"):
+            hint = (
+                "add yourself to the 'dialout' group (sudo usermod -aG dialout $USER, "
+                "then log out and in again)"
+            )
+        elif platform == "darwin":
+            hint = "check the device's permissions (ls -l) or the adapter's driver"
+        else:
+            hint = "check that you may use this port"
+        return errors.PortPermission(f"permission denied opening {port}: {hint}")
+    if (
+        code == errno.ENOENT
+        or "no such file" in low
+        or "filenotfound" in low
+        or ("could not open port" in low and "cannot find the file" in low)
+    ):
+        return errors.PortNotFound(
+            f"{port}: no such port (`stampgen ports` lists the serial ports here)"
+        )
+    if "connection refused" in low:
+        return errors.PortNotFound(f"{port}: connection refused (is the server running?)")
+    return errors.PortNotFound(f"could not open {port}: {text}")
+
+
+def _lost(port: str, exc: BaseException) -> errors.PortLost:
+    return errors.PortLost(
+        f"{port} vanished while in use (cable unplugged or device closed): {exc}"
+    )
+
+
+class SerialLink:
+    """protocol.Link on a pyserial port: exclusive, 8N1, DTR/BREAK reset, deadline reads."""
+
+    def __init__(
+        self,
+        port: str,
+        *,
+        baud: int = 9600,
+        timing: ResetTiming | None = None,
+        trace: Callable[[str], None] | None = None,
+        opener: Callable[..., Any] | None = None,
+        reset_dtr: bool = True,
+    ) -> None:
+        register_url_handlers()
+        self.port = port
+        self.timing = timing or ResetTiming()
+        self.trace = trace
+        self.modem_lines = reset_dtr
+        self._t0 = time.monotonic()
+        opener = opener or serial.serial_for_url
+        try:
+            ser = opener(
+                port,
+                do_not_open=True,
+                baudrate=baud,
+                bytesize=8,
+                parity="N",
+                stopbits=1,
+                timeout=POLL_S,
+                write_timeout=2.0,
+                exclusive=True,
+            )
+            ser.dtr = False  # stored until open: opening must not reset the Stamp
+            ser.rts = False
+            ser.open()
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise open_error(exc, port) from None
+        self.ser = ser
+        self._trace(f"open {port} at {baud} baud")
+
+    # ---- protocol.Link ------------------------------------------------------------------------
+    def set_baud(self, baud: int) -> None:
+        if self.ser.baudrate != baud:
+            self._trace(f"baud {baud}")
+            self._io(lambda: setattr(self.ser, "baudrate", baud))
+
+    def reset(self) -> None:
+        """DTR pulse inside a BREAK, then flush RX (protocol.md 2).  Ports without modem lines
+        (a pseudo-terminal) raise OSError on DTR: we carry on, and the flush is then the reset
+        signal the virtual Stamp watches for (protocol.md 8)."""
+        t = self.timing
+        self._trace("reset: DTR pulse inside BREAK, then flush")
+        self._lines(dtr=False)
+        time.sleep(t.settle_s)
+        self._lines(dtr=True, brk=True)
+        time.sleep(t.atn_pulse_s)
+        self._lines(dtr=False)
+        time.sleep(t.break_hold_s)
+        self._lines(brk=False)
+        time.sleep(t.relax_s)
+        self._io(self.ser.reset_input_buffer)
+
+    def pulse_reset(self) -> None:
+        """Reset without BREAK: the Stamp restarts its program (monitor --reset)."""
+        self._trace("reset: DTR pulse, no BREAK")
+        self._lines(dtr=True)
+        time.sleep(self.timing.atn_pulse_s)
+        self._lines(dtr=False)
+        self._io(self.ser.reset_input_buffer)
+
+    def write(self, data: bytes) -> None:
+        self._trace(f"write {len(data)}: {hexb(data)}")
+        self._io(lambda: self.ser.write(data))
+
+    def read(self, n: int, timeout: float) -> bytes:
+        deadline = time.monotonic() + timeout
+        buf = bytearray()
+        while len(buf) < n:
+            want = n - len(buf)
+            buf += self._io(lambda want=want: self.ser.read(want))
+            if len(buf) < n and time.monotonic() >= deadline:
+                break
+        self._trace(f"read {len(buf)}/{n}: {hexb(buf)}")
+        return bytes(buf)
+
+    # ---- for the monitor ---------------------------------------------------------------------
+    def read_available(self, wait: float = POLL_S) -> bytes:
+        """Whatever arrives within about `wait` seconds (for streaming DEBUG output)."""
+        first = self._io(lambda: self.ser.read(1))
+        if not first:
+            return b""
+        waiting = self._io(lambda: self.ser.in_waiting)
+        rest = self._io(lambda: self.ser.read(waiting)) if waiting else b""
+        return first + rest
+
+    def close(self) -> None:
+        try:
+            self.ser.dtr = False
+        except (OSError, serial.SerialException):
+            pass
+        try:
+            self.ser.close()
+        except (OSError, serial.SerialException):
+            pass
+
+    def __enter__(self) -> SerialLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---- internals -----------------------------------------------------------------------------
+    def _lines(self, dtr: bool | None = None, brk: bool | None = None) -> None:
+        if dtr is not None and self.modem_lines:
+            try:
+                self.ser.dtr = dtr
+            except OSError as exc:  # ENOTTY/EINVAL: pty, socat pair
+                if exc.errno not in (errno.ENOTTY, errno.EINVAL, errno.ENOSYS):
+                    raise _lost(self.port, exc) from None
+                self.modem_lines = False
+                self._trace("no modem lines on this port (pty?): DTR skipped")
+            except serial.SerialException as exc:
+                raise _lost(self.port, exc) from None
+        if brk is not None:
+            try:
+                self.ser.break_condition = brk
+            except OSError as exc:
+                if exc.errno not in (errno.ENOTTY, errno.EINVAL, errno.ENOSYS):
+                    raise _lost(self.port, exc) from None
+            except serial.SerialException as exc:
+                raise _lost(self.port, exc) from None
+
+    def _io(self, fn: Callable[[], Any]) -> Any:
+        try:
+            return fn()
+        except serial.SerialTimeoutException as exc:
+            raise errors.PortLost(
+                f"{self.port}: write timed out (port stuck or gone): {exc}"
+            ) from None
+        except (serial.SerialException, OSError) as exc:
+            raise _lost(self.port, exc) from None
+
+    def _trace(self, text: str) -> None:
+        if self.trace is not None:
+            self.trace(f"TRACE +{time.monotonic() - self._t0:7.3f} {text}")

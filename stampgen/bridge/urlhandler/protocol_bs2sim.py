@@ -1,0 +1,200 @@
+"""`bs2sim://` — a pyserial port whose other end is a virtual BASIC Stamp, in this process.
+
+URL: ``bs2sim://[NAME][?option&option...]``
+
+* ``NAME``: ports opened with the same non-empty name in one process share one Stamp, so a
+  program flashed through one open is still there for the next (EEPROM is non-volatile).
+* ``instant``: no wire timing (default: bytes paced at the model's baud, EEPROM writes 5 ms).
+* ``model=BS2sx``: the module to be (default BS2).
+* ``fault=SPEC``: fault injection, repeatable (see `stampgen virtual-stamp --help`).
+* ``eeprom=FILE``: load the EEPROM from FILE at first open and save it after every download,
+  so separate processes (`flash`, then `monitor`) see the same Stamp.
+* ``image=FILE``: start with a program already in EEPROM (any input `flash` accepts).
+
+Unlike a pseudo-terminal this port carries DTR and BREAK, so the Stamp sees the real reset
+sequence.  DSR follows RTS, like the DSR-RTS loopback on Parallax boards.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import urllib.parse
+from pathlib import Path
+
+from serial.serialutil import PortNotOpenError, SerialBase, SerialException
+
+from stampgen.bridge import protocol
+from stampgen.bridge.virtual import Faults, VirtualStamp, eeprom_from_packets
+from stampgen.errors import StampgenError
+
+_SHARED: dict[str, VirtualStamp] = {}
+_SHARED_LOCK = threading.Lock()
+
+
+def parse_url(url: str) -> tuple[str, dict[str, list[str]]]:
+    """Split a bs2sim URL into (name, options); raise SerialException on unknown options."""
+    parts = urllib.parse.urlsplit(url)
+    if parts.scheme.lower() != "bs2sim":
+        raise SerialException(f"expected a bs2sim:// URL, got {url!r}")
+    options = urllib.parse.parse_qs(parts.query, keep_blank_values=True)
+    allowed = {"instant", "model", "fault", "eeprom", "image"}
+    unknown = sorted(set(options) - allowed)
+    if unknown:
+        raise SerialException(
+            f"{url}: unknown option {unknown[0]!r} (allowed: {', '.join(sorted(allowed))})"
+        )
+    return (parts.netloc + parts.path).strip("/"), options
+
+
+def make_stamp(options: dict[str, list[str]], *, now: float) -> VirtualStamp:
+    """Build the Stamp a URL describes (shared by the pty and RFC 2217 servers' options)."""
+    model = protocol.model_by_name(options["model"][-1]) if options.get("model") else protocol.BS2
+    faults = Faults.parse(options.get("fault", []))
+    eeprom: bytes | None = None
+    on_download = None
+    if options.get("image"):
+        from stampgen.bridge import image
+
+        loaded = image.load(options["image"][-1], stamp=model)
+        eeprom = eeprom_from_packets(loaded.packets, model.eeprom_size)
+    if options.get("eeprom"):
+        path = Path(options["eeprom"][-1])
+        if path.exists():
+            eeprom = path.read_bytes()
+
+        def on_download(data: bytes, path: Path = path) -> None:
+            from stampgen.files import write_atomic
+
+            write_atomic(path, data)
+
+    return VirtualStamp(
+        model,
+        paced="instant" not in options,
+        eeprom=eeprom,
+        faults=faults,
+        on_download=on_download,
+        now=now,
+    )
+
+
+class Serial(SerialBase):
+    """pyserial port object; its bytes go to and come from a VirtualStamp."""
+
+    def open(self) -> None:
+        if self.is_open:
+            raise SerialException("Port is already open.")
+        if self._port is None:
+            raise SerialException("Port must be configured before it can be used.")
+        try:
+            name, options = parse_url(self._port)
+            with _SHARED_LOCK:
+                stamp = _SHARED.get(name) if name else None
+                if stamp is None or stamp.closed:
+                    stamp = make_stamp(options, now=time.monotonic())
+                    if name:
+                        _SHARED[name] = stamp
+        except StampgenError as exc:
+            raise SerialException(f"{self._port}: {exc.message}") from None
+        self.stamp = stamp
+        self._lock = threading.RLock()
+        self._rx = bytearray()
+        self.is_open = True
+        self._reconfigure_port()
+        if not self._dsrdtr:
+            self._update_dtr_state()
+        self.reset_input_buffer()
+
+    def close(self) -> None:
+        if self.is_open:
+            with self._lock:
+                if not self.stamp.closed:
+                    self.stamp.set_dtr(False, time.monotonic())  # HUPCL drops DTR on close
+                    self.stamp.set_break(False, time.monotonic())
+            self.is_open = False
+
+    def _reconfigure_port(self) -> None:
+        """Line settings: recorded only (the virtual Stamp always talks at its model's baud)."""
+
+    def _check(self) -> VirtualStamp:
+        if not self.is_open:
+            raise PortNotOpenError()
+        if self.stamp.closed:
+            raise SerialException(
+                "read failed: the virtual Stamp's port was closed (device disconnected)"
+            )
+        return self.stamp
+
+    def _pull(self, now: float) -> None:
+        self._rx += self.stamp.poll(now)
+
+    @property
+    def in_waiting(self) -> int:
+        with self._lock:
+            self._check()
+            self._pull(time.monotonic())
+            return len(self._rx)
+
+    def read(self, size: int = 1) -> bytes:
+        """Block until `size` bytes are due or the timeout passes; sleeps to the exact due time."""
+        start = time.monotonic()
+        deadline = None if self._timeout is None else start + self._timeout
+        while True:
+            with self._lock:
+                stamp = self._check()
+                now = time.monotonic()
+                self._pull(now)
+                if len(self._rx) >= size or (deadline is not None and now >= deadline):
+                    data = bytes(self._rx[:size])
+                    del self._rx[:size]
+                    return data
+                wake = stamp.due_time(size - len(self._rx))
+                if wake is None:
+                    wake = stamp.next_wakeup(now)
+            until = min(t for t in (wake, deadline, now + 0.05) if t is not None)
+            time.sleep(max(0.0, until - time.monotonic()))
+
+    def write(self, data: bytes) -> int:
+        with self._lock:
+            stamp = self._check()
+            payload = bytes(data)
+            stamp.receive(payload, time.monotonic())
+            return len(payload)
+
+    def reset_input_buffer(self) -> None:
+        with self._lock:
+            self._check()
+            self.stamp.discard_output(time.monotonic())
+            self._rx.clear()
+
+    def reset_output_buffer(self) -> None:
+        """Nothing is ever queued on the way out: writes reach the Stamp at once."""
+
+    def _update_dtr_state(self) -> None:
+        if self.is_open:
+            with self._lock:
+                self.stamp.set_dtr(bool(self._dtr_state), time.monotonic())
+
+    def _update_break_state(self) -> None:
+        if self.is_open:
+            with self._lock:
+                self.stamp.set_break(bool(self._break_state), time.monotonic())
+
+    def _update_rts_state(self) -> None:
+        """RTS only loops back to DSR."""
+
+    @property
+    def cts(self) -> bool:
+        return False
+
+    @property
+    def dsr(self) -> bool:
+        return bool(self._rts_state)
+
+    @property
+    def ri(self) -> bool:
+        return False
+
+    @property
+    def cd(self) -> bool:
+        return False

@@ -1,0 +1,151 @@
+"""The host side of the download protocol, driven by scripted bytes (no port, no timing)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from stampgen.bridge import errors, protocol
+from stampgen.bridge.image import checksum, make_packet
+from stampgen.bridge.testing import ScriptedLink
+
+CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
+
+# protocol.md 3.1: each ID byte comes back echoed, then the reply (256 - byte) & 0xFF.
+BS2_ID = [
+    (b"B", b"B\xbe"),  # 256 - 0x42 = 0xBE
+    (b"S", b"S\xad"),  # 256 - 0x53 = 0xAD
+    (b"2", b"2\xce"),  # 256 - 0x32 = 0xCE
+    (b"\x00", b"\x00\x10"),  # version request, BCD 0x10 = firmware 1.0
+]
+# protocol.md 4.1 worked example: DEBUG "HI", CR / STOP is this single packet.
+HI_PACKET = bytes.fromhex("FF00000000 30A0C792 66481384 4C3507C0 4B".replace(" ", ""))
+
+
+def test_worked_example_packet_checksum() -> None:
+    assert len(HI_PACKET) == 18
+    assert sum(HI_PACKET) % 256 == 0
+    assert make_packet(0x7F, HI_PACKET[1:17]) == HI_PACKET
+    # An all-zero block n has checksum (-(0x80 + n)) & 0xFF: block 0 -> 0x80 (protocol.md 4.1).
+    assert checksum(0x80, bytes(16)) == 0x80
+    assert make_packet(0, bytes(16))[-1] == 0x80
+
+
+def test_identify_bs2_sends_exactly_the_challenge() -> None:
+    link = ScriptedLink(BS2_ID)
+    identity = protocol.identify(link, target=protocol.BS2)
+    assert (identity.model, identity.version, identity.reply) == (protocol.BS2, "1.0", 0x10)
+    assert bytes(link.written) == b"BS2\x00"
+    assert link.resets == 1 and link.finished
+
+
+def test_identify_skips_reflected_break_before_first_echo() -> None:
+    link = ScriptedLink(BS2_ID, after_reset=b"\x00\x00\x30")
+    assert protocol.identify(link, target=protocol.BS2).version == "1.0"
+
+
+@pytest.mark.parametrize(
+    ("model", "query", "reply", "variant", "version"),
+    [
+        (protocol.BS2E, b"e", b"f", "BS2e", "1.1"),
+        (protocol.BS2SX, b"X", b"Y", "BS2sx", "1.1"),
+        (protocol.BS2SX, b"X", b"[", "BS2sx", "1.3"),
+        (protocol.BS2P, b"P", b"q", "BS2p24", "1.1"),  # lowercase = 24-pin module
+        (protocol.BS2P, b"P", b"R", "BS2p40", "1.2"),
+        (protocol.BS2PE, b"I", b"k", "BS2pe24", "1.2"),
+        (protocol.BS2PX, b"T", b"t", "BS2px24", "1.0"),
+    ],
+)
+def test_identify_other_models(model, query, reply, variant, version) -> None:  # type: ignore[no-untyped-def]
+    link = ScriptedLink([(query, query + reply)])
+    identity = protocol.identify(link, target=model, models=[model])
+    assert (identity.model, identity.variant, identity.version) == (model, variant, version)
+    assert link.baud == model.baud
+
+
+def test_probe_order_puts_target_first() -> None:
+    order = protocol.probe_order(protocol.BS2SX)
+    assert order[0] is protocol.BS2SX and len(order) == len(protocol.MODELS)
+
+
+def test_no_echo_stops_after_first_model_and_retries() -> None:
+    link = ScriptedLink([(b"B", b"")] * 3)
+    with pytest.raises(errors.NoEcho) as exc:
+        protocol.identify(link, attempts=3)
+    assert exc.value.exit_code == 20 and "nothing echoed" in exc.value.message
+    assert link.resets == 3  # one probe per round: no echo for one model means none for any
+
+
+def test_echo_without_reply_probes_every_model() -> None:
+    script = [(b"B", b"B")] + [(m.id_bytes[:1], m.id_bytes[:1]) for m in protocol.MODELS[1:]]
+    link = ScriptedLink(script)
+    with pytest.raises(errors.NoReply) as exc:
+        protocol.identify(link, attempts=1)
+    assert exc.value.exit_code == 21 and "power" in exc.value.message
+    assert link.resets == len(protocol.MODELS) and link.finished
+
+
+def test_wrong_replies_everywhere_is_unidentified() -> None:
+    script = [(b"B", b"B\x41")] + [(m.id_bytes[:1], m.id_bytes[:1] + b"\x01")
+                                   for m in protocol.MODELS[1:]]
+    with pytest.raises(errors.Unidentified) as exc:
+        protocol.identify(ScriptedLink(script), attempts=1)
+    assert exc.value.exit_code == 22
+    assert "'B' (0x42) got reply 0x41" in exc.value.message
+
+
+def test_bs2_version_not_bcd_is_unknown_firmware() -> None:
+    script = BS2_ID[:3] + [(b"\x00", b"\x00\x1f")]
+    script += [(m.id_bytes[:1], m.id_bytes[:1]) for m in protocol.MODELS[1:]]
+    with pytest.raises(errors.UnknownFirmware) as exc:
+        protocol.identify(ScriptedLink(script), attempts=1)
+    assert exc.value.exit_code == 24 and "0x1F" in exc.value.message
+
+
+def _bs2() -> protocol.Identity:
+    return protocol.Identity(protocol.BS2, "BS2", "1.0", 0x10)
+
+
+@pytest.mark.parametrize(
+    ("reply", "error", "code", "text"),
+    [
+        (HI_PACKET + b"\x01", errors.NakChecksum, 31, "NAK 0x01"),
+        (HI_PACKET + b"\x02", errors.NakEeprom, 32, "NAK 0x02"),
+        (HI_PACKET + b"\x07", errors.NakUnknown, 33, "0x07"),
+        (HI_PACKET, errors.MissingAck, 34, "not acknowledged"),
+        (b"", errors.PacketNoEcho, 35, "no echo"),
+        (HI_PACKET[:5], errors.PacketNoEcho, 35, "after 5 of 18"),
+        (HI_PACKET[:3] + b"\x55" + HI_PACKET[4:] + b"\x00", errors.LineError, 30, "byte 3"),
+    ],
+)
+def test_download_failures(reply, error, code, text) -> None:  # type: ignore[no-untyped-def]
+    link = ScriptedLink([(HI_PACKET, reply)])
+    with pytest.raises(error) as exc:
+        protocol.download(link, _bs2(), [HI_PACKET])
+    assert exc.value.exit_code == code and text in exc.value.message
+    assert "EEPROM $7F0-$7FF" in exc.value.message
+
+
+def test_download_golden_packets_stop_and_wait_with_progress() -> None:
+    doc = json.loads((CORPUS / "boebot_maneuvers.json").read_text())
+    raw = bytes.fromhex(doc["packet_bytes"])
+    packets = [raw[i:i + 18] for i in range(0, len(raw), 18)]
+    link = ScriptedLink([(p, p + b"\x00") for p in packets])
+    seen: list[tuple[int, int, int, int]] = []
+    protocol.download(link, _bs2(), packets, progress=lambda *a: seen.append(a))
+    assert bytes(link.written) == raw and link.finished
+    assert seen[-1] == (len(packets), len(packets), len(raw), len(raw))
+
+
+def test_multi_slot_model_gets_slot_byte_without_reply() -> None:
+    bs2e = protocol.Identity(protocol.BS2E, "BS2e", "1.0", ord("e"))
+    link = ScriptedLink([(b"\x03", b"\x03"), (HI_PACKET, HI_PACKET + b"\x00")])
+    protocol.download(link, bs2e, [HI_PACKET], slot=3)
+    assert link.finished
+
+
+def test_sign_off_is_one_zero_byte() -> None:
+    link = ScriptedLink([(b"\x00", b"\x00")])
+    assert protocol.sign_off(link) is True and bytes(link.written) == b"\x00"
