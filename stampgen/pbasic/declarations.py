@@ -175,6 +175,12 @@ class DeclarationMixin:
             if self.peek().kind == END:
                 self.get()
                 continue
+            if self.elements[self.pos - 1].kind != SYMBOL:  # after a leading @addr
+                e = self.get()
+                if e.kind == END:
+                    continue
+                if not (e.kind == PUNCT and e.value == ","):
+                    raise PBasicError(130, e.start, e.length)
             while True:
                 e = self.peek()
                 if e.kind == PUNCT and e.value == "@":

@@ -77,8 +77,13 @@ def elementize(source: str, lang250: bool) -> list[Element]:
             i += 1
             continue
         if ch == "'":
+            # a comment runs to the line end; that end element is reported at the quote
+            comment = i
             while i < n and not _is_line_end(source[i]):
                 i += 1
+            if not (lang250 and after_comma):
+                _add_end(out, True, comment)
+            i += 1
             continue
         if _is_line_end(ch):
             if not (lang250 and after_comma):
