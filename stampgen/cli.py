@@ -283,3 +283,47 @@ def disasm_cmd(program: str) -> None:
     from stampgen.vm import cli as vm_cli
 
     vm_cli.disasm_command(program)
+
+
+# ---- PBASIC tokenizer (stampgen.pbasic) -------------------------------------------------------
+
+
+@main.command("tokenize")
+@click.argument("sources", nargs=-1, required=True, metavar="SRC.bs2...",
+                type=click.Path(dir_okay=False))
+@click.option("-o", "--output", metavar="IMAGE.bin", type=click.Path(dir_okay=False),
+              help="Where to write the 2048-byte EEPROM image (one SRC only). "
+                   "Default: SRC with the suffix .bin.")
+@click.option("--output-dir", metavar="DIR", type=click.Path(file_okay=False),
+              help="Write NAME.bin and NAME.tok (the download packets) for each SRC into DIR.")
+@click.option("--packets", metavar="FILE", type=click.Path(dir_okay=False),
+              help="Also write the 18-byte download packets, joined, to FILE (one SRC only).")
+@click.option("--map", "show_map", is_flag=True,
+              help="Print a memory map: program, data and free EEPROM, and the RAM used.")
+@expected_errors
+def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str | None,
+                 packets: str | None, show_map: bool) -> None:
+    """Compile PBASIC for the BS2 into its EEPROM image, exactly as Parallax's tokenizer 1.30.
+
+    A program that does not compile prints Parallax's error number and text with the line and a
+    caret under the error, e.g.
+
+    \b
+      prog.bs2:5:8: error 141: Expected a constant, variable, unary operator, or '('
+          x = 5 +
+                 ^
+
+    and the exit code is 1 (also when only one of several files fails).
+
+    \b
+    Examples:
+      stampgen tokenize firmware/follow.bs2 --map
+      stampgen tokenize prog.bs2 -o prog.bin --packets prog.tok
+      stampgen tokenize *.bs2 --output-dir build/
+    """
+    from stampgen.pbasic.tool import run_tokenize
+
+    code = run_tokenize(sources, output, output_dir, packets, show_map,
+                        echo=click.echo, echo_err=lambda s: click.echo(s, err=True))
+    if code:
+        sys.exit(code)

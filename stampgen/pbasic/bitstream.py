@@ -47,7 +47,7 @@ class BitStream:
         self._patches.append((pos, addr))
 
     def to_eeprom(self, image: bytearray) -> int:
-        """Write the stream into the top of *image* (bit 0 = bit 7 of byte 0x7FF); return bytes used."""
+        """Write the stream into the top of *image* (bit 0 -> bit 7 of 0x7FF); return bytes used."""
         value = self.value
         for pos, addr in self._patches:
             value |= address_field(addr) << (self.length - pos - ADDRESS_FIELD_BITS)

@@ -147,6 +147,7 @@ def line_col(source: str, offset: int) -> tuple[int, int]:
 class PBasicError(StampgenError):
     """A program that does not compile: Parallax's error number, text and the source span.
 
+    ``code`` 0 is ours, not Parallax's: a target module this tokenizer does not support yet.
     ``start`` is a 0-based character offset and ``length`` the highlighted length; ``line`` and
     ``column`` are 1-based and filled in by :func:`stampgen.pbasic.tokenize`.
     """
@@ -168,7 +169,8 @@ class PBasicError(StampgenError):
     def locate(self, source: str) -> PBasicError:
         """Fill in line and column from the source the offsets refer to."""
         self.line, self.column = line_col(source, self.start)
-        self.args = (f"{self.line}:{self.column}: error {self.code}: {self.text}",)
+        number = f" {self.code}" if self.code else ""
+        self.args = (f"{self.line}:{self.column}: error{number}: {self.text}",)
         return self
 
     def __str__(self) -> str:

@@ -1,4 +1,4 @@
-"""Expressions (tokens.md §2): items, constants, variable references and the infix -> postfix engine.
+"""Expressions (tokens.md §2): items, constants, variable references, infix -> postfix.
 
 PBASIC has no operator precedence: operators apply strictly left to right and only parentheses
 group. Conditions wrap every comparison in its own parentheses, so AND/OR/XOR join comparisons.

@@ -31,7 +31,8 @@ class Element:
     length: int
 
     def __repr__(self) -> str:  # compact, for debugging
-        return f"<{('END', 'CONST', 'SYM', 'OP', 'PUNCT', 'DIR')[self.kind]} {self.value!r}@{self.start}>"
+        kind = ("END", "CONST", "SYM", "OP", "PUNCT", "DIR")[self.kind]
+        return f"<{kind} {self.value!r}@{self.start}>"
 
 
 # two-character operators; blanks between the two characters are allowed (tokens.md §5)

@@ -1,0 +1,134 @@
+"""The `stampgen tokenize` command's logic: read sources, write images, report errors, memory map.
+
+Kept apart from cli.py so the command line only parses options; everything here is testable
+without click.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from stampgen.errors import StampgenError, UsageError
+from stampgen.files import write_atomic
+from stampgen.pbasic import PBasicError, Program, tokenize
+from stampgen.pbasic.program import (
+    FLAG_DATA,
+    FLAG_PROGRAM,
+    FLAG_UNDEFINED_DATA,
+    MODULE_NAMES,
+)
+
+USER_RAM_BYTES = 26
+
+
+def read_source(path: Path) -> str:
+    """Source text with one character per byte, as Parallax's tokenizer sees the file."""
+    try:
+        return path.read_bytes().decode("latin-1")
+    except OSError as exc:
+        raise StampgenError(f"{path}: cannot read ({exc.strerror or exc})") from None
+
+
+def format_error(path: str, source: str, err: PBasicError) -> str:
+    """``FILE:LINE:COL: error N: text``, the source line, and a caret under the error span."""
+    number = f" {err.code}" if err.code else ""  # code 0: our own "not supported" errors
+    head = f"{path}:{err.line}:{err.column}: error{number}: {err.message}"
+    start = min(err.start, len(source))
+    line_start = max(source.rfind("\n", 0, start), source.rfind("\r", 0, start)) + 1
+    line_end = len(source)
+    for ch in "\r\n":
+        k = source.find(ch, line_start)
+        if k >= 0:
+            line_end = min(line_end, k)
+    text = source[line_start:line_end]
+    if not text and not err.line:
+        return head
+    shown = "".join(ch if ch == "\t" or ord(ch) >= 32 else " " for ch in text)
+    col = start - line_start
+    width = max(1, min(err.length, len(shown) - col)) if col < len(shown) else 1
+    pad = "".join("\t" if ch == "\t" else " " for ch in shown[:col])
+    return f"{head}\n    {shown}\n    {pad}{'^' * width}"
+
+
+def memory_map(program: Program) -> str:
+    """A text memory map in the spirit of the BASIC Stamp Editor's Memory Map window."""
+    symbol = {FLAG_PROGRAM: "P", FLAG_DATA: "D", FLAG_UNDEFINED_DATA: "d"}
+    lines = [
+        f"EEPROM map ({program.module and MODULE_NAMES.get(program.module, 'BS2')}, "
+        f"PBASIC {program.language / 100:.1f}): "
+        "P program, D data, d reserved data, . unused; * block is downloaded",
+    ]
+    for row in range(0, 2048, 64):
+        cells = []
+        for block in range(row, row + 64, 16):
+            flags = program.flags[block : block + 16]
+            mark = "*" if flags[0] & 0x80 else " "
+            cells.append(mark + "".join(symbol.get(f & 3, ".") for f in flags))
+        lines.append(f"  ${row:03X} " + " ".join(cells))
+    program_bytes = sum(1 for f in program.flags if f & 3 == FLAG_PROGRAM)
+    data = sum(1 for f in program.flags if f & 3 == FLAG_DATA)
+    reserved = sum(1 for f in program.flags if f & 3 == FLAG_UNDEFINED_DATA)
+    free = 2048 - program_bytes - data - reserved
+    lines.append(
+        f"Program: {program_bytes} bytes   Data: {data} bytes   Reserved data: {reserved} bytes"
+        f"   Free: {free} bytes   Packets: {len(program.packets)}"
+    )
+    bits, nibs, bytes_, words = program.var_counts
+    used_bits = bits + 4 * nibs + 8 * bytes_ + 16 * words
+    lines.append(
+        f"RAM: {words} words, {bytes_} bytes, {nibs} nibs, {bits} bits = {used_bits} bits "
+        f"({used_bits / 8:g} of {USER_RAM_BYTES} bytes; {USER_RAM_BYTES * 8 - used_bits} bits free)"
+        f"   DEBUG: {'yes' if program.debug else 'no'}"
+    )
+    return "\n".join(lines)
+
+
+def run_tokenize(
+    sources: Sequence[str],
+    output: str | None,
+    output_dir: str | None,
+    packets: str | None,
+    show_map: bool,
+    echo: Callable[[str], None],
+    echo_err: Callable[[str], None],
+) -> int:
+    """Tokenize each source; return the exit code (1 if any failed to compile)."""
+    if not sources:
+        raise UsageError("give at least one SRC.bs2")
+    if output and output_dir:
+        raise UsageError("use either -o/--output or --output-dir, not both")
+    if len(sources) > 1 and (output or packets):
+        raise UsageError("-o/--output and --packets take one SRC; use --output-dir for several")
+    failed = 0
+    for name in sources:
+        path = Path(name)
+        source = read_source(path)
+        try:
+            program = tokenize(source)
+        except PBasicError as err:
+            echo_err(format_error(name, source, err))
+            failed += 1
+            continue
+        if output:
+            image_path = Path(output)
+        elif output_dir:
+            image_path = Path(output_dir) / (path.stem + ".bin")
+        else:
+            image_path = path.with_suffix(".bin")
+        write_atomic(image_path, program.eeprom)
+        wrote = [str(image_path)]
+        if packets:
+            write_atomic(packets, program.packet_bytes)
+            wrote.append(str(packets))
+        elif output_dir:
+            tok = Path(output_dir) / (path.stem + ".tok")
+            write_atomic(tok, program.packet_bytes)
+            wrote.append(str(tok))
+        used = sum(1 for f in program.flags if f & 3)
+        echo(f"{name}: {used} of 2048 EEPROM bytes used, {len(program.packets)} "
+             f"packet{'s' if len(program.packets) != 1 else ''} -> "
+             + ", ".join(wrote))
+        if show_map:
+            echo(memory_map(program))
+    return 1 if failed else 0
