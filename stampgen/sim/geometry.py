@@ -12,7 +12,7 @@ Units are centimetres and radians; angles count counter-clockwise from the +x ax
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,9 +38,28 @@ class Polygon:
     points: tuple[Point, ...]
     name: str = ""
     reflectance: float = 1.0
+    bbox: tuple[float, float, float, float] = field(init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        xs = [p[0] for p in self.points]
+        ys = [p[1] for p in self.points]
+        object.__setattr__(self, "bbox", (min(xs), min(ys), max(xs), max(ys)))
 
 
 Shape = Circle | Polygon
+
+
+def lower_bound_distance(px: float, py: float, shape: Shape) -> float:
+    """A cheap lower bound on the distance from a point to the shape (bounding box or circle).
+
+    Sensors use it to skip shapes that are out of reach before doing the exact geometry.
+    """
+    if isinstance(shape, Circle):
+        return math.hypot(px - shape.cx, py - shape.cy) - shape.r
+    x0, y0, x1, y1 = shape.bbox
+    dx = x0 - px if px < x0 else (px - x1 if px > x1 else 0.0)
+    dy = y0 - py if py < y0 else (py - y1 if py > y1 else 0.0)
+    return math.hypot(dx, dy)
 
 
 # ---- scalar helpers ---------------------------------------------------------------------------

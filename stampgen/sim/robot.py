@@ -40,7 +40,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from stampgen.design.robot import DEFAULT_ROBOT, Robot
-from stampgen.sim.geometry import cone_distance, segment_hits_shape
+from stampgen.sim.geometry import cone_distance, lower_bound_distance, segment_hits_shape
 from stampgen.sim.world import Pose, World
 from stampgen.vm.devices import Device
 
@@ -184,6 +184,7 @@ class BoeBot(Device):
         self._ir_yaw = math.radians(p.ir_yaw_deg)
         self._ir_half = math.radians(p.ir_half_angle_deg)
         self._wh_yaw = math.radians(p.whisker_yaw_deg)
+        self._sens_cache: dict[tuple[int, int], float] = {}
 
     # ---- the device interface ----------------------------------------------------------------
 
@@ -204,8 +205,8 @@ class BoeBot(Device):
         n = int(width)
         if n == width and 0 <= n < len(table):
             speed = table[n]
-        else:  # pragma: no cover - PULSOUT widths are whole 2 µs units
-            speed = self._speed_table_value(side, width)
+        else:  # beyond the table (a runaway width): ask the curve itself
+            speed = self._speed_table_value("left" if side == 0 else "right", width)
         self._pending.append((t_us + width_us, side, speed * self._gain[side]))
         if len(self._pending) > 1:
             self._pending.sort()
@@ -220,7 +221,10 @@ class BoeBot(Device):
         end = t_us + duration_us
         self.advance(end)
         receiver = LEFT_IR if pin == LEFT_LED else RIGHT_IR
-        sens = max(ir_sensitivity(freq1), ir_sensitivity(freq2))
+        key = (freq1, freq2)
+        sens = self._sens_cache.get(key)
+        if sens is None:
+            sens = self._sens_cache[key] = max(ir_sensitivity(freq1), ir_sensitivity(freq2))
         seen = sens > 0.0 and self._ir_sees(+1.0 if pin == LEFT_LED else -1.0, sens)
         if self.params.ir_miss and seen and self._rng.random() < self.params.ir_miss:
             seen = False
@@ -270,6 +274,8 @@ class BoeBot(Device):
         heading = self.theta + side * self._ir_yaw
         for shape in self.world.sensed:
             reach = p.ir_range_cm * math.sqrt(sensitivity * shape.reflectance)
+            if lower_bound_distance(ax, ay, shape) > reach:
+                continue
             if cone_distance(ax, ay, heading, self._ir_half, shape) <= reach:
                 return True
         return False
@@ -282,7 +288,11 @@ class BoeBot(Device):
         a = (self.x + c * bx - s * by, self.y + s * bx + c * by)
         h = self.theta + side * self._wh_yaw
         b = (a[0] + p.whisker_length_cm * math.cos(h), a[1] + p.whisker_length_cm * math.sin(h))
-        return any(segment_hits_shape(a, b, shape) for shape in self.world.sensed)
+        reach = p.whisker_length_cm
+        return any(
+            lower_bound_distance(a[0], a[1], shape) <= reach and segment_hits_shape(a, b, shape)
+            for shape in self.world.sensed
+        )
 
     # ---- motion ----------------------------------------------------------------------------------
 
@@ -336,15 +346,17 @@ class BoeBot(Device):
             n = max(1, math.ceil(2.0 * lag_h / tau))
             step = lag_h / n
             x, y, th0 = self.x, self.y, self.theta
+            exp, cos, sin = math.exp, math.cos, math.sin
+            lag_w = dw * tau
             for k in range(n):
                 s0 = k * step
                 for node, weight in _GL:
                     s = s0 + node * step
-                    e = math.exp(-s / tau)
-                    th = th0 + cw * s + dw * tau * (1.0 - e)
-                    v = cv + dv * e
-                    x += weight * step * v * math.cos(th)
-                    y += weight * step * v * math.sin(th)
+                    e = exp(-s / tau)
+                    th = th0 + cw * s + lag_w * (1.0 - e)
+                    ds = weight * step * (cv + dv * e)
+                    x += ds * cos(th)
+                    y += ds * sin(th)
             e = math.exp(-lag_h / tau)
             self.x, self.y = x, y
             self.theta = th0 + cw * lag_h + dw * tau * (1.0 - e)

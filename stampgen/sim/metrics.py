@@ -1,0 +1,104 @@
+"""How well a run went: the summary `simulate` prints and `sweep` ranks by.
+
+The fields are the ones the issue names: `reached` (ended within the world's tolerance of the
+target), `time_s` (first time within that tolerance, None if never), `final_error_cm`,
+`min_clearance_cm` (closest approach of the robot's body to an obstacle or wall, None in an
+empty world) and `collisions` (how many times the body came into contact with an obstacle or
+left the bounds; each contact counts once however long it lasts).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from stampgen.sim.geometry import clearance
+from stampgen.sim.world import World
+
+
+@dataclass(frozen=True)
+class Summary:
+    """One run's outcome (all lengths in cm, times in s)."""
+
+    reached: bool
+    time_s: float | None
+    final_error_cm: float
+    min_clearance_cm: float | None
+    collisions: int
+    duration_s: float
+    path_length_cm: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {k: _round(v) for k, v in asdict(self).items()}
+
+
+def _round(v: Any) -> Any:
+    return round(v, 3) if isinstance(v, float) else v
+
+
+def body_clearance(
+    world: World, xs: NDArray[np.float64], ys: NDArray[np.float64], body_radius: float
+) -> NDArray[np.float64]:
+    """Per sample: gap between the body and the nearest obstacle or wall (negative = overlap).
+
+    Bounds count as walls here whether or not the sensors can see them: leaving the platform
+    is a collision either way.
+    """
+    gap = np.full(xs.shape, np.inf)
+    for shape in world.obstacles:
+        gap = np.minimum(gap, clearance(xs, ys, shape) - body_radius)
+    b = world.bounds
+    if b is not None:
+        inner = np.minimum.reduce([xs - b.x_min, b.x_max - xs, ys - b.y_min, b.y_max - ys])
+        gap = (
+            np.minimum(gap, inner - body_radius)
+            if b.walls
+            else np.minimum(gap, np.where(inner < 0, inner, np.inf))
+        )
+    return gap
+
+
+def summarize(
+    world: World,
+    t: NDArray[np.float64],
+    xs: NDArray[np.float64],
+    ys: NDArray[np.float64],
+    body_radius: float,
+) -> Summary:
+    """Summary of one trajectory sampled at times t (the samples must be in time order)."""
+    gx, gy = world.target
+    dist = np.hypot(xs - gx, ys - gy)
+    # waypoints: the target only counts once every earlier waypoint was passed within tolerance
+    first = 0
+    for wx, wy in world.waypoints[:-1]:
+        near = np.nonzero(
+            np.hypot(xs[first:] - wx, ys[first:] - wy) <= max(world.tolerance_cm, 5.0)
+        )[0]
+        if near.size == 0:
+            first = len(xs)
+            break
+        first += int(near[0])
+    inside = np.nonzero(dist[first:] <= world.tolerance_cm)[0]
+    time_s = float(t[first + inside[0]]) if inside.size else None
+    gap = body_clearance(world, xs, ys, body_radius)
+    has_obstacles = bool(world.obstacles) or (world.bounds is not None and world.bounds.walls)
+    touching = gap < 0.0
+    contacts = int(
+        np.count_nonzero(touching[1:] & ~touching[:-1]) + (touching[0] if touching.size else 0)
+    )
+    min_gap = float(gap.min()) if gap.size and has_obstacles else None
+    length = float(np.sum(np.hypot(np.diff(xs), np.diff(ys)))) if xs.size > 1 else 0.0
+    final_error = float(dist[-1]) if dist.size else math.inf
+    return Summary(
+        reached=final_error <= world.tolerance_cm and first < len(xs),
+        time_s=time_s,
+        final_error_cm=final_error,
+        min_clearance_cm=min_gap,
+        collisions=contacts,
+        duration_s=float(t[-1]) if t.size else 0.0,
+        path_length_cm=length,
+    )

@@ -1,0 +1,193 @@
+"""Pictures of runs and sweeps (matplotlib, from the optional `plot` extra).
+
+Plots are written with the non-interactive Agg backend and `write_atomic`, so they work on a
+headless CI machine and a reader never sees half a PNG.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from stampgen.errors import StampgenError
+from stampgen.files import write_atomic
+from stampgen.sim.geometry import Circle
+from stampgen.sim.sweep import SweepResult
+from stampgen.sim.world import World
+
+
+def pyplot() -> Any:
+    """matplotlib.pyplot on the Agg backend, or a clear error naming the extra to install."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise StampgenError(
+            "plotting needs matplotlib, which is not installed: pip install 'stampgen[plot]'"
+        ) from None
+    return plt
+
+
+@dataclass(frozen=True)
+class Track:
+    """One path to draw: its label, points and line style."""
+
+    label: str
+    x: NDArray[np.float64]
+    y: NDArray[np.float64]
+    style: str = "-"
+    color: str = "tab:blue"
+
+
+def draw_world(ax: Any, world: World, body_radius: float) -> None:
+    """Platform, obstacles, start pose and target(s) on a matplotlib Axes."""
+    from matplotlib.patches import Circle as CirclePatch
+    from matplotlib.patches import Polygon as PolygonPatch
+    from matplotlib.patches import Rectangle
+
+    b = world.bounds
+    if b is not None:
+        ax.add_patch(
+            Rectangle(
+                (b.x_min, b.y_min),
+                b.x_max - b.x_min,
+                b.y_max - b.y_min,
+                facecolor="#f4f1ea",
+                edgecolor="#444" if b.walls else "#bbb",
+                linewidth=3 if b.walls else 1,
+                zorder=0,
+            )
+        )
+    for shape in world.obstacles:
+        if isinstance(shape, Circle):
+            patch = CirclePatch((shape.cx, shape.cy), shape.r)
+        else:
+            patch = PolygonPatch(np.asarray(shape.points), closed=True)
+        patch.set(facecolor="#777", edgecolor="#333", zorder=2)
+        ax.add_patch(patch)
+    s = world.start
+    ax.add_patch(CirclePatch((s.x, s.y), body_radius, fill=False, edgecolor="#2a7", zorder=3))
+    ax.annotate(
+        "",
+        xy=(
+            s.x + 1.6 * body_radius * math.cos(s.theta),
+            s.y + 1.6 * body_radius * math.sin(s.theta),
+        ),
+        xytext=(s.x, s.y),
+        arrowprops={"arrowstyle": "->", "color": "#2a7"},
+        zorder=3,
+    )
+    for i, (wx, wy) in enumerate(world.waypoints):
+        last = i == len(world.waypoints) - 1
+        ax.add_patch(
+            CirclePatch(
+                (wx, wy),
+                world.tolerance_cm,
+                fill=False,
+                edgecolor="#c33" if last else "#e90",
+                zorder=3,
+            )
+        )
+        ax.plot([wx], [wy], "x" if last else "+", color="#c33" if last else "#e90", zorder=3)
+
+
+def plot_tracks(
+    path: str | Path,
+    world: World,
+    tracks: Sequence[Track],
+    *,
+    title: str,
+    body_radius: float = 7.0,
+    marks: Sequence[tuple[float, float]] = (),
+    note: str = "",
+) -> Path:
+    """World + paths (+ optional marks, e.g. where the IR saw something) as a PNG."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 6.0), dpi=110)
+    try:
+        draw_world(ax, world, body_radius)
+        for tr in tracks:
+            ax.plot(tr.x, tr.y, tr.style, color=tr.color, label=tr.label, linewidth=1.6, zorder=4)
+            if len(tr.x):
+                ax.plot([tr.x[-1]], [tr.y[-1]], "o", color=tr.color, markersize=4, zorder=5)
+        if marks:
+            mx, my = zip(*marks, strict=True)
+            ax.plot(mx, my, ".", color="#d22", markersize=3, label="IR sees an obstacle", zorder=5)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (cm)")
+        ax.set_ylabel("y (cm)")
+        ax.set_title(title, fontsize=10)
+        if note:
+            ax.text(0.01, 0.01, note, transform=ax.transAxes, fontsize=7, va="bottom", color="#333")
+        ax.legend(loc="upper left", fontsize=8)
+        ax.grid(True, alpha=0.3)
+        if world.bounds is not None:
+            b = world.bounds
+            ax.set_xlim(b.x_min - 5, b.x_max + 5)
+            ax.set_ylim(b.y_min - 5, b.y_max + 5)
+        return _save(fig, path)
+    finally:
+        plt.close(fig)
+
+
+def plot_sweep(path: str | Path, result: SweepResult, *, title: str) -> Path:
+    """Two maps over the (k1, k2) grid: success, and time to target where successful."""
+    plt = pyplot()
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10.0, 4.2), dpi=110)
+    try:
+        extent = _extent(result.k1, result.k2)
+        ax1.imshow(
+            result.success.astype(float),
+            origin="lower",
+            extent=extent,
+            aspect="auto",
+            cmap="RdYlGn",
+            vmin=0,
+            vmax=1,
+            interpolation="nearest",
+        )
+        ax1.set_title(f"success: {int(result.success.sum())} of {result.success.size}", fontsize=10)
+        t = np.where(result.success, result.time_s, np.nan)
+        im = ax2.imshow(
+            t,
+            origin="lower",
+            extent=extent,
+            aspect="auto",
+            cmap="viridis_r",
+            interpolation="nearest",
+        )
+        fig.colorbar(im, ax=ax2, label="time to target (s)")
+        ax2.set_title("time to target (successful pairs)", fontsize=10)
+        for ax in (ax1, ax2):
+            ax.set_xlabel("k1")
+            ax.set_ylabel("k2")
+        fig.suptitle(title, fontsize=10)
+        fig.tight_layout()
+        return _save(fig, path)
+    finally:
+        plt.close(fig)
+
+
+def _extent(k1: NDArray[np.float64], k2: NDArray[np.float64]) -> tuple[float, float, float, float]:
+    def edges(v: NDArray[np.float64]) -> tuple[float, float]:
+        if len(v) == 1:
+            return float(v[0]) - 0.5, float(v[0]) + 0.5
+        step = (float(v[-1]) - float(v[0])) / (len(v) - 1)
+        return float(v[0]) - step / 2, float(v[-1]) + step / 2
+
+    return (*edges(k1), *edges(k2))
+
+
+def _save(fig: Any, path: str | Path) -> Path:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return write_atomic(path, buf.getvalue())
