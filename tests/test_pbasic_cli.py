@@ -1,0 +1,80 @@
+"""`stampgen tokenize`: files written, error format, several files, option checks."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from click.testing import CliRunner
+
+from stampgen.cli import main
+
+HI = "' {$STAMP BS2}\nDEBUG \"HI\", CR\nSTOP\n"
+# protocol.md §4.1 worked example: the one packet of this program
+HI_PACKET = bytes.fromhex("FF 00 00 00 00 30 A0 C7 92 66 48 13 84 4C 35 07 C0 4B")
+BAD = "' {$STAMP BS2}\n' {$PBASIC 2.5}\nx VAR Byte\nW0 = 1\nx = 5 +\n"
+
+
+def _write(tmp: Path, name: str, text: str) -> Path:
+    path = tmp / name
+    path.write_text(text)
+    return path
+
+
+def test_image_and_packets(tmp_path: Path) -> None:
+    src = _write(tmp_path, "hi.bs2", HI)
+    image, tok = tmp_path / "hi.img", tmp_path / "hi.tok"
+    args = ["tokenize", str(src), "-o", str(image), "--packets", str(tok)]
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 0, result.output
+    data = image.read_bytes()
+    assert len(data) == 2048 and data[0x7F0:] == HI_PACKET[1:17]
+    assert tok.read_bytes() == HI_PACKET
+
+
+def test_default_output_beside_source_and_map(tmp_path: Path) -> None:
+    src = _write(tmp_path, "hi.bs2", HI)
+    result = CliRunner().invoke(main, ["tokenize", str(src), "--map"])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "hi.bin").read_bytes()[0x7F0:] == HI_PACKET[1:17]
+    assert "Program: 13 bytes" in result.output  # 13 program bytes in the worked example
+    assert "RAM: 0 words, 0 bytes, 0 nibs, 0 bits" in result.output
+
+
+def test_error_format_and_exit_code(tmp_path: Path) -> None:
+    src = _write(tmp_path, "bad.bs2", BAD)
+    result = CliRunner().invoke(main, ["tokenize", str(src)])
+    assert result.exit_code == 1
+    lines = result.output.splitlines()
+    assert lines[0] == (f"{src}:5:8: error 141: "
+                        "Expected a constant, variable, unary operator, or '('")
+    assert lines[1] == "    x = 5 +"
+    assert lines[2] == "           ^"  # under column 8
+    assert not (tmp_path / "bad.bin").exists()  # nothing written for a failed program
+
+
+def test_several_files_one_failing(tmp_path: Path) -> None:
+    good = _write(tmp_path, "hi.bs2", HI)
+    bad = _write(tmp_path, "bad.bs2", BAD)
+    out = tmp_path / "out"
+    result = CliRunner().invoke(main, ["tokenize", str(bad), str(good), "--output-dir", str(out)])
+    assert result.exit_code == 1
+    assert (out / "hi.bin").stat().st_size == 2048
+    assert (out / "hi.tok").read_bytes() == HI_PACKET
+    assert not (out / "bad.bin").exists()
+
+
+def test_option_errors(tmp_path: Path) -> None:
+    a = _write(tmp_path, "a.bs2", HI)
+    b = _write(tmp_path, "b.bs2", HI)
+    result = CliRunner().invoke(main, ["tokenize", str(a), str(b), "-o", str(tmp_path / "x.bin")])
+    assert result.exit_code == 2 and "--output-dir" in result.output
+    result = CliRunner().invoke(main, ["tokenize", str(tmp_path / "missing.bs2")])
+    assert result.exit_code == 1 and "cannot read" in result.output
+    assert "Traceback" not in result.output
+
+
+def test_unsupported_target(tmp_path: Path) -> None:
+    src = _write(tmp_path, "sx.bs2", "' {$STAMP BS2SX}\nEND\n")
+    result = CliRunner().invoke(main, ["tokenize", str(src)])
+    assert result.exit_code == 1
+    assert "not supported yet" in result.output and "BS2SX" in result.output
