@@ -1,19 +1,24 @@
 """Telemetry: the firmware's DEBUG telemetry lines turned into CSV rows.
 
-Firmware built with `stampgen build --telemetry N` sends one line over DEBUG every N loops (the
-format is documented in the templates; `DEFAULT_FORMAT` below is that format). The same bytes
-come from a real Stamp through `stampgen monitor --csv` and from the virtual one through
-`stampgen simulate --trace`, so both use `TelemetryParser`:
+Firmware built with `stampgen build --telemetry N` sends one line over DEBUG every N loops and
+one when it arrives. The format is documented in templates/_navigate.bs2.j2:
 
-    parser = TelemetryParser()
+    T xxxx yyyy hh lll rrr s CR      (no spaces: "T" then 17 upper-case hex digits, then CR)
+
+xxxx, yyyy = position estimate, signed 16-bit, in 1/pos_per_cm cm; hh = heading in brads;
+lll, rrr = left and right PULSOUT widths (2 µs units); s = IR bits, 2 = left sees, 1 = right.
+
+The same bytes come from a real Stamp through `stampgen monitor --csv` and from the virtual one
+through `stampgen simulate --trace`, so both use `TelemetryParser`:
+
+    parser = TelemetryParser(pos_per_cm=record["..."])      # pos_per_cm optional
     for chunk in chunks_of_debug_bytes:
         for row in parser.feed(chunk, t_s=host_or_virtual_time):
-            ...                     # row: dict field -> int, plus "t_s" when a time was given
-    text = rows_to_csv(parser.fields_with_time(), rows)
+            ...                     # row: dict column -> number
+    text = rows_to_csv(parser.columns(), rows)
 
-A line is `TAG` followed by signed decimal integers separated by `SEP`, ended by CR (DEBUG's CR,
-13) or LF. Anything else on the DEBUG stream (a banner, user output, a line garbled by a
-reset) is not telemetry: it is skipped and counted in `parser.skipped`, never guessed at.
+Anything else on the DEBUG stream (a banner, user output, a line garbled by a reset or a noisy
+cable) is not telemetry: it is skipped and counted in `parser.skipped`, never guessed at.
 """
 
 from __future__ import annotations
@@ -26,49 +31,79 @@ from dataclasses import dataclass
 from stampgen.vm.devices import Device
 
 DEBUG_PIN = 16
-_MAX_LINE = 200  # longer "lines" are noise (a real telemetry line is ~40 bytes)
+_MAX_LINE = 200  # longer "lines" are noise (a telemetry line is 18 bytes)
+_HEX = frozenset(b"0123456789ABCDEFabcdef")
+
+
+@dataclass(frozen=True)
+class Field:
+    """One fixed-width hexadecimal field of a telemetry line."""
+
+    name: str
+    digits: int
+    signed: bool = False
 
 
 @dataclass(frozen=True)
 class TelemetryFormat:
-    """What a telemetry line looks like: a tag, then one integer per field."""
+    """What a telemetry line looks like: a tag, then fixed-width hex fields, no separators."""
 
-    tag: str = "T"
-    fields: tuple[str, ...] = (
-        "loop",
-        "x_mm",
-        "y_mm",
-        "theta_brad",
-        "pulse_left",
-        "pulse_right",
-        "ir",
-    )
-    separator: str = ","
+    tag: str
+    fields: tuple[Field, ...]
+
+    @property
+    def length(self) -> int:
+        return len(self.tag) + sum(f.digits for f in self.fields)
 
 
-DEFAULT_FORMAT = TelemetryFormat()
+#: the format of templates/_navigate.bs2.j2 (its Telemetry subroutine)
+DEFAULT_FORMAT = TelemetryFormat(
+    tag="T",
+    fields=(
+        Field("x", 4, signed=True),
+        Field("y", 4, signed=True),
+        Field("heading_brad", 2),
+        Field("pulse_left", 3),
+        Field("pulse_right", 3),
+        Field("ir", 1),
+    ),
+)
+
+Row = dict[str, float]
 
 
 class TelemetryParser:
-    """Incremental: feed DEBUG bytes as they arrive, get complete rows back."""
+    """Incremental: feed DEBUG bytes as they arrive, get the rows of completed lines back.
 
-    def __init__(self, fmt: TelemetryFormat = DEFAULT_FORMAT) -> None:
+    With `pos_per_cm` (the firmware's position unit, in its build record) each row also gets
+    x_cm, y_cm; heading_deg and the two IR bits are always decoded.
+    """
+
+    def __init__(
+        self, fmt: TelemetryFormat = DEFAULT_FORMAT, pos_per_cm: float | None = None
+    ) -> None:
         self.format = fmt
+        self.pos_per_cm = pos_per_cm
         self._buf = bytearray()
         self._tag = fmt.tag.encode("ascii")
-        self._sep = fmt.separator.encode("ascii")
         self.skipped = 0
         self.timed = False
 
-    def fields_with_time(self) -> list[str]:
-        """CSV columns: the time column (when times were given) then the format's fields."""
-        return (["t_s"] if self.timed else []) + list(self.format.fields)
+    def columns(self) -> list[str]:
+        """CSV columns, in order: time (when times were given), raw fields, decoded values."""
+        cols = ["t_s"] if self.timed else []
+        cols += [f.name for f in self.format.fields]
+        if self.pos_per_cm:
+            cols += ["x_cm", "y_cm"]
+        if self.format is DEFAULT_FORMAT:
+            cols += ["heading_deg", "ir_left", "ir_right"]
+        return cols
 
-    def feed(self, data: bytes, t_s: float | None = None) -> list[dict[str, float]]:
+    def feed(self, data: bytes, t_s: float | None = None) -> list[Row]:
         """Add bytes; return the rows of every line they complete (stamped with `t_s` if given)."""
-        rows: list[dict[str, float]] = []
+        rows: list[Row] = []
         for b in data:
-            if b in (13, 10):
+            if b == 13 or b == 10:
                 row = self._line(bytes(self._buf))
                 self._buf.clear()
                 if row is not None:
@@ -83,32 +118,42 @@ class TelemetryParser:
                 self.skipped += 1
         return rows
 
-    def _line(self, line: bytes) -> dict[str, float] | None:
-        line = line.strip()
+    def _line(self, line: bytes) -> Row | None:
         if not line:
-            return None
-        if not line.startswith(self._tag):
+            return None  # the LF of a CR LF pair, or an empty DEBUG CR
+        fmt = self.format
+        body = line[len(self._tag) :]
+        if (
+            not line.startswith(self._tag)
+            or len(line) != fmt.length
+            or not all(c in _HEX for c in body)
+        ):
             self.skipped += 1
             return None
-        parts = line[len(self._tag) :].strip().split(self._sep)
-        if len(parts) != len(self.format.fields):
-            self.skipped += 1
-            return None
-        try:
-            values = [int(p.strip()) for p in parts]
-        except ValueError:
-            self.skipped += 1
-            return None
-        return dict(zip(self.format.fields, values, strict=True))
+        row: Row = {}
+        pos = 0
+        for f in fmt.fields:
+            value = int(body[pos : pos + f.digits], 16)
+            pos += f.digits
+            if f.signed and value >= 1 << (4 * f.digits - 1):
+                value -= 1 << (4 * f.digits)
+            row[f.name] = value
+        if self.pos_per_cm:
+            row["x_cm"] = round(row["x"] / self.pos_per_cm, 3)
+            row["y_cm"] = round(row["y"] / self.pos_per_cm, 3)
+        if fmt is DEFAULT_FORMAT:
+            row["heading_deg"] = round(row["heading_brad"] * 360.0 / 256.0, 3)
+            ir = int(row["ir"])
+            row["ir_left"], row["ir_right"] = ir >> 1 & 1, ir & 1
+        return row
 
 
-def parse_telemetry(data: bytes, fmt: TelemetryFormat = DEFAULT_FORMAT) -> list[dict[str, float]]:
-    """All telemetry rows in a complete DEBUG byte stream (a final line without CR counts too)."""
-    parser = TelemetryParser(fmt)
-    return parser.feed(data + b"\r")
+def parse_telemetry(data: bytes, pos_per_cm: float | None = None) -> list[Row]:
+    """All telemetry rows in a complete DEBUG byte stream (a last line without CR counts too)."""
+    return TelemetryParser(pos_per_cm=pos_per_cm).feed(data + b"\r")
 
 
-def rows_to_csv(fields: Sequence[str], rows: Iterable[dict[str, float]]) -> str:
+def rows_to_csv(fields: Sequence[str], rows: Iterable[Row]) -> str:
     """CSV text with a header line; missing values are left empty."""
     out = io.StringIO()
     writer = csv.DictWriter(
@@ -132,12 +177,10 @@ class SerialLog(Device):
             self.bytes.append(byte)
             self.times_us.append(t_us)
 
-    def telemetry(
-        self, fmt: TelemetryFormat = DEFAULT_FORMAT
-    ) -> tuple[TelemetryParser, list[dict[str, float]]]:
+    def telemetry(self, pos_per_cm: float | None = None) -> tuple[TelemetryParser, list[Row]]:
         """Parse the recorded bytes, stamping each row with the virtual time of its last byte."""
-        parser = TelemetryParser(fmt)
-        rows: list[dict[str, float]] = []
+        parser = TelemetryParser(pos_per_cm=pos_per_cm)
+        rows: list[Row] = []
         for b, t in zip(self.bytes, self.times_us, strict=True):
             rows.extend(parser.feed(bytes((b,)), t_s=t / 1e6))
         return parser, rows
