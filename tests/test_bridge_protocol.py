@@ -88,8 +88,9 @@ def test_echo_without_reply_probes_every_model() -> None:
 
 
 def test_wrong_replies_everywhere_is_unidentified() -> None:
-    script = [(b"B", b"B\x41")] + [(m.id_bytes[:1], m.id_bytes[:1] + b"\x01")
-                                   for m in protocol.MODELS[1:]]
+    script = [(b"B", b"B\x41")] + [
+        (m.id_bytes[:1], m.id_bytes[:1] + b"\x01") for m in protocol.MODELS[1:]
+    ]
     with pytest.raises(errors.Unidentified) as exc:
         protocol.identify(ScriptedLink(script), attempts=1)
     assert exc.value.exit_code == 22
@@ -131,7 +132,7 @@ def test_download_failures(reply, error, code, text) -> None:  # type: ignore[no
 def test_download_golden_packets_stop_and_wait_with_progress() -> None:
     doc = json.loads((CORPUS / "boebot_maneuvers.json").read_text())
     raw = bytes.fromhex(doc["packet_bytes"])
-    packets = [raw[i:i + 18] for i in range(0, len(raw), 18)]
+    packets = [raw[i : i + 18] for i in range(0, len(raw), 18)]
     link = ScriptedLink([(p, p + b"\x00") for p in packets])
     seen: list[tuple[int, int, int, int]] = []
     protocol.download(link, _bs2(), packets, progress=lambda *a: seen.append(a))

@@ -13,8 +13,16 @@ from stampgen.bridge.testing import MemLink
 from stampgen.bridge.virtual import EEPROM_WRITE_S, Faults, State, VirtualStamp
 
 CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
-GOLDEN = ["boebot_maneuvers", "debug_20", "decl_data_at", "decl_data_basic", "io_serout",
-          "rand_1000", "rand_1042", "boebot_polar_control"]
+GOLDEN = [
+    "boebot_maneuvers",
+    "debug_20",
+    "decl_data_at",
+    "decl_data_basic",
+    "io_serout",
+    "rand_1000",
+    "rand_1042",
+    "boebot_polar_control",
+]
 BYTE_S = 10 / 9600  # one 8N1 byte at 9600 baud
 
 
@@ -22,8 +30,9 @@ def golden(name: str) -> dict:
     return json.loads((CORPUS / f"{name}.json").read_text())
 
 
-def flash(stamp: VirtualStamp, packets: list[bytes], modem_lines: bool = True,
-          attempts: int = 1) -> MemLink:
+def flash(
+    stamp: VirtualStamp, packets: list[bytes], modem_lines: bool = True, attempts: int = 1
+) -> MemLink:
     link = MemLink(stamp, modem_lines=modem_lines)
     identity = protocol.identify(link, target=protocol.BS2, attempts=attempts, timeout=0.25)
     protocol.download(link, identity, packets)
@@ -125,8 +134,9 @@ def test_endless_garbage_is_line_noise() -> None:
 def test_close_fault_closes_the_stamp() -> None:
     packets = split_packets(bytes.fromhex(golden("boebot_maneuvers")["packet_bytes"]))
     closed: list[bool] = []
-    stamp = VirtualStamp(paced=False, faults=Faults.parse(["close@2"]),
-                         on_close=lambda: closed.append(True))
+    stamp = VirtualStamp(
+        paced=False, faults=Faults.parse(["close@2"]), on_close=lambda: closed.append(True)
+    )
     with pytest.raises(errors.PacketNoEcho):
         flash(stamp, packets)  # MemLink has no OS port to vanish; SerialLink raises PortLost
     assert closed == [True] and stamp.closed and len(stamp.packets_received) == 1

@@ -116,13 +116,14 @@ class SerialLink:
                 parity="N",
                 stopbits=1,
                 timeout=POLL_S,
-                write_timeout=2.0,
+                # pyserial's RFC 2217 client has no write timeout (NotImplementedError)
+                write_timeout=None if port.lower().startswith("rfc2217://") else 2.0,
                 exclusive=True,
             )
             ser.dtr = False  # stored until open: opening must not reset the Stamp
             ser.rts = False
             ser.open()
-        except (serial.SerialException, OSError, ValueError) as exc:
+        except (serial.SerialException, OSError, ValueError, NotImplementedError) as exc:
             raise open_error(exc, port) from None
         self.ser = ser
         self._trace(f"open {port} at {baud} baud")

@@ -1,0 +1,204 @@
+"""`stampgen flash/identify/monitor` in process, against `bs2sim://` virtual Stamps."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import serial
+from click.testing import CliRunner
+
+from stampgen.bridge.image import make_packet, split_packets
+from stampgen.bridge.urlhandler import protocol_bs2sim
+from stampgen.cli import main
+
+CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
+FAST = ["--retries", "1", "--id-timeout", "0.05", "--packet-timeout", "0.2", "--no-progress"]
+
+
+def run(*args: str) -> tuple[int, str, str]:
+    result = CliRunner().invoke(main, list(args), catch_exceptions=False)
+    return result.exit_code, result.stdout, result.stderr
+
+
+def golden_packets(name: str) -> list[bytes]:
+    doc = json.loads((CORPUS / f"{name}.json").read_text())
+    return split_packets(bytes.fromhex(doc["packet_bytes"]))
+
+
+@pytest.mark.parametrize("name", ["boebot_maneuvers", "debug_20", "decl_data_at", "rand_1042"])
+def test_flash_source_sends_the_golden_packets(name: str) -> None:
+    """Acceptance: what the Stamp receives is byte-identical to the corpus packet_bytes."""
+    url = f"bs2sim://golden-{name}?instant"
+    code, _, err = run("flash", str(CORPUS / f"{name}.bs2"), "--port", url, *FAST)
+    assert code == 0, err
+    assert "every packet acknowledged" in err
+    assert protocol_bs2sim._SHARED[f"golden-{name}"].packets_received == golden_packets(name)
+
+
+def test_flash_packets_file_and_eeprom_image(tmp_path: Path) -> None:
+    packets = golden_packets("boebot_maneuvers")
+    pk = tmp_path / "prog.pkt"
+    pk.write_bytes(b"".join(packets))
+    code, _, err = run("flash", str(pk), "--port", "bs2sim://pk?instant", *FAST)
+    assert code == 0, err
+    assert protocol_bs2sim._SHARED["pk"].packets_received == packets
+    doc = json.loads((CORPUS / "boebot_maneuvers.json").read_text())
+    binf = tmp_path / "prog.bin"
+    binf.write_bytes(bytes.fromhex(doc["eeprom"]))
+    code, _, err = run("flash", str(binf), "--port", "bs2sim://bin?instant", *FAST)
+    assert code == 0, err
+    stamp = protocol_bs2sim._SHARED["bin"]
+    assert len(stamp.packets_received) == 128  # a bare image is sent whole
+    assert bytes(stamp.eeprom) == bytes.fromhex(doc["eeprom"])
+
+
+@pytest.mark.parametrize(
+    ("fault", "code", "text"),
+    [
+        ("noecho", 20, "nothing echoed"),
+        ("noreply", 21, "does not answer"),
+        ("model=BS2sx", 23, "is a BS2sx firmware 1.0, but"),
+        ("nak1@2", 31, "packet 2/6 (EEPROM $7B0-$7BF): the Stamp reported a communication error"),
+        ("nak2", 32, "EEPROM write error (NAK 0x02)"),
+        ("noack@3", 34, "packet 3/6 (EEPROM $7C0-$7CF): echoed but not acknowledged"),
+        ("close@2", 13, "vanished while in use"),
+    ],
+)
+def test_flash_faults_message_and_exit_code(fault: str, code: int, text: str) -> None:
+    url = f"bs2sim://?instant&fault={fault}"
+    got, out, err = run("flash", str(CORPUS / "boebot_maneuvers.json"), "--port", url, *FAST)
+    assert got == code
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("stampgen: error: ") and text in lines[0], err
+    assert "acknowledged" not in out + err.replace("not acknowledged", "")
+
+
+def test_garbage_after_reset_is_tolerated() -> None:
+    url = "bs2sim://?instant&fault=garbage=4"
+    code, _, err = run("flash", str(CORPUS / "debug_20.json"), "--port", url, *FAST)
+    assert code == 0, err
+
+
+def test_identify_reports_model_and_version() -> None:
+    code, out, _ = run("identify", "--port", "bs2sim://?instant")
+    assert code == 0 and out.startswith("BS2 firmware 1.0 on bs2sim://")
+    code, out, _ = run(
+        "identify", "--port", "bs2sim://?instant&model=BS2pe", "--id-timeout", "0.05"
+    )
+    assert code == 0 and out.startswith("BS2pe40 firmware 1.0")
+
+
+def test_identification_is_retried() -> None:
+    code, _, err = run(
+        "identify",
+        "--port",
+        "bs2sim://?instant&fault=noecho",
+        "--retries",
+        "3",
+        "--id-timeout",
+        "0.02",
+    )
+    assert code == 20
+    assert err.count("retrying") == 2  # attempts 1 and 2 failed and were retried
+
+
+def test_too_large_and_bad_images(tmp_path: Path) -> None:
+    big = tmp_path / "big.pkt"
+    big.write_bytes(b"".join(make_packet(n % 128, bytes(16)) for n in range(129)))
+    code, _, err = run("flash", str(big), "--port", "bs2sim://?instant")
+    assert code == 40 and "program too large: 129 packets (2322 bytes)" in err
+    odd = tmp_path / "odd.pkt"
+    odd.write_bytes(bytes(20))
+    code, _, err = run("flash", str(odd), "--port", "bs2sim://?instant")
+    assert code == 41 and "neither a multiple of 18" in err
+    bad = tmp_path / "bad.pkt"
+    bad.write_bytes(make_packet(127, bytes(16))[:-1] + b"\x00")
+    code, _, err = run("flash", str(bad), "--port", "bs2sim://?instant")
+    assert code == 41 and "checksum 0x00 is wrong (expected 0x01)" in err
+    code, _, err = run("flash", str(tmp_path / "missing.bs2"), "--port", "bs2sim://")
+    assert code == 2 and "no such file" in err
+
+
+def test_source_error_is_one_line_before_touching_the_port(tmp_path: Path) -> None:
+    src = tmp_path / "broken.bs2"
+    src.write_text("' {$STAMP BS2}\nDEBUG ?\n")
+    code, _, err = run("flash", str(src), "--port", "/dev/does-not-exist")
+    assert code not in (0, 10) and len(err.strip().splitlines()) == 1, err
+
+
+def test_missing_port_and_busy_port(tmp_path: Path) -> None:
+    code, _, err = run("flash", str(CORPUS / "debug_20.json"), "--port", "/dev/nonexistent-tty9")
+    assert code == 10 and "no such port" in err
+    pty = pytest.importorskip("pty")
+    master, slave = pty.openpty()
+    import os
+
+    path = os.ttyname(slave)
+    holder = serial.Serial(path, exclusive=True)
+    try:
+        code, _, err = run("flash", str(CORPUS / "debug_20.json"), "--port", path)
+        assert code == 11 and "is busy: another program" in err
+    finally:
+        holder.close()
+        os.close(master)
+        os.close(slave)
+
+
+def test_permission_denied_names_the_dialout_group(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Root cannot be refused a device file, so the OS error is injected at serial_for_url."""
+
+    def refuse(port: str, **kwargs: object) -> None:
+        raise serial.SerialException(
+            13, f"could not open port {port}: [Errno 13] Permission denied: '{port}'"
+        )
+
+    monkeypatch.setattr(serial, "serial_for_url", refuse)
+    monkeypatch.setattr("sys.platform", "linux")
+    code, _, err = run("identify", "--port", "/dev/ttyUSB0")
+    assert code == 12 and "dialout" in err and "usermod" in err
+
+
+def test_flash_then_monitor_shows_debug_output() -> None:
+    pytest.importorskip("stampgen.vm.machine")
+    code, out, err = run(
+        "flash",
+        str(CORPUS / "debug_20.bs2"),
+        "--port",
+        "bs2sim://mon?instant",
+        "--monitor",
+        "--duration",
+        "0.6",
+        *FAST,
+    )
+    assert code == 0, err
+    assert out == "Value: 0\nbA = 0\n"
+    # A second open of the same Stamp with --reset: the program runs again from EEPROM.
+    code, out, _ = run("monitor", "--port", "bs2sim://mon", "--duration", "0.8", "--reset")
+    assert code == 0 and out == "Value: 0\nbA = 0\n"
+
+
+def test_monitor_raw_keeps_bytes(tmp_path: Path) -> None:
+    pytest.importorskip("stampgen.vm.machine")
+    ee = tmp_path / "ee.bin"
+    code, _, err = run(
+        "flash", str(CORPUS / "debug_20.bs2"), "--port", f"bs2sim://?instant&eeprom={ee}", *FAST
+    )
+    assert code == 0 and ee.stat().st_size == 2048, err
+    # A new Stamp from the saved EEPROM powers up and runs the program (no BREAK at boot).
+    code, out, _ = run("monitor", "--port", f"bs2sim://?eeprom={ee}", "--raw", "--duration", "0.8")
+    assert code == 0 and out == "Value: 0\rbA = 0\r"
+
+
+def test_env_port_default(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("STAMPGEN_PORT", "bs2sim://?instant")
+    code, out, _ = run("identify")
+    assert code == 0 and "on bs2sim://?instant" in out
+
+
+def test_virtual_stamp_needs_exactly_one_transport() -> None:
+    code, _, err = run("virtual-stamp")
+    assert code == 2 and "exactly one of --pty or --rfc2217" in err
+    code, _, err = run("virtual-stamp", "--pty", "--fault", "bogus")
+    assert code == 2 and "unknown fault 'bogus'" in err

@@ -1,0 +1,177 @@
+"""End to end, in separate processes: `virtual-stamp --pty` / `--rfc2217`, `flash`, `monitor`.
+
+Every subprocess has a timeout and is killed in a finally block.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import subprocess
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+
+CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
+CLI = [sys.executable, "-c", "from stampgen.cli import main; main()"]
+FAST = ["--retries", "1", "--id-timeout", "0.2", "--no-progress"]
+needs_pty = pytest.mark.skipif(os.name != "posix", reason="pseudo-terminals are POSIX only")
+
+
+def stampgen(*args: str, timeout: float = 30, stdin: bytes = b"") -> subprocess.CompletedProcess:
+    return subprocess.run([*CLI, *args], input=stdin, capture_output=True, timeout=timeout)
+
+
+@contextmanager
+def virtual_stamp(*args: str) -> Iterator[tuple[str, subprocess.Popen]]:
+    """Start `stampgen virtual-stamp ARGS`; yield (the port it prints, the process)."""
+    proc = subprocess.Popen(
+        [*CLI, "virtual-stamp", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    try:
+        assert proc.stdout is not None
+        ready, _, _ = select.select([proc.stdout], [], [], 20)
+        if not ready:
+            raise AssertionError("virtual-stamp printed no port within 20 s")
+        port = proc.stdout.readline().decode().strip()
+        assert port, proc.stderr.read().decode() if proc.stderr else ""
+        yield port, proc
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+
+
+def text(result: subprocess.CompletedProcess) -> str:
+    return result.stdout.decode("latin-1")
+
+
+@needs_pty
+def test_pty_flash_then_monitor_reads_debug_output() -> None:
+    pytest.importorskip("stampgen.vm.machine")
+    with virtual_stamp("--pty", "--instant") as (port, _):
+        flashed = stampgen("flash", str(CORPUS / "debug_20.bs2"), "--port", port, *FAST)
+        assert flashed.returncode == 0, flashed.stderr.decode()
+        assert b"every packet acknowledged" in flashed.stderr
+        # Opening the pty flushes it: the virtual Stamp resets and runs the program from EEPROM.
+        shown = stampgen("monitor", "--port", port, "--duration", "1.2")
+        assert shown.returncode == 0, shown.stderr.decode()
+        assert text(shown) == "Value: 0\nbA = 0\n"
+
+
+DEBUGIN_SRC = """' {$STAMP BS2}
+' {$PBASIC 2.5}
+x VAR Word
+DEBUGIN DEC x
+DEBUG "got ", DEC x * 2, CR
+END
+"""
+
+
+@needs_pty
+def test_pty_paced_flash_with_monitor_and_debugin(tmp_path: Path) -> None:
+    """Paced Stamp; the keys piped into `flash --monitor` reach DEBUGIN (21 * 2 = 42)."""
+    pytest.importorskip("stampgen.vm.machine")
+    src = tmp_path / "din.bs2"
+    src.write_text(DEBUGIN_SRC)
+    with virtual_stamp("--pty") as (port, _):
+        result = stampgen(
+            "flash",
+            str(src),
+            "--port",
+            port,
+            "--monitor",
+            "--duration",
+            "1.2",
+            *FAST,
+            stdin=b"21\r",
+        )
+        assert result.returncode == 0, result.stderr.decode()
+        assert text(result) == "21\ngot 42\n"  # the hardware echo of "21" CR, then the answer
+        hidden = stampgen(
+            "flash",
+            str(src),
+            "--port",
+            port,
+            "--monitor",
+            "--duration",
+            "1.2",
+            "--no-echo",
+            *FAST,
+            stdin=b"21\r",
+        )
+        assert text(hidden) == "got 42\n"
+
+
+@needs_pty
+@pytest.mark.parametrize(
+    ("fault", "code", "message"),
+    [
+        ("noecho", 20, b"nothing echoed"),
+        ("noreply", 21, b"does not answer"),
+        ("model=BS2e", 23, b"is a BS2e firmware 1.0"),
+        ("nak1", 31, b"NAK 0x01"),
+        ("nak2@2", 32, b"NAK 0x02"),
+        ("noack", 34, b"not acknowledged"),
+        ("close@2", 13, b"vanished while in use"),
+    ],
+)
+def test_pty_faults(fault: str, code: int, message: bytes) -> None:
+    with virtual_stamp("--pty", "--instant", "--fault", fault) as (port, _):
+        result = stampgen(
+            "flash",
+            str(CORPUS / "boebot_maneuvers.json"),
+            "--port",
+            port,
+            "--retries",
+            "1",
+            "--id-timeout",
+            "0.05",
+            "--packet-timeout",
+            "0.3",
+        )
+        assert result.returncode == code, result.stderr.decode()
+        err = result.stderr.strip().splitlines()
+        assert len(err) == 1 and message in err[0]
+
+
+@needs_pty
+def test_pty_garbage_after_reset_still_flashes() -> None:
+    with virtual_stamp("--pty", "--instant", "--fault", "garbage=5") as (port, _):
+        result = stampgen("flash", str(CORPUS / "boebot_maneuvers.json"), "--port", port, *FAST)
+        assert result.returncode == 0, result.stderr.decode()
+
+
+def test_rfc2217_flash_monitor_and_identify() -> None:
+    pytest.importorskip("stampgen.vm.machine")
+    with virtual_stamp("--rfc2217", "0", "--instant") as (url, _):
+        assert url.startswith("rfc2217://127.0.0.1:")
+        flashed = stampgen(
+            "flash",
+            str(CORPUS / "debug_20.bs2"),
+            "--port",
+            url,
+            "--monitor",
+            "--duration",
+            "1.2",
+            *FAST,
+        )
+        assert flashed.returncode == 0, flashed.stderr.decode()
+        assert text(flashed) == "Value: 0\nbA = 0\n"
+        # A later client: DTR is carried, so --reset restarts the stored program.
+        shown = stampgen("monitor", "--port", url, "--reset", "--duration", "1.2")
+        assert text(shown) == "Value: 0\nbA = 0\n"
+        ident = stampgen("identify", "--port", url)
+        assert ident.returncode == 0 and text(ident).startswith("BS2 firmware 1.0")
+
+
+def test_rfc2217_nak_fault() -> None:
+    with virtual_stamp("--rfc2217", "0", "--instant", "--fault", "nak2@1") as (url, _):
+        result = stampgen("flash", str(CORPUS / "debug_20.json"), "--port", url, *FAST)
+        assert result.returncode == 32 and b"EEPROM write error" in result.stderr

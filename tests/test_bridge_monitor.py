@@ -1,0 +1,183 @@
+"""The DEBUG terminal's rendering (pure), echo removal, and port selection / open errors."""
+
+from __future__ import annotations
+
+import errno
+import io
+
+import pytest
+import serial
+
+from stampgen.bridge import errors
+from stampgen.bridge.monitor import DebugRenderer, EchoFilter, run_monitor
+from stampgen.bridge.ports import PortInfo, choose_port, describe, filter_ports
+from stampgen.bridge.transport import open_error
+from stampgen.errors import UsageError
+
+# protocol.md 7: control codes 0..15 and what the Debug Terminal does with them.
+ANSI_CASES = [
+    (b"\x00", "\x1b[2J\x1b[H"),  # CLS: clear screen, cursor home
+    (b"\x01", "\x1b[H"),  # HOME
+    (b"\x02\x05\x03", "\x1b[4;6H"),  # CRSRXY x=5 y=3 -> 1-based row 4, column 6
+    (b"\x03\x04\x05\x06", "\x1b[D\x1b[C\x1b[A\x1b[B"),  # left, right, up, down
+    (b"\x07", "\a"),  # BELL
+    (b"\x08", "\b \b"),  # BKSP
+    (b"\x09", "\t"),  # TAB
+    (b"\x0a", "\x1bD"),  # LF: down one line, same column
+    (b"\x0b", "\x1b[K"),  # CLREOL
+    (b"\x0c", "\x1b[J"),  # CLRDN
+    (b"\x0d", "\r\n"),  # CR
+    (b"\x0e\x09", "\x1b[10G"),  # CRSRX 9 -> column 10
+    (b"\x0f\x02", "\x1b[3d"),  # CRSRY 2 -> row 3
+    (b"\x02\x0d\x00A", "\x1b[1;14HA"),  # arguments are data, even when they look like codes
+]
+
+
+@pytest.mark.parametrize(("data", "expected"), ANSI_CASES)
+def test_ansi_rendering(data: bytes, expected: str) -> None:
+    assert DebugRenderer("ansi").feed(data) == expected
+
+
+def test_arguments_split_across_reads() -> None:
+    r = DebugRenderer("ansi")
+    assert r.feed(b"X\x02") == "X"
+    assert r.feed(b"\x01") == ""
+    assert r.feed(b"\x02Y") == "\x1b[3;2HY"
+
+
+def test_text_rendering_for_pipes() -> None:
+    r = DebugRenderer("text")
+    assert r.feed(b"Value: 0\rbA = 0\r") == "Value: 0\nbA = 0\n"
+    assert r.feed(b"a\r\nb\n\rc\n") == "a\nb\nc\n"  # CR LF and LF CR count once
+    assert r.feed(b"\x00\x02\x01\x01x\x07\x09y") == "x\ty"  # cursor codes and args dropped
+    assert r.feed(bytes([0xB0])) == "\u00b0"  # bytes >= 128 shown as Latin-1
+
+
+def test_echo_filter_removes_only_what_was_typed() -> None:
+    f = EchoFilter()
+    f.sent(b"42\r")
+    assert f.filter(b"4") == b""
+    assert f.filter(b"2\rgot 84\r") == b"got 84\r"
+
+
+class _FakeLink:
+    def __init__(self, chunks: list[bytes]) -> None:
+        self.chunks = chunks
+        self.written = bytearray()
+
+    def read_available(self, wait: float = 0.05) -> bytes:
+        return self.chunks.pop(0) if self.chunks else b""
+
+    def write(self, data: bytes) -> None:
+        self.written += data
+
+
+def test_run_monitor_raw_and_rendered() -> None:
+    out = io.BytesIO()
+    n = run_monitor(_FakeLink([b"HI\r", b"\x00X"]), out=out, raw=True, duration=0.2)
+    assert n == 5 and out.getvalue() == b"HI\r\x00X"
+    out = io.BytesIO()
+    run_monitor(_FakeLink([b"HI\r", b"\x00X"]), out=out, ansi=True, duration=0.2)
+    assert out.getvalue() == b"HI\r\n\x1b[2J\x1b[HX"
+
+
+def test_run_monitor_sends_piped_input() -> None:
+    link = _FakeLink([])
+    run_monitor(link, out=io.BytesIO(), duration=0.3, stdin=io.BytesIO(b"7\r"))
+    assert bytes(link.written) == b"7\r"
+
+
+def _port(
+    device: str, vid: int | None = None, desc: str = "", maker: str | None = None
+) -> PortInfo:
+    return PortInfo(device, desc, vid, 0x6001 if vid else None, maker)
+
+
+def test_choose_port_rules() -> None:
+    ftdi = _port("/dev/ttyUSB0", 0x0403, "FT232R USB UART")
+    other = _port("/dev/ttyACM0", 0x2341, "Arduino")
+    assert choose_port("COM7", [], {}) == "COM7"
+    assert choose_port(None, [ftdi, other], {"STAMPGEN_PORT": "/dev/x"}) == "/dev/x"
+    assert choose_port(None, [ftdi, other], {}) == "/dev/ttyUSB0"
+    with pytest.raises(UsageError, match="no Parallax/FTDI adapter found"):
+        choose_port(None, [other], {})
+    with pytest.raises(UsageError, match="several likely Stamp ports"):
+        choose_port(None, [ftdi, _port("/dev/ttyUSB1", 0x0403)], {})
+
+
+def test_port_listing_marks_and_filters() -> None:
+    ftdi = _port("/dev/cu.usbserial-A1", 0x0403, "FT232R USB UART")
+    assert describe(ftdi).startswith("* /dev/cu.usbserial-A1") and "[0403:6001 FTDI]" in describe(
+        ftdi
+    )
+    parallax = _port("COM5", None, "USB Serial Port", "Parallax Inc.")
+    assert parallax.likely
+    kept = filter_ports(
+        [ftdi, _port("/dev/tty.usbserial-A1", 0x0403), _port("/dev/cu.Bluetooth-Incoming-Port")],
+        platform="darwin",
+    )
+    assert [p.device for p in kept] == ["/dev/cu.usbserial-A1"]
+
+
+@pytest.mark.parametrize(
+    ("exc", "platform", "error", "needle"),
+    [
+        (
+            serial.SerialException(
+                errno.EACCES,
+                "could not open port /dev/ttyUSB0: [Errno 13] Permission denied: '/dev/ttyUSB0'",
+            ),
+            "linux",
+            errors.PortPermission,
+            "dialout",
+        ),
+        (
+            serial.SerialException(
+                errno.EAGAIN,
+                "Could not exclusively lock port /dev/ttyUSB0: "
+                "[Errno 11] Resource temporarily unavailable",
+            ),
+            "linux",
+            errors.PortBusy,
+            "another program",
+        ),
+        (
+            serial.SerialException(
+                "could not open port 'COM3': PermissionError(13, 'Access is denied.', None, 5)"
+            ),
+            "win32",
+            errors.PortBusy,
+            "another program",
+        ),
+        (
+            serial.SerialException(
+                errno.ENOENT,
+                "could not open port /dev/ttyUSB9: [Errno 2] No "
+                "such file or directory: '/dev/ttyUSB9'",
+            ),
+            "linux",
+            errors.PortNotFound,
+            "stampgen ports",
+        ),
+        (
+            ConnectionRefusedError(errno.ECONNREFUSED, "Connection refused"),
+            "linux",
+            errors.PortNotFound,
+            "connection refused",
+        ),
+    ],
+)
+def test_open_errors_name_the_fix(exc: Exception, platform: str, error: type, needle: str) -> None:
+    got = open_error(exc, "PORT", platform)
+    assert isinstance(got, error) and needle in got.message
+    assert (
+        len(
+            {
+                errors.PortPermission.exit_code,
+                errors.PortBusy.exit_code,
+                errors.PortNotFound.exit_code,
+                errors.PortLost.exit_code,
+            }
+        )
+        == 4
+    )
