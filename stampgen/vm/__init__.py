@@ -1,1 +1,52 @@
-"""vm"""
+"""The virtual BASIC Stamp 2: runs tokenized EEPROM images with the BS2's semantics and timing.
+
+API (stable; other parts of stampgen build on it):
+
+* `Machine(eeprom)`: a BS2 with one 2048-byte image; `.attach(device)`, `.run(until_us=...)` ->
+  `StopReason` (END, STOP, TIME, INPUT), `.ram` (32 bytes), `.words`, `.pins`, `.time_us`,
+  `.statements`, `.debug_output`, `.feed_input(bytes)`, `.close_input()`, `.eeprom`,
+  `.eeprom_writes`.
+* `emulate(source_or_image, max_time=..., input=b"") -> EmulationResult` (`.debug` bytes, `.reason`,
+  `.time_us`, `.statements`, `.machine`).
+* `Device` (stampgen.vm.devices): what simulated hardware implements; DEBUG bytes reach devices as
+  `serial(t, 16, byte, 9600)` events as they are sent.
+* `disassemble(image)` (stampgen.vm.disasm): the decoded program with bit addresses.
+
+Behaviour where no source fixes the firmware's (semantics.md §8, vectors/README.md "unknown"),
+chosen here and tested in tests/test_vm_unknowns.py:
+
+1. `/` by 0 gives $FFFF and `//` by 0 gives the dividend: what a shift-and-subtract divider yields.
+2. SIN a = round(127·sin(2πa/256)) as a 16-bit two's-complement word, COS a = SIN(a+64); only the
+   low 8 bits of the angle count. This reproduces the five documented points.
+3. `x ATN y` = angle of the vector (x, y) in brads, round(atan2(y, x)·128/π) mod 256, with x and y
+   read as two's complement (fits the forum claim 100 ATN 100 = 32, -100 ATN 100 = 96);
+   `x HYP y` = truncated √(x²+y²) with signed x, y.
+4. `<<` / `>>` by 16 or more give 0; DCD uses the low 4 bits (DCD 16 = 1); DIG d for d > 4 gives 0;
+   REV 0 = 0 and REV n > 16 keeps reversing into a 16-bit result; ABS $8000 = $8000; NCD 0 = 0.
+5. Comparisons give $FFFF for true, 0 for false.
+6. GOSUB uses a 4-entry circular return stack: a 5th nested GOSUB overwrites the oldest entry, so
+   the outermost RETURN "forgets its way back". A RETURN with no GOSUB pending pops a never-used
+   entry, ID 0, and return slot 0 is the start address: the program starts over with RAM kept
+   (M22 p.210). After earlier GOSUBs it returns to a stale address (M18 p.266).
+7. RANDOM: 16 steps of a 16-bit XNOR LFSR (taps 16, 14, 13, 11); 0 is an ordinary seed.
+8. BUTTON: workspace 0 and pressed -> act and load `delay`; delay 0 acts on every pressed pass;
+   delay 255 acts once per press; otherwise the workspace counts down each pressed pass and acts
+   again, reloading `rate`, when it reaches 0; released clears it. Branch when act = targetstate.
+9. Indexed variables wrap inside the 32-byte RAM (a byte index past B25 reaches INL...); stores
+   into INS are lost. STR without a length reads at most 32 bytes, wrapping.
+10. DEBUG of a value above 255 sends its low 8 bits; signed formatters send no space for values
+    0..32767.
+11. READ / WRITE locations use their low 11 bits (the 24LC16B ignores the rest).
+12. FOR ... STEP 0 loops for ever (the range rule); NEXT follows tokens.md §8 exactly.
+13. DEBUGIN / SERIN input is not echoed into debug_output (the Stamp's hardware echo on pin 16 is
+    the serial bridge's business); a SERIN whose input runs out part-way leaves nothing changed
+    and waits. Pin numbers above 15 in HIGH/LOW/... use their low 4 bits.
+14. END, STOP, NAP and SLEEP do not model the watchdog's 18 ms output glitches; XOUT assumes
+    60 Hz mains (11 cycles per code); PWM lasts 1.152 ms per cycle (EME-PWM).
+"""
+
+from stampgen.vm.devices import Device
+from stampgen.vm.emulate import EmulationResult, emulate
+from stampgen.vm.machine import Machine, Pins, StopReason, VMError
+
+__all__ = ["Device", "EmulationResult", "Machine", "Pins", "StopReason", "VMError", "emulate"]

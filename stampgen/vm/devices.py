@@ -24,13 +24,13 @@ class Device:
         """PULSOUT: the pin is inverted for `width_us` starting at `t_us`, then restored."""
 
     def tone(self, t_us: float, pin: int, duration_us: float, freq1: int, freq2: int) -> None:
-        """FREQOUT / DTMFOUT burst: `freq2` is 0 for a single tone (frequencies as the program gave them)."""
+        """FREQOUT / DTMFOUT burst: `freq2` is 0 for a single tone (Hz as the program gave them)."""
 
     def serial(self, t_us: float, pin: int, byte: int, baud: int) -> None:
         """One byte sent by SEROUT on `pin`, or by DEBUG (pin 16, 9600 baud)."""
 
     def sample(self, t_us: float, pin: int) -> int | None:
-        """Level (0/1) this device drives on input `pin` at `t_us`, or None if it does not drive it."""
+        """Level (0/1) this device drives on input `pin` at `t_us`, or None if it does not."""
         return None
 
     def finish(self, t_us: float) -> None:

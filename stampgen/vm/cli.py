@@ -1,0 +1,130 @@
+"""The `emulate` and `disasm` commands' logic (stampgen/cli.py only parses their options)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import re
+import sys
+import time
+from pathlib import Path
+from typing import BinaryIO
+
+from stampgen.errors import StampgenError, UsageError
+from stampgen.files import write_atomic
+from stampgen.vm.devices import Device
+from stampgen.vm.emulate import load_program
+from stampgen.vm.machine import Machine, StopReason
+
+_ESCAPES = {"r": "\r", "n": "\n", "t": "\t", "\\": "\\", "0": "\0"}
+
+
+def unescape(text: str) -> bytes:
+    r"""`--input` text to bytes: \r \n \t \\ \0 and \xHH escapes, other characters as Latin-1."""
+
+    def repl(m: re.Match[str]) -> str:
+        s = m.group(1)
+        if s.startswith("x"):
+            return chr(int(s[1:], 16))
+        return _ESCAPES[s]
+
+    try:
+        return re.sub(r"\\(x[0-9A-Fa-f]{2}|[rnt\\0])", repl, text).encode("latin-1")
+    except UnicodeEncodeError:
+        raise UsageError("--input: only characters 0..255 can be sent to the Stamp") from None
+
+
+class StdoutDebug(Device):
+    """Writes the bytes sent to the programming port (pin 16) to a binary stream as they come."""
+
+    def __init__(self, out: BinaryIO) -> None:
+        self.out = out
+
+    def serial(self, t_us: float, pin: int, byte: int, baud: int) -> None:
+        if pin == 16:
+            self.out.write(bytes((byte,)))
+            if byte in (10, 13):
+                self.out.flush()
+
+    def finish(self, t_us: float) -> None:
+        self.out.flush()
+
+
+class TraceRecorder(Device):
+    """Records every pin event for `--trace` (CSV: t_us, pin, event, value, detail)."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple] = []
+
+    def level(self, t_us: float, pin: int, value: int, output: bool) -> None:
+        self.rows.append((t_us, pin, "level", value, "output" if output else "input"))
+
+    def pulse(self, t_us: float, pin: int, width_us: float) -> None:
+        self.rows.append((t_us, pin, "pulse", width_us, "width_us"))
+
+    def tone(self, t_us: float, pin: int, duration_us: float, freq1: int, freq2: int) -> None:
+        self.rows.append((t_us, pin, "tone", duration_us, f"{freq1} {freq2}"))
+
+    def serial(self, t_us: float, pin: int, byte: int, baud: int) -> None:
+        self.rows.append((t_us, pin, "serial", byte, str(baud)))
+
+    def csv_text(self) -> str:
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["t_us", "pin", "event", "value", "detail"])
+        w.writerows(self.rows)
+        return buf.getvalue()
+
+
+def emulate_command(program: str, max_time: float, input_text: str | None,
+                    input_file: str | None, trace_path: str | None, stats: bool) -> None:
+    """Run PROGRAM; DEBUG to stdout; notes, stats and errors to stderr."""
+    if input_text is not None and input_file is not None:
+        raise UsageError("give --input or --input-file, not both")
+    data = b""
+    if input_text is not None:
+        data = unescape(input_text)
+    elif input_file is not None:
+        try:
+            data = Path(input_file).read_bytes()
+        except OSError as exc:
+            raise StampgenError(f"{input_file}: cannot read ({exc.strerror or exc})") from None
+    image = load_program(program)
+    m = Machine(image)
+    m.attach(StdoutDebug(sys.stdout.buffer))
+    trace = m.attach(TraceRecorder()) if trace_path else None
+    m.feed_input(data)
+    m.close_input()
+    start = time.perf_counter()
+    try:
+        reason = m.run(until_us=max_time * 1e6)
+    finally:
+        sys.stdout.buffer.flush()
+    wall = time.perf_counter() - start
+    if trace is not None:
+        write_atomic(trace_path, trace.csv_text())
+    if reason is StopReason.TIME:
+        print(f"stampgen: note: stopped at the virtual time limit ({max_time:g} s); "
+              "the program had not ended (use --max-time to run longer)", file=sys.stderr)
+    elif reason is StopReason.INPUT:
+        print(f"stampgen: note: the program waits for more DEBUGIN/SERIN input at "
+              f"{m.time_us / 1e6:.6f} s (give it with --input or --input-file)", file=sys.stderr)
+    if stats:
+        line = {
+            "statements": m.statements,
+            "virtual_s": round(m.time_us / 1e6, 6),
+            "wall_s": round(wall, 6),
+            "statements_per_s": round(m.statements / wall) if wall > 0 else None,
+            "reason": reason.value,
+        }
+        print(json.dumps(line), file=sys.stderr)
+
+
+def disasm_command(program: str) -> None:
+    """Print the listing of PROGRAM's decoded instructions."""
+    from stampgen.vm.disasm import disassemble
+
+    image = load_program(program)
+    for line in disassemble(image):
+        print(line)

@@ -1,0 +1,519 @@
+"""Compile decoded instructions into Python: one function per basic block.
+
+A block starts at a bit address and runs straight-line instructions up to the first control
+transfer (GOTO, IF, NEXT, GOSUB, RETURN, BRANCH, BUTTON, END, STOP), a WRITE (which may change the
+program), or a SERIN (which may have to wait and is then retried from its start). The generated
+function takes the virtual time `t` (µs) and returns `(next_address, t)`.
+
+Expressions become Python expressions over `r`, the 16-word RAM list (word 0 = INS, 1 = OUTS,
+2 = DIRS), with every operator masked to 16 bits. Reads of INS ask the pins at the current virtual
+time; writes to OUTS/DIRS tell the devices. The fixed part of each instruction's time is folded into
+constants and added to `t` only where the time is observed (I/O, exits), so pure arithmetic costs
+no clock updates.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from stampgen.pbasic import opcodes as oc
+from stampgen.vm.decode import (
+    DecodeError,
+    Instr,
+    Stream,
+    _static_values,
+    decode_at,
+)
+from stampgen.vm.timing import instruction_cost
+
+END_PC = 16384  # END reached
+STOP_PC = 16385  # STOP reached
+WAIT_PC = 16386  # waiting for serial input
+CRASH_PC = 16387  # reached code that a WRITE made undecodable
+N_PCS = 16388
+N_ADDRESSES = 16384  # real code addresses: 0 .. N_ADDRESSES - 1
+
+MAX_BLOCK = 48  # instructions per block, so that the time limit is checked often enough
+
+#: instructions that end a block
+BLOCK_ENDS = frozenset(
+    {
+        oc.OP_END, oc.OP_STOP, oc.OP_GOTO, oc.OP_GOSUB, oc.OP_RETURN, oc.OP_IF, oc.OP_NEXT,
+        oc.OP_BRANCH, oc.OP_BUTTON, oc.OP_WRITE, oc.OP_SERIN_NOFLOW, oc.OP_SERIN_FLOW,
+    }
+)
+SERIN_OPS = (oc.OP_SERIN_NOFLOW, oc.OP_SERIN_FLOW)
+
+_PYCMP = {oc.GE: ">=", oc.LE: "<=", oc.EQ: "==", oc.NE: "!=", oc.GT: ">", oc.LT: "<"}
+_MASKS = (1, 15, 255, 0xFFFF)
+_UNITS = (256, 64, 32, 16)  # addressable units of each size in the 32-byte RAM
+_T_WORD = re.compile(r"\bt\b")
+_TIMED = re.compile(r"t \+?= ")  # a line that advances the clock by a run-time duration
+
+# Expression nodes are tuples: ('c', value) constant, ('r', size, addr) variable read,
+# ('ri', size, base, index) indexed read, ('u', op, a), ('b', op, a, b), ('v', python_name).
+
+
+def _is_const(n: tuple) -> bool:
+    return n[0] == "c"
+
+
+def _boolish(n: tuple) -> bool:
+    """True when the node can only be 0 or $FFFF (a comparison and logic over comparisons)."""
+    if n[0] == "b":
+        if n[1] in _PYCMP:
+            return True
+        if n[1] in (oc.AND, oc.OR, oc.XOR):
+            return _boolish(n[2]) and _boolish(n[3])
+    if n[0] == "u" and n[1] == oc.NOT:
+        return _boolish(n[2])
+    return False
+
+
+def read_code(size: int, addr: int) -> str:
+    """Python for reading a variable at a constant address."""
+    if size == oc.SIZE_WORD:
+        return "INS(t)" if addr == 0 else f"r[{addr}]"
+    if size == oc.SIZE_BYTE:
+        w, hi = addr >> 1, addr & 1
+        src = "INS(t)" if w == 0 else f"r[{w}]"
+        return f"({src} >> 8)" if hi else f"({src} & 255)"
+    if size == oc.SIZE_NIB:
+        w, s = addr >> 2, (addr & 3) * 4
+        src = "INS(t)" if w == 0 else f"r[{w}]"
+        return f"({src} >> 12)" if s == 12 else f"(({src} >> {s}) & 15)"
+    w, s = addr >> 4, addr & 15
+    if w == 0:
+        return f"INB(t, {s})"
+    return f"((r[{w}] >> {s}) & 1)"
+
+
+def write_code(size: int, addr: int, v: str) -> list[str]:
+    """Python statements storing the 16-bit value expression `v` into a variable (truncated)."""
+    if size == oc.SIZE_WORD:
+        w = addr
+        if w == 0:
+            return [f"_ = {v}"]  # INS is read-only: the store is lost
+        lines = [f"r[{w}] = {v}"]
+    else:
+        if size == oc.SIZE_BYTE:
+            w, s, m = addr >> 1, (addr & 1) * 8, 255
+        elif size == oc.SIZE_NIB:
+            w, s, m = addr >> 2, (addr & 3) * 4, 15
+        else:
+            w, s, m = addr >> 4, addr & 15, 1
+        if w == 0:
+            return [f"_ = {v}"]
+        keep = 0xFFFF ^ (m << s)
+        shifted = f"(({v}) & {m})" if s == 0 else f"((({v}) & {m}) << {s})"
+        lines = [f"r[{w}] = (r[{w}] & {keep}) | {shifted}"]
+    if w in (1, 2):
+        lines.append("SYNC(t)")
+    return lines
+
+
+@dataclass
+class Block:
+    """A compiled block: its function, instruction count and lowest EEPROM byte read."""
+
+    fn: object
+    count: int
+    low_byte: int
+    source: str
+
+
+class BlockCompiler:
+    """Generates and compiles the Python source of blocks for one Machine."""
+
+    def __init__(self, env: dict) -> None:
+        self.env = env  # globals of the generated code (RAM, EEPROM, helpers)
+        self.tmp = 0
+
+    # ---- expressions ----------------------------------------------------------------------
+
+    def _fresh(self) -> str:
+        self.tmp += 1
+        return f"_{self.tmp}"
+
+    def run_items(self, items, stack: list, lines: list[str], value: str | None = None) -> None:
+        """Symbolically run items on `stack`, appending Python for their stores to `lines`.
+
+        `value` names the Python value a write item consumes when the stack holds nothing for it
+        (the result an instruction stores through its `Wr` field).
+        """
+        for it in items:
+            k = it.kind
+            if k == "const":
+                stack.append(("c", it.value))
+            elif k == "read":
+                if it.indexed:
+                    idx = stack.pop() if stack else ("c", 0)
+                    stack.append(("ri", it.size, it.addr, idx))
+                else:
+                    stack.append(("r", it.size, it.addr))
+            elif k == "unary":
+                stack.append(("u", it.value, stack.pop() if stack else ("c", 0)))
+            elif k == "binary":
+                b = stack.pop() if stack else ("c", 0)
+                a = stack.pop() if stack else ("c", 0)
+                stack.append(("b", it.value, a, b))
+            else:  # write
+                idx = (stack.pop() if stack else ("c", 0)) if it.indexed else None
+                if stack:
+                    val = self.val(stack.pop())
+                elif value is not None:
+                    val = value
+                else:
+                    val = "0"
+                # later items must see the values pushed before this store
+                for i, node in enumerate(stack):
+                    if not _is_const(node) and node[0] != "v":
+                        name = self._fresh()
+                        lines.append(f"{name} = {self.val(node)}")
+                        stack[i] = ("v", name)
+                if idx is None:
+                    lines.extend(write_code(it.size, it.addr, val))
+                else:
+                    lines.append(f"WR(t, {it.size}, {it.addr} + {self.val(idx)}, {val})")
+
+    def val(self, n: tuple) -> str:
+        """Python expression for a node's 16-bit value."""
+        kind = n[0]
+        if kind == "c":
+            return str(n[1])
+        if kind == "v":
+            return n[1]
+        if kind == "r":
+            return read_code(n[1], n[2])
+        if kind == "ri":
+            return f"RD(t, {n[1]}, {n[2]} + {self.val(n[3])})"
+        if kind == "u":
+            op, a = n[1], self.val(n[2])
+            if op == oc.SQR:
+                return f"isqrt({a})"
+            if op == oc.ABS:
+                return f"ABS({a})"
+            if op == oc.NOT:
+                return f"({a} ^ 65535)"
+            if op == oc.NEG:
+                return f"(-{a} & 65535)"
+            if op == oc.DCD:
+                return f"(1 << ({a} & 15))"
+            if op == oc.NCD:
+                return f"({a}).bit_length()"
+            if op == oc.COS:
+                return f"COS[{a} & 255]"
+            return f"SIN[{a} & 255]"
+        op, an, bn = n[1], n[2], n[3]
+        a, b = self.val(an), self.val(bn)
+        bc = bn[1] if bn[0] == "c" else None
+        if op in _PYCMP:
+            return f"(65535 if {a} {_PYCMP[op]} {b} else 0)"
+        simple = {oc.AND: "&", oc.OR: "|", oc.XOR: "^"}
+        if op in simple:
+            return f"({a} {simple[op]} {b})"
+        if op == oc.ADD:
+            return f"(({a} + {b}) & 65535)"
+        if op == oc.SUB:
+            return f"(({a} - {b}) & 65535)"
+        if op == oc.MUL:
+            return f"(({a} * {b}) & 65535)"
+        if op == oc.MULHIGH:
+            return f"(({a} * {b}) >> 16)"
+        if op == oc.MULMID:
+            return f"((({a} * {b}) >> 8) & 65535)"
+        if op == oc.MIN:
+            return f"max({a}, {b})"
+        if op == oc.MAX:
+            return f"min({a}, {b})"
+        if op == oc.DIV:
+            return f"({a} // {bc})" if bc else f"DIV({a}, {b})"
+        if op == oc.MOD:
+            return f"({a} % {bc})" if bc else f"MOD({a}, {b})"
+        if op == oc.SHL:
+            if bc is not None and bc < 16:
+                return f"(({a} << {bc}) & 65535)"
+            return f"SHL({a}, {b})"
+        if op == oc.SHR:
+            if bc is not None and bc < 16:
+                return f"({a} >> {bc})"
+            return f"SHR({a}, {b})"
+        if op == oc.DIG:
+            if bc is not None and bc < 6:
+                return f"(({a} // {10 ** bc}) % 10)"
+            return f"DIG({a}, {b})"
+        if op == oc.REV:
+            return f"REV({a}, {b})"
+        if op == oc.HYP:
+            return f"HYP({a}, {b})"
+        if op == oc.ATN:
+            return f"ATN({a}, {b})"
+        raise AssertionError(op)
+
+    def cond(self, n: tuple) -> str:
+        """Python truth expression for an IF condition (non-zero = true)."""
+        if n[0] == "b" and n[1] in _PYCMP:
+            return f"({self.val(n[2])} {_PYCMP[n[1]]} {self.val(n[3])})"
+        if n[0] == "b" and n[1] in (oc.AND, oc.OR, oc.XOR) and _boolish(n):
+            a, b = self.cond(n[2]), self.cond(n[3])
+            word = {oc.AND: "and", oc.OR: "or", oc.XOR: "!="}[n[1]]
+            return f"({a} {word} {b})"
+        if n[0] == "u" and n[1] == oc.NOT and _boolish(n):
+            return f"(not {self.cond(n[2])})"
+        return self.val(n)
+
+    def inline(self, items, lines: list[str]) -> list[tuple]:
+        """Values an inline (E0) expression leaves, as nodes."""
+        stack: list = []
+        self.run_items(items, stack, lines)
+        return stack
+
+    def store(self, wr, value: str, lines: list[str]) -> None:
+        """Store the Python value `value` through a `Wr` field."""
+        self.run_items(wr, [], lines, value)
+
+    # ---- instructions ---------------------------------------------------------------------
+
+    def instruction(self, ins: Instr, lines: list[str]) -> tuple[str | None, bool]:
+        """Append Python for one instruction; returns (exit expression or None, falls through)."""
+        stack: list = []
+        self.run_items(ins.pushes, stack, lines)
+        real_args = [self.val(n) for n in stack]
+        # a stack that holds fewer values than the opcode takes (only in code damaged by a WRITE)
+        # reads zeros, so arguments are taken from the top with negative indexes
+        args = ["0"] * 8 + real_args
+        op, f, nxt = ins.op, ins.fields, ins.end
+        if op == oc.OP_DONE:
+            return None, True
+        if op == oc.OP_END:
+            return str(END_PC), False
+        if op == oc.OP_STOP:
+            return str(STOP_PC), False
+        if op == oc.OP_GOTO:
+            return str(f[0]), False
+        if op == oc.OP_GOSUB:
+            lines.append(f"GOSUB({f[0]})")
+            return str(f[1]), False
+        if op == oc.OP_RETURN:
+            return "RET()", False
+        if op == oc.OP_IF:
+            c = self.cond(stack[-1]) if stack else "0"
+            return f"({f[0]} if {c} else {nxt})", False
+        if op == oc.OP_NEXT:
+            end, start = args[-2], args[-1]
+            cs = self.inline(f[0], lines)
+            cnt, step = self.val(cs[-2]), self.val(cs[-1])
+            size = f[1][-1].size
+            m = _MASKS[size]
+            lines.append(f"_e = {end}; _s = {start}; _c = {cnt}; _st = {step}")
+            lines.append("_v = ((_c + _st) if _s <= _e else (_c - _st)) & 65535")
+            self.store(f[1], "_v", lines)
+            vm = "_v" if m == 0xFFFF else f"(_v & {m})"
+            inside = f"(_s <= {vm} <= _e if _s <= _e else _e <= {vm} <= _s)"
+            return f"({f[2]} if {inside} else {nxt})", False
+        if op == oc.OP_BRANCH:
+            targets = f[0]
+            lines.append(f"_i = {args[-1]}")
+            return f"({targets!r}[_i] if _i < {len(targets)} else {nxt})", False
+        if op == oc.OP_LOOKUP:
+            vals = [self.val(self.inline(e, lines)[-1]) for e in f[0]]
+            lines.append(f"_i = {args[-1]}")
+            lines.append(f"if _i < {len(vals)}:")
+            body: list[str] = []
+            self.store(f[1], f"({', '.join(vals)},)[_i]", body)
+            lines.extend("    " + b for b in body)
+            return None, True
+        if op == oc.OP_LOOKDOWN:
+            cmp, exprs, wr = f
+            vals = [self.val(self.inline(e, lines)[-1]) for e in exprs]
+            lines.append(f"_x = {args[-1]}")
+            lines.append(f"for _i, _y in enumerate(({', '.join(vals)},)):")
+            lines.append(f"    if _x {_PYCMP.get(cmp, '==')} _y:")
+            body = []
+            self.store(wr, "_i", body)
+            lines.extend("        " + b for b in body)
+            lines.append("        break")
+            return None, True
+        if op == oc.OP_RANDOM:
+            self.store(f[0], f"RND({args[-1]})", lines)
+            return None, True
+        if op == oc.OP_READ:
+            self.store(f[1], f"ee[{args[-1]} & 2047]", lines)
+            return None, True
+        if op == oc.OP_WRITE:
+            lines.append(f"t = WRITE(t, {args[-1]}, {args[-2]})")
+            return str(nxt), False
+        if op == oc.OP_PAUSE:
+            lines.append(f"t += {args[-1]} * 1000")
+            return None, True
+        pin_ops = {
+            oc.OP_HIGH: "HIGH", oc.OP_LOW: "LOW", oc.OP_TOGGLE: "TOGGLE", oc.OP_INPUT: "INPUT",
+            oc.OP_OUTPUT: "OUTPUT", oc.OP_REVERSE: "REVERSE",
+        }
+        if op in pin_ops:
+            lines.append(f"PINOP(t, {args[-1]}, {pin_ops[op]!r})")
+            return None, True
+        if op == oc.OP_PULSOUT:
+            lines.append(f"t = PULSOUT(t, {args[-1]}, {args[-2]})")
+            return None, True
+        if op in (oc.OP_PULSIN, oc.OP_RCTIME, oc.OP_COUNT):
+            name = {oc.OP_PULSIN: "PULSIN", oc.OP_RCTIME: "RCTIME", oc.OP_COUNT: "COUNT"}[op]
+            lines.append(f"t, _v = {name}(t, {args[-1]}, {args[-2]})")
+            self.store(f[0], "_v", lines)
+            return None, True
+        if op in (oc.OP_FREQOUT1, oc.OP_FREQOUT2):
+            f2 = args[-1] if op == oc.OP_FREQOUT2 else "0"
+            pin, dur, f1 = (args[-4:-1] if op == oc.OP_FREQOUT2 else args[-3:])
+            lines.append(f"t = FREQOUT(t, {pin}, {dur}, {f1}, {f2})")
+            return None, True
+        if op == oc.OP_DTMFOUT:
+            keys = [self.val(self.inline(e, lines)[-1]) for e in f[0]]
+            lines.append(f"t = DTMF(t, {args[-3]}, {args[-1]}, {args[-2]}, ({', '.join(keys)},))")
+            return None, True
+        if op == oc.OP_XOUT:
+            pairs = []
+            for e in f[0]:
+                vs = self.inline(e, lines)
+                pairs.append(f"({self.val(vs[-2])}, {self.val(vs[-1])})")
+            lines.append(f"t = XOUT(t, {args[-2]}, {args[-1]}, ({', '.join(pairs)},))")
+            return None, True
+        if op == oc.OP_PWM:
+            lines.append(f"t = PWM(t, {args[-1]}, {args[-3]}, {args[-2]})")
+            return None, True
+        if op in (oc.OP_NAP, oc.OP_SLEEP):
+            name = "NAP" if op == oc.OP_NAP else "SLEEP"
+            lines.append(f"t = {name}(t, {args[-1]})")
+            return None, True
+        if op in (oc.OP_SEROUT_NOFLOW, oc.OP_SEROUT_FLOW):
+            self.serout(ins, args, lines)
+            return None, True
+        if op == oc.OP_SHIFTOUT:
+            pairs = []
+            for e in f[0]:
+                vs = self.inline(e, lines)
+                pairs.append(f"({self.val(vs[-2])}, {self.val(vs[-1])})")
+            lines.append(
+                f"t = SHIFTOUT(t, {args[-2]}, {args[-1]}, {args[-3]}, ({', '.join(pairs)},))"
+            )
+            return None, True
+        if op == oc.OP_SHIFTIN:
+            counts = [self.val(self.inline(e, lines)[-2]) for e, _ in f[0]]
+            lines.append(
+                f"t, _vs = SHIFTIN(t, {args[-2]}, {args[-1]}, {args[-3]}, ({', '.join(counts)},))"
+            )
+            for k, (_, wr) in enumerate(f[0]):
+                self.store(wr, f"_vs[{k}]", lines)
+            return None, True
+        if op == oc.OP_BUTTON:
+            down, delay, rate, target, ws, pin = args[-6:]
+            lines.append(f"t, _w, _b = BUTTON(t, {pin}, {down}, {delay}, {rate}, {ws}, {target})")
+            self.store(f[0], "_w", lines)
+            return f"({f[1]} if _b else {nxt})", False
+        if op in SERIN_OPS:
+            return f"SERIN(t, {ins.addr}, ({', '.join(real_args)},))", False
+        raise AssertionError(op)
+
+    def serout(self, ins: Instr, args: list[str], lines: list[str]) -> None:
+        """SEROUT / DEBUG: build the bytes of the output sequence, then send them."""
+        parts: list[str] = []  # Python expressions of bytes-like pieces
+        lit = bytearray()
+        for e in ins.fields[0]:
+            vals = _static_values(e)
+            nodes = self.inline(e, lines)
+            if len(nodes) == 1:
+                if nodes[0][0] == "c":
+                    lit.append(nodes[0][1] & 255)
+                    continue
+                piece = f"BYTE1({self.val(nodes[0])})"
+            elif len(nodes) == 2 and vals[-2] is not None and vals[-2] & oc.FMT_BASE:
+                piece = f"FMT({vals[-2]}, {self.val(nodes[1])})"
+            elif len(nodes) == 2:
+                piece = f"STRB({self.val(nodes[0])}, {self.val(nodes[1])})"
+            else:
+                piece = f"BYTE1({self.val(nodes[-3])}) * {self.val(nodes[-1])}"
+            if lit:
+                parts.append(repr(bytes(lit)))
+                lit = bytearray()
+            parts.append(piece)
+        if lit:
+            parts.append(repr(bytes(lit)))
+        data = " + ".join(parts) if parts else "b''"
+        if len(parts) > 1 and not all(p.startswith("b") for p in parts):
+            data = f"b''.join(({', '.join(parts)},))"
+        if ins.op == oc.OP_SEROUT_NOFLOW:
+            pace = args[-3] if len(args) >= 3 else "0"
+            lines.append(f"t = SEROUT(t, {args[-1]}, {args[-2]}, {pace}, {data})")
+        else:
+            lines.append(f"t = SEROUT(t, {args[-2]}, {args[-3]}, 0, {data})")
+
+    # ---- blocks ---------------------------------------------------------------------------
+
+    def compile_block(self, stream: Stream, addr: int) -> Block:
+        """Decode and compile the block at `addr` (DecodeError if its first instruction fails)."""
+        self.tmp = 0
+        body: list[str] = []
+        pend = 0  # µs not yet added to t
+        count = 0
+        pos = addr
+        low_bit = addr
+        exit_expr = str(addr)
+        while True:
+            try:
+                ins = decode_at(stream, pos)
+            except DecodeError:
+                if count == 0:
+                    raise
+                exit_expr = str(pos)  # the error is raised if execution gets there
+                break
+            if ins.op in SERIN_OPS and count > 0:
+                exit_expr = str(pos)  # a SERIN starts its own block so that it can be retried
+                break
+            lines: list[str] = []
+            exit_code, falls = self.instruction(ins, lines)
+            cost = instruction_cost(ins.op, ins.nitems)
+            count += 1
+            low_bit = max(low_bit, ins.end)
+            needs_t = any(_T_WORD.search(x) for x in lines) or (
+                exit_code is not None and _T_WORD.search(exit_code) is not None
+            )
+            if needs_t:
+                if pend + cost:
+                    body.append(f"t += {pend + cost}")
+                pend = 0
+            else:
+                pend += cost
+            body.extend(lines)
+            if needs_t and exit_code is None and any(_TIMED.match(x) for x in lines):
+                # a long instruction: stop here if it ran past the caller's time limit
+                body.append(("limit", count, ins.end))
+            if exit_code is not None:
+                exit_expr = exit_code
+                break
+            if not falls or ins.op in BLOCK_ENDS or count >= MAX_BLOCK:
+                exit_expr = str(ins.end)
+                break
+            pos = ins.end
+        if exit_expr.startswith("SERIN("):
+            ret = f"return {exit_expr}"  # SERIN returns (next address, t) itself
+        elif pend:
+            ret = f"return {exit_expr}, t + {pend}"
+        else:
+            ret = f"return {exit_expr}, t"
+        if body and isinstance(body[-1], tuple):
+            body.pop()  # the block ends right after it anyway
+        text: list[str] = []
+        for x in body:
+            if isinstance(x, tuple):
+                _, done, nxt = x
+                text.append("if t >= LIM[0]:")
+                text.append(f"    ADJ[0] += {count - done}")
+                text.append(f"    return {nxt}, t")
+            else:
+                text.append(x)
+        src = "def _block(t):\n" + "".join(f"    {x}\n" for x in text) + f"    {ret}\n"
+        code = compile(src, f"<bs2 block at bit {addr}>", "exec")
+        ns: dict = {}
+        exec(code, self.env, ns)
+        low_byte = 2047 - (low_bit - 1) // 8
+        return Block(ns["_block"], count, low_byte, src)

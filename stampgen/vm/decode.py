@@ -1,0 +1,434 @@
+"""Decoder of the BS2 token bit stream (tokens.md §1-§4): EEPROM image -> instructions.
+
+The program is one bit stream read from the MSB of byte 0x7FF downwards. At the top level it is
+`{ '1' item | '0' opcode inline-fields }`: expression items push values, and the next opcode takes
+everything pushed since the previous one as its arguments. This module turns the stream starting at
+any bit address into `Instr` records (pushed items + opcode + decoded inline fields), and finds
+every instruction reachable from the start address. Both the executor and the disassembler use it,
+so the VM never looks at raw bits while running.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from stampgen.errors import StampgenError
+from stampgen.pbasic.opcodes import (
+    ADDRESS_BITS,
+    FMT_BASE,
+    OP_BRANCH,
+    OP_BUTTON,
+    OP_COUNT,
+    OP_DONE,
+    OP_DTMFOUT,
+    OP_END,
+    OP_FREQOUT1,
+    OP_FREQOUT2,
+    OP_GOSUB,
+    OP_GOTO,
+    OP_HIGH,
+    OP_IF,
+    OP_INPUT,
+    OP_LOOKDOWN,
+    OP_LOOKUP,
+    OP_LOW,
+    OP_NAP,
+    OP_NEXT,
+    OP_OUTPUT,
+    OP_PAUSE,
+    OP_PULSIN,
+    OP_PULSOUT,
+    OP_PWM,
+    OP_RANDOM,
+    OP_RCTIME,
+    OP_READ,
+    OP_RETURN,
+    OP_REVERSE,
+    OP_SERIN_FLOW,
+    OP_SERIN_NOFLOW,
+    OP_SEROUT_FLOW,
+    OP_SEROUT_NOFLOW,
+    OP_SHIFTIN,
+    OP_SHIFTOUT,
+    OP_SLEEP,
+    OP_STOP,
+    OP_TOGGLE,
+    OP_WRITE,
+    OP_XOUT,
+    OPCODE_NAMES,
+    OPERATOR_NAMES,
+    SIZE_NAMES,
+)
+
+EEPROM_SIZE = 2048
+STREAM_BITS = EEPROM_SIZE * 8
+
+#: opcodes this VM executes (tokens.md §3, BS2 column)
+KNOWN_OPCODES = frozenset(
+    {
+        OP_END, OP_SLEEP, OP_NAP, OP_STOP, OP_OUTPUT, OP_HIGH, OP_TOGGLE, OP_LOW, OP_REVERSE,
+        OP_GOTO, OP_GOSUB, OP_RETURN, OP_INPUT, OP_IF, OP_NEXT, OP_BRANCH, OP_LOOKUP,
+        OP_LOOKDOWN, OP_RANDOM, OP_READ, OP_WRITE, OP_PAUSE, OP_FREQOUT1, OP_FREQOUT2,
+        OP_DTMFOUT, OP_XOUT, OP_DONE, OP_SEROUT_NOFLOW, OP_SEROUT_FLOW, OP_SERIN_NOFLOW,
+        OP_SERIN_FLOW, OP_PULSOUT, OP_PULSIN, OP_COUNT, OP_SHIFTIN, OP_SHIFTOUT, OP_RCTIME,
+        OP_BUTTON, OP_PWM,
+    }
+)
+
+#: instructions after which execution never falls through to the next address
+NO_FALLTHROUGH = frozenset({OP_END, OP_STOP, OP_GOTO, OP_GOSUB, OP_RETURN})
+
+
+class DecodeError(StampgenError):
+    """The bit stream cannot be decoded at `address` (a corrupt or truncated image)."""
+
+    def __init__(self, address: int, what: str) -> None:
+        super().__init__(f"cannot decode the program at bit address {address}: {what}")
+        self.address = address
+
+
+# ---- items ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Item:
+    """One expression item (tokens.md §2.1).
+
+    kind: 'const' (value), 'unary' / 'binary' (value = operator code), 'read' / 'write'
+    (size 0..3 = bit/nib/byte/word, addr in units of that size, indexed: the index was pushed
+    first).
+    """
+
+    kind: str
+    value: int = 0
+    size: int = 0
+    addr: int = 0
+    indexed: bool = False
+
+    def text(self) -> str:
+        """Postfix spelling for the disassembler."""
+        if self.kind == "const":
+            return f"#{self.value}"
+        if self.kind in ("unary", "binary"):
+            name = OPERATOR_NAMES[self.value]
+            return "NEG" if (self.kind == "unary" and self.value == 3) else name
+        tag = "Wr" if self.kind == "write" else "Rd"
+        index = "()" if self.indexed else ""
+        return f"{tag}.{SIZE_NAMES[self.size][0]}{self.addr}{index}"
+
+
+@dataclass(frozen=True)
+class Instr:
+    """One decoded instruction: the items pushed before it, its opcode and its inline fields.
+
+    `fields` depends on the opcode (see `_decode_fields`); expressions in it are tuples of Items
+    ("E0" expressions: what the instruction reads inline), write references are such tuples that end
+    in a 'write' item. `nitems` counts every item (pushed and inline) for the timing model.
+    """
+
+    addr: int
+    pushes: tuple[Item, ...]
+    op: int
+    fields: tuple
+    end: int
+    nitems: int
+    bits: int = field(default=0)
+
+    @property
+    def name(self) -> str:
+        return OPCODE_NAMES.get(self.op, f"OP{self.op:#04x}")
+
+    def targets(self) -> list[int]:
+        """Code addresses this instruction may jump to (not counting the fall-through)."""
+        op, f = self.op, self.fields
+        if op in (OP_GOTO, OP_IF):
+            return [f[0]]
+        if op == OP_GOSUB:
+            return [f[1]]
+        if op == OP_NEXT:
+            return [f[2]]
+        if op == OP_BRANCH:
+            return list(f[0])
+        if op == OP_BUTTON:
+            return [f[1]]
+        if op in (OP_SERIN_NOFLOW, OP_SERIN_FLOW, OP_SEROUT_FLOW):
+            labels = serial_labels(self)
+            return [a for a in labels if a is not None]
+        return []
+
+
+def serial_labels(ins: Instr) -> tuple[int | None, int | None]:
+    """(parity label, timeout label) code addresses of a SERIN / SEROUT-with-flow, or None each.
+
+    The arguments are positional (tokens.md §4.1): after the baud mode come the pin and, for the
+    flow-control forms, the flow pin; before it, for SERIN, `1` (no timeout), `tlabel, timeout`,
+    `plabel, 0, 1` or `plabel, tlabel, timeout`; for SEROUT with flow control, `tlabel, timeout`.
+    """
+    vals = _static_values(ins.pushes)
+    pins = 3 if ins.op in (OP_SERIN_FLOW, OP_SEROUT_FLOW) else 2
+    extra = vals[:-pins]
+    plabel = tlabel = None
+    if len(extra) == 2:
+        tlabel = extra[0]
+    elif len(extra) == 3:
+        plabel = extra[0]
+        if extra[1:] != [0, 1]:
+            tlabel = extra[1]
+    return (
+        None if plabel is None else label_address(plabel),
+        None if tlabel is None else label_address(tlabel),
+    )
+
+
+def label_address(value: int) -> int:
+    """Code address held by a label constant pushed for SERIN/SEROUT (tokens.md §4.1 `Lbl`)."""
+    return ((value >> 11) & 7) | ((value & 0x7FF) << 3)
+
+
+# ---- the bit reader ---------------------------------------------------------------------------
+
+
+class Stream:
+    """Random access to an image's program bit stream (bit i: MSB-first in byte 0x7FF - i//8)."""
+
+    def __init__(self, eeprom: bytes | bytearray) -> None:
+        if len(eeprom) != EEPROM_SIZE:
+            raise StampgenError(
+                f"a BS2 EEPROM image is {EEPROM_SIZE} bytes, this one has {len(eeprom)}"
+            )
+        self.bits = "".join(format(b, "08b") for b in reversed(bytes(eeprom)))
+
+    def set_byte(self, addr: int, value: int) -> None:
+        """Follow a WRITE to EEPROM byte `addr` (bits 8·(0x7FF-addr) .. +7 of the stream)."""
+        p = (EEPROM_SIZE - 1 - addr) * 8
+        self.bits = self.bits[:p] + format(value & 255, "08b") + self.bits[p + 8:]
+
+    def read(self, pos: int, n: int, start: int) -> int:
+        """n bits at pos, MSB first; `start` names the instruction in errors."""
+        if pos + n > STREAM_BITS:
+            raise DecodeError(start, f"the stream runs past the end of the EEPROM (bit {pos + n})")
+        return int(self.bits[pos:pos + n], 2) if n else 0
+
+    def address(self, pos: int, start: int) -> int:
+        """A 14-bit address field: 3 low bits, then 11 bits of addr >> 3 (tokens.md §1.3)."""
+        low = self.read(pos, 3, start)
+        high = self.read(pos + 3, 11, start)
+        return (high << 3) | low
+
+    def item(self, pos: int, start: int) -> tuple[Item, int]:
+        """Decode one item at pos; returns it and the position after it."""
+        code = self.read(pos, 6, start)
+        pos += 6
+        if code < 8:
+            return Item("unary", code), pos
+        if code < 32:
+            return Item("binary", code), pos
+        if code < 0x30:
+            n = code & 15
+            b = self.read(pos, 1, start)
+            pos += 1
+            if b == 0:
+                return Item("const", 1 << n), pos
+            if n == 0:
+                return Item("const", 0), pos
+            rest = self.read(pos, n, start)
+            return Item("const", (1 << n) | rest), pos + n
+        size = code & 3
+        width = ADDRESS_BITS[size]
+        addr = self.read(pos, width, start)
+        kind = "write" if code & 8 else "read"
+        return Item(kind, 0, size, addr, bool(code & 4)), pos + width
+
+    def expr(self, pos: int, start: int) -> tuple[tuple[Item, ...], int]:
+        """An inline expression `item {1 item} 0` (tokens.md §4, E0)."""
+        items = []
+        while True:
+            it, pos = self.item(pos, start)
+            items.append(it)
+            more = self.read(pos, 1, start)
+            pos += 1
+            if not more:
+                return tuple(items), pos
+            if len(items) > 256:
+                raise DecodeError(start, "an inline expression never ends")
+
+    def write_ref(self, pos: int, start: int) -> tuple[tuple[Item, ...], int]:
+        """A `Wr(v)` field: an inline expression whose last item writes a variable."""
+        items, pos = self.expr(pos, start)
+        if items[-1].kind != "write":
+            raise DecodeError(start, "expected a variable to store into")
+        return items, pos
+
+
+def _static_values(items: tuple[Item, ...]) -> list[int | None]:
+    """Values an inline expression leaves, as constants where they are constant (else None)."""
+    stack: list[int | None] = []
+    for it in items:
+        if it.kind == "const":
+            stack.append(it.value)
+        elif it.kind == "read":
+            if it.indexed and stack:
+                stack.pop()
+            stack.append(None)
+        elif it.kind == "unary":
+            if stack:
+                stack[-1] = None
+        elif it.kind == "binary":
+            if len(stack) >= 2:
+                stack.pop()
+                stack[-1] = None
+        else:  # write
+            if it.indexed and stack:
+                stack.pop()
+            if stack:
+                stack.pop()
+    return stack
+
+
+def is_number_input(items: tuple[Item, ...]) -> bool:
+    """A SERIN number item: the second value from the top has bit 0x100 (tokens.md §4.3)."""
+    vals = _static_values(items)
+    return len(vals) >= 2 and vals[-2] is not None and bool(vals[-2] & FMT_BASE)
+
+
+def _list(stream: Stream, pos: int, start: int, element):
+    """A list `L{...}`: each element, then 1 if another follows, 0 after the last."""
+    out = []
+    while True:
+        value, pos = element(pos)
+        out.append(value)
+        more = stream.read(pos, 1, start)
+        pos += 1
+        if not more:
+            return tuple(out), pos
+        if len(out) > 256:
+            raise DecodeError(start, "a list never ends")
+
+
+def _decode_fields(stream: Stream, op: int, pos: int, start: int) -> tuple[tuple, int]:
+    """Read an instruction's inline fields (tokens.md §4.1-§4.4)."""
+    if op in (OP_GOTO, OP_IF):
+        return (stream.address(pos, start),), pos + 14
+    if op == OP_GOSUB:
+        gid = stream.read(pos, 8, start)
+        return (gid, stream.address(pos + 8, start)), pos + 22
+    if op in (OP_SLEEP, OP_NAP, OP_WRITE):
+        return (stream.address(pos, start),), pos + 14
+    if op == OP_READ:
+        nx = stream.address(pos, start)
+        wr, pos = stream.write_ref(pos + 14, start)
+        return (nx, wr), pos
+    if op == OP_NEXT:
+        cs, pos = stream.expr(pos, start)
+        wr, pos = stream.write_ref(pos, start)
+        return (cs, wr, stream.address(pos, start)), pos + 14
+    if op == OP_BRANCH:
+        def addr(p: int) -> tuple[int, int]:
+            return stream.address(p, start), p + 14
+        targets, pos = _list(stream, pos, start, addr)
+        return (targets,), pos
+    if op == OP_LOOKUP:
+        values, pos = _list(stream, pos, start, lambda p: stream.expr(p, start))
+        wr, pos = stream.write_ref(pos, start)
+        return (values, wr), pos
+    if op == OP_LOOKDOWN:
+        cmp = stream.read(pos, 3, start) + 24
+        values, pos = _list(stream, pos + 3, start, lambda p: stream.expr(p, start))
+        wr, pos = stream.write_ref(pos, start)
+        return (cmp, values, wr), pos
+    if op in (OP_RANDOM, OP_PULSIN, OP_COUNT, OP_RCTIME):
+        wr, pos = stream.write_ref(pos, start)
+        return (wr,), pos
+    if op in (OP_DTMFOUT, OP_XOUT, OP_SEROUT_NOFLOW, OP_SEROUT_FLOW, OP_SHIFTOUT):
+        values, pos = _list(stream, pos, start, lambda p: stream.expr(p, start))
+        return (values,), pos
+    if op == OP_SHIFTIN:
+        def shin(p: int):
+            e, p = stream.expr(p, start)
+            wr, p = stream.write_ref(p, start)
+            return (e, wr), p
+        values, pos = _list(stream, pos, start, shin)
+        return (values,), pos
+    if op in (OP_SERIN_NOFLOW, OP_SERIN_FLOW):
+        def inp(p: int):
+            kind = stream.read(p, 1, start)
+            p += 1
+            if kind == 0:
+                wr, p = stream.write_ref(p, start)
+                return (None, wr), p
+            e, p = stream.expr(p, start)
+            if is_number_input(e):
+                wr, p = stream.write_ref(p, start)
+                return (e, wr), p
+            return (e, None), p
+        values, pos = _list(stream, pos, start, inp)
+        return (values,), pos
+    if op == OP_BUTTON:
+        wr, pos = stream.write_ref(pos, start)
+        return (wr, stream.address(pos, start)), pos + 14
+    return (), pos
+
+
+def _count_items(fields) -> int:
+    """Items inside the inline fields (nested tuples of Items)."""
+    if isinstance(fields, Item):
+        return 1
+    if isinstance(fields, tuple):
+        return sum(_count_items(f) for f in fields)
+    return 0
+
+
+def decode_at(stream: Stream, addr: int) -> Instr:
+    """Decode the instruction whose first bit (first push, or the opcode's 0) is at `addr`."""
+    if not 0 <= addr < STREAM_BITS:
+        raise DecodeError(addr, "address outside the EEPROM")
+    pos = addr
+    pushes: list[Item] = []
+    while True:
+        tag = stream.read(pos, 1, addr)
+        pos += 1
+        if tag == 0:
+            break
+        it, pos = stream.item(pos, addr)
+        pushes.append(it)
+        if len(pushes) > 64:
+            raise DecodeError(addr, "more than 64 expression items before an instruction")
+    op = stream.read(pos, 6, addr)
+    pos += 6
+    if op not in KNOWN_OPCODES:
+        raise DecodeError(addr, f"opcode {op:#04x} is not a BS2 instruction")
+    fields, end = _decode_fields(stream, op, pos, addr)
+    nitems = len(pushes) + _count_items(fields)
+    return Instr(addr, tuple(pushes), op, fields, end, nitems, end - addr)
+
+
+def header(stream: Stream) -> tuple[int, list[int]]:
+    """The start address and the GOSUB return table (slot k at bit 14k, tokens.md §1.2)."""
+    start = stream.address(0, 0)
+    if start % 14 or start == 0:
+        raise DecodeError(0, f"start address {start} is not 14*(G+1) for a GOSUB count G")
+    slots = [stream.address(14 * k, 14 * k) for k in range(start // 14)]
+    return start, slots
+
+
+def reachable(eeprom: bytes | bytearray) -> dict[int, Instr]:
+    """Every instruction reachable from the start address and the GOSUB return slots, by address.
+
+    Raises DecodeError (naming the bit address) if any reachable instruction does not parse.
+    """
+    stream = Stream(eeprom)
+    start, slots = header(stream)
+    todo = [start, *slots[1:]]
+    seen: dict[int, Instr] = {}
+    while todo:
+        a = todo.pop()
+        if a in seen:
+            continue
+        ins = decode_at(stream, a)
+        seen[a] = ins
+        todo.extend(t for t in ins.targets() if t not in seen)
+        if ins.op not in NO_FALLTHROUGH or ins.op == OP_GOSUB:
+            # GOSUB returns to the slot address, which is the next instruction (already queued)
+            if ins.op != OP_GOSUB:
+                todo.append(ins.end)
+    return seen

@@ -1,0 +1,186 @@
+"""Disassembler: an image's decoded program, one instruction per line with its bit address.
+
+It shows what the VM will execute, so it is the tool to debug both the tokenizer and the VM:
+
+    0014  LET      W0 = (W0 + 1)
+    0045  IF       (W0 < 10) -> 14
+    0079  DEBUG    "x=", DEC W0, 13
+"""
+
+from __future__ import annotations
+
+from stampgen.pbasic import opcodes as oc
+from stampgen.vm.decode import (
+    Instr,
+    Item,
+    Stream,
+    _static_values,
+    header,
+    is_number_input,
+    label_address,
+    reachable,
+    serial_labels,
+)
+
+_NIB_NAMES = ["INA", "INB", "INC", "IND", "OUTA", "OUTB", "OUTC", "OUTD",
+              "DIRA", "DIRB", "DIRC", "DIRD"]
+_BYTE_NAMES = ["INL", "INH", "OUTL", "OUTH", "DIRL", "DIRH"]
+_WORD_NAMES = ["INS", "OUTS", "DIRS"]
+
+
+def var_name(size: int, addr: int) -> str:
+    """The built-in name of a variable address (W0.., B0.., IN3, W2.NIB1, ...)."""
+    if size == oc.SIZE_WORD:
+        return _WORD_NAMES[addr] if addr < 3 else f"W{addr - 3}"
+    if size == oc.SIZE_BYTE:
+        return _BYTE_NAMES[addr] if addr < 6 else f"B{addr - 6}"
+    if size == oc.SIZE_NIB:
+        return _NIB_NAMES[addr] if addr < 12 else f"W{(addr >> 2) - 3}.NIB{addr & 3}"
+    if addr < 48:
+        return ("IN", "OUT", "DIR")[addr >> 4] + str(addr & 15)
+    return f"W{(addr >> 4) - 3}.BIT{addr & 15}"
+
+
+def infix(items: tuple[Item, ...], stack: list[str] | None = None,
+          value: str = "<value>") -> tuple[list[str], list[str]]:
+    """Render items as infix: (values left on the stack, stores performed as 'var = value')."""
+    st: list[str] = [] if stack is None else stack
+    stores: list[str] = []
+    for it in items:
+        if it.kind == "const":
+            st.append(str(it.value))
+        elif it.kind == "read":
+            name = var_name(it.size, it.addr)
+            if it.indexed:
+                name += f"({st.pop() if st else '?'})"
+            st.append(name)
+        elif it.kind == "unary":
+            a = st.pop() if st else "?"
+            st.append(f"-{a}" if it.value == oc.NEG else f"{oc.OPERATOR_NAMES[it.value]} {a}")
+        elif it.kind == "binary":
+            b = st.pop() if st else "?"
+            a = st.pop() if st else "?"
+            st.append(f"({a} {oc.OPERATOR_NAMES[it.value]} {b})")
+        else:
+            name = var_name(it.size, it.addr)
+            if it.indexed:
+                name += f"({st.pop() if st else '?'})"
+            stores.append(f"{name} = {st.pop() if st else value}")
+    return st, stores
+
+
+def _fmt_name(f: int) -> str:
+    base = {10: "DEC", 16: "HEX", 2: "BIN"}.get(16 - (f & 15) or 16, "?")
+    digits = 16 - ((f >> 4) & 15)
+    name = ("I" if f & oc.FMT_INDICATED else "") + ("S" if f & oc.FMT_SIGNED else "") + base
+    if f & oc.FMT_ANY_BASE:
+        name = "SNUM" if f & oc.FMT_SIGNED else "NUM"
+    return name + (str(digits) if f & oc.FMT_FIXED else "")
+
+
+def _out_item(e: tuple[Item, ...]) -> str:
+    vals = _static_values(e)
+    st, _ = infix(e)
+    if len(st) == 1:
+        v = vals[0]
+        return repr(chr(v)) if v is not None and 32 <= v < 127 else st[0]
+    if len(st) == 2 and vals[-2] is not None and vals[-2] & oc.FMT_BASE:
+        return f"{_fmt_name(vals[-2])} {st[1]}"
+    if len(st) == 2:
+        a = vals[0] if vals[0] is not None else 0
+        return f"STR B{(a & 0xFF) - 6}\\{st[1]}" + ("(to 0)" if a & oc.STR_NO_LENGTH else "")
+    return f"REP {st[0]}\\{st[-1]}"
+
+
+def _in_item(expr, wr) -> str:
+    if expr is None:
+        return infix(wr, value="byte")[1][0].split(" =")[0]
+    vals = _static_values(expr)
+    st, _ = infix(expr)
+    if is_number_input(expr):
+        target = infix(wr, value="n")[1][0].split(" =")[0]
+        return f"{_fmt_name(vals[-2])} {target}"
+    mark = vals[-2] if vals[-2] is not None else 0
+    if mark == oc.WAIT_MARK:
+        return f"WAIT({', '.join(reversed(st[:-2]))})"
+    if mark & 0xF00 in (oc.WAITSTR_MARK, oc.WAITSTR_LEN_MARK):
+        return f"WAITSTR B{(mark & 0xFF) - 6}\\{st[-1]}"
+    if mark == oc.SKIP_MARK:
+        return f"SKIP {st[-1]}"
+    end = f"\\{st[0]}" if len(st) == 3 else ""
+    return f"STR B{(mark & 0xFF) - 6}\\{st[-1]}{end}"
+
+
+def describe(ins: Instr) -> str:
+    """One instruction as readable text (without its address)."""
+    args, stores = infix(ins.pushes)
+    op, f = ins.op, ins.fields
+    name = ins.name
+    if op == oc.OP_DONE:
+        return "LET      " + "; ".join(stores)
+    pre = ("; ".join(stores) + "; ") if stores else ""
+    a = ", ".join(args)
+    if op in (oc.OP_GOTO,):
+        text = f"-> {f[0]}"
+    elif op == oc.OP_IF:
+        text = f"{a} -> {f[0]}"
+    elif op == oc.OP_GOSUB:
+        text = f"#{f[0]} -> {f[1]}"
+    elif op == oc.OP_NEXT:
+        cs, _ = infix(f[0])
+        target = infix(f[1], value="v")[1][0].split(" =")[0]
+        text = f"{target} = {cs[0]} +/- {cs[1]} in [{args[-1]}..{args[-2]}] -> {f[2]}"
+    elif op == oc.OP_BRANCH:
+        text = f"{a}, [{', '.join(map(str, f[0]))}]"
+    elif op in (oc.OP_LOOKUP, oc.OP_LOOKDOWN):
+        lst = f[0] if op == oc.OP_LOOKUP else f[1]
+        wr = f[1] if op == oc.OP_LOOKUP else f[2]
+        items = ", ".join(infix(e)[0][-1] for e in lst)
+        cmp = "" if op == oc.OP_LOOKUP else oc.OPERATOR_NAMES[f[0]] + " "
+        target = infix(wr, value="i")[1][0].split(" =")[0]
+        text = f"{a}, {cmp}[{items}], {target}"
+    elif op in (oc.OP_SEROUT_NOFLOW, oc.OP_SEROUT_FLOW):
+        if args[-2:] == ["84", "16"] and op == oc.OP_SEROUT_NOFLOW:
+            name, a = "DEBUG", ""
+        text = (a + ", " if a else "") + "[" + ", ".join(_out_item(e) for e in f[0]) + "]"
+        labels = serial_labels(ins)
+        if labels[1] is not None:
+            text += f" timeout -> {labels[1]}"
+    elif op in (oc.OP_SERIN_NOFLOW, oc.OP_SERIN_FLOW):
+        if args == ["1", "84", "16"]:
+            name, a = "DEBUGIN", ""
+        text = (a + ", " if a else "") + "[" + ", ".join(_in_item(e, w) for e, w in f[0]) + "]"
+        p, t = serial_labels(ins)
+        if t is not None:
+            text += f" timeout -> {t}"
+        if p is not None:
+            text += f" parity -> {p}"
+    elif f and isinstance(f[-1], tuple) and f[-1] and isinstance(f[-1][-1], Item):
+        target = infix(f[-1], value="v")[1][0].split(" =")[0]
+        text = f"{a} -> {target}"
+    elif op == oc.OP_BUTTON:
+        target = infix(f[0], value="v")[1][0].split(" =")[0]
+        text = f"{a}, ws {target} -> {f[1]}"
+    elif op in (oc.OP_DTMFOUT, oc.OP_XOUT, oc.OP_SHIFTOUT):
+        text = f"{a}, [" + ", ".join(" ".join(infix(e)[0]) for e in f[0]) + "]"
+    elif op == oc.OP_SHIFTIN:
+        text = f"{a}, [" + ", ".join(infix(w, value="v")[1][0].split(" =")[0] for _, w in f[0])
+        text += "]"
+    else:
+        text = a
+    return f"{pre}{name:<8} {text}".rstrip()
+
+
+def disassemble(eeprom: bytes | bytearray) -> list[str]:
+    """The listing of every reachable instruction, in address order, with the header first."""
+    stream = Stream(eeprom)
+    start, slots = header(stream)
+    lines = [f"start {start}; GOSUB return slots: "
+             + (", ".join(f"#{k} -> {a}" for k, a in enumerate(slots) if k) or "none")]
+    code = reachable(eeprom)
+    for addr in sorted(code):
+        lines.append(f"{addr:05d}  {describe(code[addr])}")
+    return lines
+
+
+__all__ = ["describe", "disassemble", "infix", "label_address", "var_name"]

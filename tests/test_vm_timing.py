@@ -1,0 +1,129 @@
+"""The virtual clock: the Boe-Bot servo loop period and the durations of PAUSE, PULSOUT, FREQOUT.
+
+Reference: Robotics with the Boe-Bot 2.2 p.89: `PULSOUT 13,850 : PULSOUT 12,650 : PAUSE 20` in a
+FOR...NEXT loop takes 1.7 + 1.3 + 20 + 1.6 ms overhead = 24.6 ms per pass (semantics.md §6.1).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from stampgen.pbasic import tokenize
+from stampgen.vm import Device, Machine
+
+HEAD = "' {$STAMP BS2}\n' {$PBASIC 2.5}\n"
+
+
+class Log(Device):
+    """Collects every event with its virtual time."""
+
+    def __init__(self) -> None:
+        self.events: list[tuple] = []
+
+    def level(self, t_us: float, pin: int, value: int, output: bool) -> None:
+        self.events.append(("level", t_us, pin, value, output))
+
+    def pulse(self, t_us: float, pin: int, width_us: float) -> None:
+        self.events.append(("pulse", t_us, pin, width_us))
+
+    def tone(self, t_us: float, pin: int, duration_us: float, f1: int, f2: int) -> None:
+        self.events.append(("tone", t_us, pin, duration_us, f1, f2))
+
+    def serial(self, t_us: float, pin: int, byte: int, baud: int) -> None:
+        self.events.append(("serial", t_us, pin, byte, baud))
+
+    def of(self, kind: str, pin: int) -> list[tuple]:
+        return [e for e in self.events if e[0] == kind and e[2] == pin]
+
+
+def run(body: str, until_s: float = 5.0) -> tuple[Machine, Log]:
+    m = Machine(tokenize(HEAD + body).eeprom)
+    log = m.attach(Log())
+    m.run(until_us=until_s * 1e6)
+    return m, log
+
+
+def _periods(log: Log, pin: int) -> list[float]:
+    starts = [e[1] for e in log.of("pulse", pin)]
+    return [b - a for a, b in zip(starts, starts[1:], strict=False)]
+
+
+def test_servo_loop_for_next_is_24_6_ms() -> None:
+    _, log = run("counter VAR Byte\nFOR counter = 1 TO 100\n"
+                 "  PULSOUT 13, 850\n  PULSOUT 12, 650\n  PAUSE 20\nNEXT\nEND\n")
+    periods = _periods(log, 13)
+    assert len(periods) == 99
+    for p in periods:
+        assert p == pytest.approx(24_600, abs=400)
+    # 40.65 pulses per second (RBB p.89): 122 passes take about 3 s
+    assert sum(periods) / len(periods) * 122 == pytest.approx(3.0e6, rel=0.01)
+
+
+@pytest.mark.parametrize("loop", [
+    "DO\n  PULSOUT 13, 850\n  PULSOUT 12, 650\n  PAUSE 20\nLOOP\n",
+    "Main:\n  PULSOUT 13, 850\n  PULSOUT 12, 650\n  PAUSE 20\n  GOTO Main\n",
+])
+def test_servo_loop_closed_by_goto_is_within_24_6_plus_minus_0_4_ms(loop: str) -> None:
+    _, log = run(loop, until_s=1.0)
+    periods = _periods(log, 13)
+    assert len(periods) > 30
+    assert all(24_200 <= p <= 25_000 for p in periods)
+
+
+def test_servo_period_follows_the_pulse_widths() -> None:
+    # RBB p.136: 850/850 -> 25.0 ms, 650/650 -> 24.2 ms: the pulses add 2 µs per unit
+    def period(a: int, b: int) -> float:
+        _, log = run(f"DO\n PULSOUT 13, {a}\n PULSOUT 12, {b}\n PAUSE 20\nLOOP\n", 0.5)
+        return _periods(log, 13)[0]
+
+    assert period(850, 850) - period(650, 650) == 2 * (200 + 200)
+
+
+def test_pause_durations() -> None:
+    # PAUSE n waits n ms; everything else in the program is identical, so the difference
+    # between PAUSE 250 and PAUSE 50 is exactly 200 ms of virtual time
+    def gap(ms: int) -> float:
+        _, log = run(f"HIGH 1\nPAUSE {ms}\nLOW 1\nEND\n")
+        ev = log.of("level", 1)
+        assert [e[3] for e in ev] == [1, 0]
+        return ev[1][1] - ev[0][1]
+
+    assert gap(250) - gap(50) == 200_000
+    # fetch overhead (PAUSE + LOW) is below 1 ms (M18 p.288: "almost 1 millisecond")
+    assert 100_000 < gap(100) < 101_000
+
+
+def test_pulsout_width_and_duration() -> None:
+    m, log = run("PULSOUT 5, 1000\nHIGH 6\nEND\n")
+    (pulse,) = log.of("pulse", 5)
+    assert pulse[3] == 2000  # 1000 units of 2 µs
+    high = log.of("level", 6)[0]
+    assert 2000 < high[1] - pulse[1] < 2600  # the pulse, then HIGH's fetch
+    assert m.pins.is_output(5)
+
+
+def test_freqout_duration_and_tones() -> None:
+    _, log = run("FREQOUT 4, 2000, 3000\nFREQOUT 8, 1, 38500, 440\nHIGH 1\nEND\n")
+    (t1,) = log.of("tone", 4)
+    (t2,) = log.of("tone", 8)
+    assert t1[3:] == (2_000_000, 3000, 0)
+    assert t2[3:] == (1000, 38500, 440)
+    assert 2_000_000 <= t2[1] - t1[1] < 2_001_000
+    high = log.of("level", 1)[0]
+    assert 1000 <= high[1] - t2[1] < 2000
+
+
+def test_debug_bytes_take_one_byte_time_each_at_9600_baud() -> None:
+    m, log = run('DEBUG "ABC"\nEND\n')
+    ev = log.of("serial", 16)
+    assert [e[3] for e in ev] == [65, 66, 67]
+    assert all(e[4] == 9600 for e in ev)
+    # baud mode 84 = 104 µs bits (84 + 20), 10 bits per byte
+    assert [b[1] - a[1] for a, b in zip(ev, ev[1:], strict=False)] == [1040, 1040]
+    assert m.debug_output == b"ABC"
+
+
+def test_time_limit_stops_between_long_instructions() -> None:
+    m, _ = run("DO\n PAUSE 100\nLOOP\n", until_s=0.55)
+    # whole instructions only: it stops after the PAUSE that crosses the limit
+    assert 550_000 <= m.time_us < 650_000
