@@ -327,3 +327,86 @@ def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str |
                         echo=click.echo, echo_err=lambda s: click.echo(s, err=True))
     if code:
         sys.exit(code)
+
+
+# ---- controller design, templates, build (stampgen.design) ------------------------------------
+
+
+@main.command("build")
+@click.option("--k1", type=float, default=1.0, show_default=True, metavar="GAIN",
+              help="Distance gain of eq. (4), 1/s: v = k1 d cos(alpha). Allowed (0, 100].")
+@click.option("--k2", type=float, default=10.0, show_default=True, metavar="GAIN",
+              help="Bearing gain of eq. (4), 1/s: w = k2 alpha + k1 sin cos. Allowed [0, 100].")
+@click.option("--fr", type=float, default=100.0, show_default=True, metavar="CM",
+              help="Eq. (5) virtual goal distance f_r (obstacle_avoidance).")
+@click.option("--d", "d", type=float, default=5.0, show_default=True, metavar="CM",
+              help="Eq. (5) obstacle distance d (obstacle_avoidance).")
+@click.option("--target", type=(float, float), default=None, metavar="X Y",
+              help="Goal in cm from the start pose (x ahead, y left). Default: 100 50.")
+@click.option("--waypoints", type=click.Path(dir_okay=False), metavar="FILE",
+              help="Goals to visit in order: lines of 'x y' in cm ('#' comments) or JSON "
+                   "[[x, y], ...]. Instead of --target.")
+@click.option("--template", "template", default="path_following", show_default=True,
+              metavar="NAME", help="Which template to render (see `stampgen templates`).")
+@click.option("--calibration", type=click.Path(dir_okay=False), metavar="FILE",
+              help="Your robot's measured numbers (TOML or JSON): wheels, servo curves, "
+                   "T_exe. See `stampgen build --help-calibration`.")
+@click.option("--telemetry", type=click.IntRange(0, 255), default=0, show_default=True,
+              metavar="N", help="Send one telemetry line over DEBUG every N loops (0 = off).")
+@click.option("--stop-radius", type=float, default=2.0, show_default=True, metavar="CM",
+              help="Stop within this distance of the last goal.")
+@click.option("--distance", type=float, default=100.0, show_default=True, metavar="CM",
+              help="Run length of the straight_run utility.")
+@click.option("--name", default=None, metavar="NAME",
+              help="Base name of the output files. Default: the template's name.")
+@click.option("-o", "--output", "output", default="firmware", show_default=True,
+              type=click.Path(file_okay=True), metavar="DIR",
+              help="Folder for NAME.bs2 and NAME.json (created if missing).")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the build record (JSON) on stdout instead of the summary.")
+@click.option("--help-calibration", is_flag=True, help="Show the calibration file format.")
+@expected_errors
+def build_cmd(k1: float, k2: float, fr: float, d: float, target: tuple[float, float] | None,
+              waypoints: str | None, template: str, calibration: str | None, telemetry: int,
+              stop_radius: float, distance: float, name: str | None, output: str,
+              as_json: bool, help_calibration: bool) -> None:
+    """Design the controller and render PBASIC firmware for the Boe-Bot's BASIC Stamp 2.
+
+    Computes the fixed-point gains, the speed -> pulse tables and the eq. (3) loop period for
+    your robot, renders the template, compiles it with the tokenizer (refusing anything that
+    does not compile or does not fit 26 bytes of RAM / 2 KB of EEPROM) and writes DIR/NAME.bs2
+    with DIR/NAME.json, the record of every number that went into it.
+
+    \b
+    Examples:
+      stampgen build --k1 1 --k2 10                      drive to (100, 50) cm -> firmware/
+      stampgen build --k1 10 --k2 0 --target 80 -40 --name spiral
+      stampgen build --template obstacle_avoidance --fr 100 --d 5 --telemetry 10
+      stampgen build --waypoints square.txt --calibration mybot.toml -o out/
+      stampgen build --template straight_run --distance 51 --json
+    """
+    from stampgen.design import cli as design_cli
+
+    if help_calibration:
+        click.echo(design_cli.calibration_help())
+        return
+    design_cli.build_command(k1=k1, k2=k2, fr=fr, d=d, target=target, waypoints=waypoints,
+                             template=template, calibration=calibration, telemetry=telemetry,
+                             stop_radius=stop_radius, distance=distance, name=name,
+                             output=output, as_json=as_json, echo=click.echo,
+                             echo_err=lambda s: click.echo(s, err=True))
+
+
+@main.command("templates")
+@expected_errors
+def templates_cmd() -> None:
+    """List the firmware templates `stampgen build --template` can render.
+
+    \b
+    Example:
+      stampgen templates
+    """
+    from stampgen.design.render import list_templates
+
+    for info in list_templates():
+        click.echo(f"{info.name:20s} {info.kind:11s} {info.summary}")

@@ -1,0 +1,54 @@
+"""The logic behind `stampgen build` (cli.py only parses the options and calls this)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+
+from stampgen.design import robot as robot_mod
+from stampgen.design.plan import BuildOptions, build, load_waypoints, write_build
+from stampgen.errors import UsageError
+
+
+def calibration_help() -> str:
+    """The calibration file format, from the robot module's documentation."""
+    doc = robot_mod.__doc__ or ""
+    start = doc.index("Calibration files")
+    return doc[start:].rstrip() + "\n"
+
+
+def build_command(*, k1: float, k2: float, fr: float, d: float,
+                  target: tuple[float, float] | None, waypoints: str | None, template: str,
+                  calibration: str | None, telemetry: int, stop_radius: float, distance: float,
+                  name: str | None, output: str, as_json: bool,
+                  echo: Callable[[str], None], echo_err: Callable[[str], None]) -> None:
+    """Build one program and write it; every failure is a StampgenError (one line, no file)."""
+    if target is not None and waypoints is not None:
+        raise UsageError("--target and --waypoints: give one or the other")
+    if waypoints is not None:
+        goals = load_waypoints(waypoints)
+    else:
+        goals = (tuple(target) if target is not None else (100.0, 50.0),)
+    robot = robot_mod.load_calibration(calibration) if calibration else robot_mod.DEFAULT_ROBOT
+    opts = BuildOptions(template=template, k1=k1, k2=k2, fr=fr, d=d,
+                        targets=tuple((float(x), float(y)) for x, y in goals),
+                        waypoints_file=waypoints, robot=robot, calibration_file=calibration,
+                        telemetry=telemetry, stop_radius_cm=stop_radius, distance_cm=distance,
+                        name=name)
+    result = build(opts)
+    bs2_path, json_path = write_build(result, output)
+    for warning in result.record["warnings"]:
+        echo_err(f"stampgen: warning: {warning}")
+    if as_json:
+        echo(json.dumps(result.record, indent=2))
+        return
+    usage = result.record["usage"]
+    t = result.record["timing"]
+    echo(f"wrote {bs2_path} and {json_path}")
+    echo(f"  EEPROM {usage['eeprom_bytes']} of {usage['eeprom_limit']} bytes, RAM "
+         f"{usage['ram_bytes']} of {usage['ram_limit']} bytes ({usage['source']})")
+    echo(f"  loop period {t['period_ms']:.2f} ms ({t['pulses_per_s']:.2f} loops/s), "
+         f"T_exe {t['t_exe_ms']:.2f} ms")
+    for g in result.record.get("gains", []):
+        echo(f"  {g['name']:4s} {g['op']} {g['constant']:<6d} = {g['represented']:.6g} "
+             f"(wanted {g['value']:.6g}, error {100 * g['rel_error']:.3f} %)")

@@ -1,0 +1,565 @@
+"""`stampgen build`: from the options to the PBASIC program and its JSON record.
+
+The pipeline is: validate the options -> compute every number the firmware needs (fixed-point
+gains, tables, eq. (3) timing) -> render the template -> time its servo loop with the statement
+model and pick the PAUSE that gives the target period (re-render until the numbers agree) ->
+tokenize it (when stampgen.pbasic is available) and check RAM and EEPROM -> the record.
+Nothing here writes files; `write_build` does, atomically, after everything has succeeded.
+
+Fixed-point design of the navigation templates (see templates/_navigate.bs2.j2):
+
+* position in 1/32 cm (signed words; coordinates within +-500 cm keep every difference inside
+  16 bits), with an 8-bit fraction per axis so dead reckoning does not drift from rounding;
+* heading in 1/256 brad, so th.HIGHBYTE feeds SIN/COS/ATN directly and wraps for free;
+* wheel speed levels of 0.25 cm/s; v and w (= omega L/2) in the same levels;
+* gains: Kv = k1/8 (levels per position unit), Ka = k2 (2 pi/256)(L/2)/0.25 (levels per brad),
+  Kb = k1 (L/2)/0.25/127^2 (levels per unit of SIN*COS), Kth and Kxy turn wheel levels into the
+  heading and position change of one loop period (eq. 2 with the period of eq. 3).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stampgen import __version__
+from stampgen.design import control, tables, timing
+from stampgen.design.fixedpoint import FixedGain, fixed_multiplier, to_brads
+from stampgen.design.render import render, template_info
+from stampgen.design.robot import DEFAULT_ROBOT, Robot
+from stampgen.errors import StampgenError, UsageError
+from stampgen.files import write_atomic
+
+POS_PER_CM = 32
+SPEED_UNIT = 0.25  # cm/s per wheel speed level
+COORD_LIMIT_CM = 500.0  # |x|, |y| of any goal: 500 * 32 = 16000 < 16383
+V_CAP = 8191  # |v| and |w| in levels stay below this, so v +- w fits a signed word
+COS_Q16 = 516  # 127 * 516 = 65532: |COS a| * 516 is |cos a| as a ** fraction
+TARGET_PERIOD_MS = 24.6  # RBB's servo loop period
+RAM_LIMIT = 26
+EEPROM_LIMIT = 2048
+MAX_WAYPOINTS = 64
+K_MAX = 100.0
+NAVIGATION = ("navigation",)
+
+
+@dataclass(frozen=True)
+class BuildOptions:
+    """Everything `stampgen build` takes (cm, s, rad units); defaults are the paper's."""
+
+    template: str = "path_following"
+    k1: float = 1.0
+    k2: float = 10.0
+    fr: float = 100.0
+    d: float = 5.0
+    targets: tuple[tuple[float, float], ...] = ((100.0, 50.0),)
+    waypoints_file: str | None = None
+    robot: Robot = field(default_factory=lambda: DEFAULT_ROBOT)
+    calibration_file: str | None = None
+    telemetry: int = 0
+    stop_radius_cm: float = 2.0
+    waypoint_radius_cm: float = 5.0
+    distance_cm: float = 100.0
+    name: str | None = None
+
+
+@dataclass(frozen=True)
+class Build:
+    name: str
+    source: str
+    record: dict[str, Any]
+
+
+# ---- input validation --------------------------------------------------------------------------
+
+def _check_range(option: str, value: float, lo: float, hi: float, *, lo_open: bool = False) -> None:
+    bad = not math.isfinite(value) or value > hi or (value <= lo if lo_open else value < lo)
+    if bad:
+        left = "(" if lo_open else "["
+        raise UsageError(f"{option} = {value:g}: must be a finite number in {left}{lo:g}, {hi:g}]")
+
+
+def validate(opts: BuildOptions) -> None:
+    """Refuse bad option values with one line naming the option and the allowed values."""
+    _check_range("--k1", opts.k1, 0.0, K_MAX, lo_open=True)
+    _check_range("--k2", opts.k2, 0.0, K_MAX)
+    _check_range("--fr", opts.fr, 0.0, COORD_LIMIT_CM, lo_open=True)
+    _check_range("--d", opts.d, 0.0, COORD_LIMIT_CM)
+    _check_range("--stop-radius", opts.stop_radius_cm, 0.5, 50.0)
+    _check_range("--distance", opts.distance_cm, 1.0, 1000.0)
+    if not 0 <= opts.telemetry <= 255:
+        raise UsageError(f"--telemetry = {opts.telemetry}: must be 0 (off) or 1..255 loops")
+    if not opts.targets:
+        raise UsageError("--target/--waypoints: at least one goal is needed")
+    if len(opts.targets) > MAX_WAYPOINTS:
+        raise UsageError(f"--waypoints: {len(opts.targets)} goals, at most {MAX_WAYPOINTS} fit")
+    for i, (x, y) in enumerate(opts.targets):
+        where = ("--target" if opts.waypoints_file is None
+                 else f"{opts.waypoints_file}: goal {i + 1}")
+        for axis, v in (("x", x), ("y", y)):
+            if not math.isfinite(v) or abs(v) > COORD_LIMIT_CM:
+                raise UsageError(
+                    f"{where}: {axis} = {v:g} cm is outside what 16-bit fixed point holds "
+                    f"at 1/{POS_PER_CM} cm (allowed -{COORD_LIMIT_CM:g}..{COORD_LIMIT_CM:g} cm)")
+    if opts.name is not None and not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", opts.name):
+        raise UsageError(f"--name {opts.name!r}: use letters, digits, '_', '-' and '.'")
+
+
+def load_waypoints(path: str | Path) -> tuple[tuple[float, float], ...]:
+    """Goals from a text file (one `x y` or `x, y` per line, cm, '#' comments) or JSON [[x, y]]."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise StampgenError(f"{p}: waypoint file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise StampgenError(f"{p}: cannot read waypoint file ({exc})") from None
+    if p.suffix.lower() == ".json":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise StampgenError(f"{p}:{exc.lineno}:{exc.colno}: not valid JSON: {exc.msg}") \
+                from None
+        if not isinstance(data, list) or not data:
+            raise StampgenError(f"{p}: must be a non-empty list of [x, y] pairs in cm")
+        out = []
+        for i, pair in enumerate(data):
+            ok = isinstance(pair, list) and len(pair) == 2 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in pair)
+            if not ok:
+                raise StampgenError(f"{p}: item {i + 1}: expected [x, y] in cm, got {pair!r}")
+            out.append((float(pair[0]), float(pair[1])))
+        return tuple(out)
+    goals = []
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        fields = [f for f in re.split(r"[,\s]+", line) if f]
+        try:
+            if len(fields) != 2:
+                raise ValueError
+            goals.append((float(fields[0]), float(fields[1])))
+        except ValueError:
+            raise StampgenError(f"{p}:{lineno}: expected 'x y' in cm, got {raw.strip()!r}") \
+                from None
+    if not goals:
+        raise StampgenError(f"{p}: no waypoints in the file")
+    return tuple(goals)
+
+
+# ---- the numbers ------------------------------------------------------------------------------
+
+def _gains(opts: BuildOptions, period_ms: float) -> dict[str, FixedGain | None]:
+    r = opts.robot
+    half_l = r.wheelbase_cm / 2
+    per_k1_v = 1.0 / POS_PER_CM / SPEED_UNIT
+    per_k2 = (2 * math.pi / 256) * half_l / SPEED_UNIT
+    per_k1_w = half_l / SPEED_UNIT / 127**2
+    t = period_ms / 1000.0
+    kv = fixed_multiplier("Kv", "k1, levels per position unit", opts.k1 * per_k1_v,
+                          param="--k1", per_param=per_k1_v)
+    ka = None if opts.k2 == 0 else fixed_multiplier(
+        "Ka", "k2 L/2, levels per brad", opts.k2 * per_k2, param="--k2", per_param=per_k2)
+    kb = fixed_multiplier("Kb", "k1 L/2, levels per SIN*COS", opts.k1 * per_k1_w,
+                          param="--k1", per_param=per_k1_w)
+    kth = fixed_multiplier("Kth", "heading change per level", SPEED_UNIT * t / r.wheelbase_cm
+                           * 256 / (2 * math.pi) * 256, param="wheel base / period")
+    kxy = fixed_multiplier("Kxy", "travel per level*127", SPEED_UNIT * t * POS_PER_CM * 256
+                           / (2 * 127), param="loop period")
+    w_peak = 128 * (ka.represented if ka else 0.0) + 127 * 127 * kb.represented
+    if w_peak > V_CAP:
+        limit = (V_CAP - 127 * 127 * kb.represented) / 128 / per_k2
+        raise UsageError(f"--k2 = {opts.k2:g} with --k1 = {opts.k1:g}: the turning term would "
+                         f"overflow 16 bits; allowed --k2 up to {max(limit, 0):.4g} for this k1")
+    return {"kv": kv, "ka": ka, "kb": kb, "kth": kth, "kxy": kxy}
+
+
+def _period(pulse_sum: float, exe_ms: float, pause_ms: float) -> float:
+    return pulse_sum * timing.PULSE_UNIT_MS + exe_ms + pause_ms
+
+
+def _parameters(opts: BuildOptions, info_kind: str, extra: list[tuple[str, str]]) \
+        -> list[tuple[str, str]]:
+    r = opts.robot
+    rows: list[tuple[str, str]] = []
+    if info_kind == "navigation":
+        rows += [("k1", f"{opts.k1:g} 1/s"), ("k2", f"{opts.k2:g} 1/s")]
+        if opts.template == "obstacle_avoidance":
+            rows += [("f_r", f"{opts.fr:g} cm"), ("d", f"{opts.d:g} cm")]
+        goals = "  ".join(f"({x:g}, {y:g})" for x, y in opts.targets)
+        rows += [("goals (cm)", goals), ("stop radius", f"{opts.stop_radius_cm:g} cm")]
+        if len(opts.targets) > 1:
+            rows.append(("waypoint radius", f"{opts.waypoint_radius_cm:g} cm"))
+        rows.append(("telemetry", f"every {opts.telemetry} loops" if opts.telemetry else "off"))
+    rows += [
+        ("robot", r.source if opts.calibration_file is None else Path(r.source).name),
+        ("wheel diameter", f"{r.wheel_diameter_cm:g} cm"),
+        ("wheel base L", f"{r.wheelbase_cm:g} cm"),
+        ("pulse window", f"{r.pulse_min}..{r.pulse_max} (2 us units)"),
+    ]
+    for side, servo in (("left", r.left), ("right", r.right)):
+        if servo.points:
+            desc = f"measured, {len(servo.points)} points"
+        else:
+            desc = (f"center {servo.center:g}, {servo.rpm_max:g} rpm max, tanh scale "
+                    f"{servo.delta0:g}, dead band {servo.dead_band:g}")
+        rows.append((f"servo {side}", desc))
+    rows.append(("top wheel speed", f"{r.v_max_cm_s:.2f} cm/s"))
+    return rows + extra
+
+
+def _command(opts: BuildOptions, kind: str) -> str:
+    parts = ["stampgen build", f"--template {opts.template}"]
+    if kind == "navigation":
+        parts += [f"--k1 {opts.k1:g}", f"--k2 {opts.k2:g}"]
+        if opts.template == "obstacle_avoidance":
+            parts += [f"--fr {opts.fr:g}", f"--d {opts.d:g}"]
+        if opts.waypoints_file:
+            parts.append(f"--waypoints {Path(opts.waypoints_file).name}")
+        else:
+            parts.append("--target {:g} {:g}".format(*opts.targets[0]))
+        if opts.stop_radius_cm != 2.0:
+            parts.append(f"--stop-radius {opts.stop_radius_cm:g}")
+        if opts.telemetry:
+            parts.append(f"--telemetry {opts.telemetry}")
+    if kind == "utility" and opts.template == "straight_run":
+        parts.append(f"--distance {opts.distance_cm:g}")
+    if opts.calibration_file:
+        parts.append(f"--calibration {Path(opts.calibration_file).name}")
+    if opts.name:
+        parts.append(f"--name {opts.name}")
+    return " ".join(parts)
+
+
+def _navigation(opts: BuildOptions, period_ms: float, pause_ms: int, pause_tlm: int,
+                t_exe_ms: float) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(template context `nav`, record fragment) for a loop period of `period_ms`."""
+    r = opts.robot
+    g = _gains(opts, period_ms)
+    vmax = int(math.floor(r.v_max_cm_s / SPEED_UNIT + 1e-9))
+    if not 4 <= vmax <= 255:
+        raise StampgenError(f"{r.source}: top wheel speed {r.v_max_cm_s:.2f} cm/s gives {vmax} "
+                            f"speed levels of {SPEED_UNIT} cm/s; 4..255 are supported")
+    left = tables.speed_table(r, "left", SPEED_UNIT, vmax)
+    right = tables.speed_table(r, "right", SPEED_UNIT, vmax)
+    kv = g["kv"]
+    assert kv is not None
+    dist_cap = min(65535, int(V_CAP / kv.represented))
+    waypoints = [(int(round(x * POS_PER_CM)), int(round(y * POS_PER_CM))) for x, y in opts.targets]
+    d_r = math.hypot(opts.fr, opts.d)
+    beta_rad = control.avoidance_angle(opts.fr, opts.d)
+    beta = to_brads(beta_rad)
+    if not 1 <= beta <= 63:  # pragma: no cover - atan(f_r/d_r) lies in (0, 45] degrees
+        raise UsageError(f"--fr/--d: beta = {math.degrees(beta_rad):.1f} deg is not usable")
+    dr_pos = int(round(d_r * POS_PER_CM))
+    if dr_pos > 65535:  # pragma: no cover - fr, d <= 500 cm
+        raise UsageError("--fr/--d: d_r does not fit 16 bits")
+    nav = {
+        "pos_per_cm": POS_PER_CM, "speed_unit": SPEED_UNIT, "vmax": vmax, "dist_cap": dist_cap,
+        "stop_radius": int(round(opts.stop_radius_cm * POS_PER_CM)),
+        "stop_radius_cm": opts.stop_radius_cm,
+        "wp_radius": int(round(opts.waypoint_radius_cm * POS_PER_CM)),
+        "wp_radius_cm": opts.waypoint_radius_cm,
+        "last_wp": len(waypoints) - 1, "waypoints": waypoints,
+        "pulse_base": tables.PULSE_BASE,
+        "left_table": left.data_bytes(), "right_table": right.data_bytes(),
+        "center_left": int(left.widths[vmax]), "center_right": int(right.widths[vmax]),
+        "gains": [x for x in g.values() if x is not None],
+        "kv": g["kv"], "ka": g["ka"], "kb": g["kb"], "kth": g["kth"], "kxy": g["kxy"],
+        "pause_ms": pause_ms, "pause_tlm": pause_tlm, "period_ms": period_ms,
+        "telemetry": opts.telemetry,
+        "goal_indent": 6 if opts.template == "obstacle_avoidance" else 4,
+        "d_r_cm": d_r, "beta": beta, "beta_deg": math.degrees(beta_rad),
+        "back_away": 128 - beta, "dr_pos": dr_pos,
+    }
+    v_av, w_av = control.avoidance(opts.fr, opts.d, opts.k1, opts.k2)
+    rec = {
+        "units": {"position_per_cm": POS_PER_CM, "speed_level_cm_s": SPEED_UNIT,
+                  "heading": "1/256 brad", "speed_levels": vmax},
+        "gains": [x.record() for x in g.values() if x is not None],
+        "waypoints": [{"cm": [x, y], "units": [wx, wy],
+                       "error_cm": [wx / POS_PER_CM - x, wy / POS_PER_CM - y]}
+                      for (x, y), (wx, wy) in zip(opts.targets, waypoints, strict=True)],
+        "tables": {
+            "speed_level_cm_s": SPEED_UNIT,
+            "left_pulse": left.widths.tolist(), "right_pulse": right.widths.tolist(),
+            "left_max_error_cm_s": left.max_error, "right_max_error_cm_s": right.max_error,
+        },
+        "limits": {"dist_cap_units": dist_cap, "v_cap_levels": V_CAP},
+        "t_exe_ms": t_exe_ms,
+    }
+    if opts.template == "obstacle_avoidance":
+        rec["avoidance"] = {
+            "f_r_cm": opts.fr, "d_cm": opts.d, "d_r_cm": d_r, "d_r_units": dr_pos,
+            "beta_deg": math.degrees(beta_rad), "beta_brads": beta,
+            "beta_error_deg": beta * 360 / 256 - math.degrees(beta_rad),
+            "v_cm_s": float(v_av), "w_rad_s": float(w_av),
+            "both_sides": "virtual goal at 180 deg - beta (back away, turning)",
+        }
+    return nav, rec
+
+
+def _round_floats(obj: Any, digits: int = 6) -> Any:
+    """Round floats in the record so it is the same on every platform's libm."""
+    if isinstance(obj, float):
+        return float(f"{obj:.{digits}g}") if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _round_floats(v, digits) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_round_floats(v, digits) for v in obj]
+    if isinstance(obj, np.generic):
+        return _round_floats(obj.item(), digits)
+    return obj
+
+
+# ---- RAM / EEPROM ------------------------------------------------------------------------------
+
+_VAR = re.compile(r"^\s*[A-Za-z_]\w*\s+VAR\s+(Word|Byte|Nib|Bit)\s*(?:\(\s*(\d+)\s*\))?", re.I)
+
+
+def estimate_ram(source: str) -> int:
+    """Bytes of variable RAM the declarations take (aliases of other variables take none)."""
+    bits = 0
+    for raw in source.splitlines():
+        m = _VAR.match(timing._strip_comment(raw))
+        if m:
+            size = {"word": 16, "byte": 8, "nib": 4, "bit": 1}[m.group(1).lower()]
+            bits += size * int(m.group(2) or 1)
+    return (bits + 7) // 8
+
+
+def estimate_eeprom(source: str) -> int:
+    """Rough EEPROM bytes: program (fit to the golden corpus, +-30 %) plus DATA bytes."""
+    statements = elements = text = data = 0
+    for raw in source.splitlines():
+        line = timing._strip_comment(raw)
+        if not line:
+            continue
+        if re.search(r"\bDATA\b", line, re.I):
+            for item in timing._split_top_level(line.split(None, 2)[-1] if not line.upper()
+                                                .startswith("DATA") else line[4:]):
+                data += 2 if item.strip().upper().startswith("WORD") else 1
+            continue
+        if re.search(r"\b(VAR|CON|PIN)\b", line, re.I):
+            continue
+        for stmt in timing._split_statements(line):
+            if re.fullmatch(r"\w+:", stmt):
+                continue
+            toks = timing._tokens(stmt)
+            statements += 1
+            elements += timing._elements(toks[1:])
+            text += sum(len(t) - 2 for t in toks if t.startswith('"'))
+    program = 3.44 * statements + 1.16 * elements + text + 16
+    return int(math.ceil(program)) + data
+
+
+def _usage(name: str, source: str) -> dict[str, Any]:
+    """RAM/EEPROM from the tokenizer when it is there, else estimated; refuse what does not fit."""
+    try:
+        from stampgen.pbasic import PBasicError, tokenize  # type: ignore[attr-defined]
+    except ImportError:
+        tokenize = None  # type: ignore[assignment]
+    usage: dict[str, Any]
+    if tokenize is not None:
+        try:
+            program = tokenize(source)
+        except PBasicError as exc:
+            raise StampgenError(
+                f"{name}.bs2:{exc.line}:{exc.column}: the generated program does not compile "
+                f"({exc.message}); this is a stampgen template bug, please report it") from None
+        except NotImplementedError:
+            program = None
+        if program is not None:
+            flags = bytes(program.flags)
+            counts = list(program.var_counts)
+            ram = (counts[0] + 4 * counts[1] + 8 * counts[2] + 16 * counts[3] + 7) // 8
+            usage = {"source": "tokenizer",
+                     "eeprom_bytes": sum(1 for f in flags if f & 3),
+                     "program_bytes": sum(1 for f in flags if f & 3 == 3),
+                     "ram_bytes": ram, "var_counts": counts}
+        else:
+            usage = {}
+    else:
+        usage = {}
+    if not usage:
+        usage = {"source": "estimate (tokenizer not available)",
+                 "eeprom_bytes": estimate_eeprom(source), "ram_bytes": estimate_ram(source)}
+    usage["ram_limit"], usage["eeprom_limit"] = RAM_LIMIT, EEPROM_LIMIT
+    if usage["ram_bytes"] > RAM_LIMIT:
+        raise StampgenError(f"{name}: needs {usage['ram_bytes']} bytes of variable RAM, the BS2 "
+                            f"has {RAM_LIMIT}")
+    if usage["eeprom_bytes"] > EEPROM_LIMIT:
+        raise StampgenError(f"{name}: needs {usage['eeprom_bytes']} bytes of EEPROM, the BS2 has "
+                            f"{EEPROM_LIMIT}; use fewer waypoints")
+    return usage
+
+
+# ---- build -------------------------------------------------------------------------------------
+
+def _pause_for(exe_ms: float, pulse_sum: float) -> int:
+    return max(0, int(round(TARGET_PERIOD_MS - pulse_sum * timing.PULSE_UNIT_MS - exe_ms)))
+
+
+def build(opts: BuildOptions) -> Build:
+    """Validate, design, render and check one program; raises StampgenError/UsageError."""
+    validate(opts)
+    info = template_info(opts.template)
+    name = opts.name or opts.template
+    r = opts.robot
+    base = {"version": __version__, "template": opts.template, "name": name,
+            "summary": info.summary, "command": _command(opts, info.kind)}
+    record: dict[str, Any] = {"stampgen": __version__, "template": opts.template, "name": name,
+                              "kind": info.kind}
+    warnings: list[str] = []
+    if info.kind == "navigation":
+        straight = 2 * 750.0  # complementary pulses always sum to 3.0 ms (robot.md 1.4)
+        exe, tlm_exe, pause, pause_tlm = 10.0, 10.0, 20, 20
+        for _ in range(5):  # render, time, choose the pauses, until nothing changes
+            period = _period(straight, exe, pause)
+            if opts.telemetry:
+                n = opts.telemetry
+                period = ((n - 1) * period + _period(straight, tlm_exe, pause_tlm)) / n
+            nav, nav_rec = _navigation(opts, period, pause, pause_tlm, exe)
+            ctx = dict(base, parameters=_parameters(opts, info.kind, _timing_rows(
+                exe, pause, period, r.t_exe_ms is not None)), nav=nav)
+            source = render(opts.template, ctx)
+            outcomes = timing.loop_timing(source)
+            new_exe = outcomes[False].exe_ms
+            new_tlm = outcomes[True].exe_ms if True in outcomes else new_exe
+            if r.t_exe_ms is not None:  # measured: keep the model only for the DEBUG extra
+                new_tlm, new_exe = r.t_exe_ms + (new_tlm - new_exe), r.t_exe_ms
+            state = (new_exe, new_tlm, _pause_for(new_exe, straight),
+                     _pause_for(new_tlm, straight))
+            if state == (exe, tlm_exe, pause, pause_tlm):
+                break
+            exe, tlm_exe, pause, pause_tlm = state
+        else:  # pragma: no cover - the model converges in two or three passes
+            raise StampgenError("timing model did not converge")
+        p_loop = _period(straight, exe, pause)
+        if p_loop > 30.0:
+            warnings.append(f"loop period {p_loop:.1f} ms exceeds 30 ms: the servos slow down "
+                            "between pulses")
+        for gain_name, k in (("k1", opts.k1), ("k2", opts.k2)):
+            if k * p_loop / 1000 >= 1:
+                warnings.append(f"{gain_name} * period = {k * p_loop / 1000:.2f} >= 1: the sampled "
+                                "loop overshoots (>= 2 oscillates)")
+        record["parameters"] = {"k1": opts.k1, "k2": opts.k2, "goals_cm": opts.targets,
+                                "stop_radius_cm": opts.stop_radius_cm,
+                                "waypoint_radius_cm": opts.waypoint_radius_cm,
+                                "telemetry_every": opts.telemetry}
+        if opts.template == "obstacle_avoidance":
+            record["parameters"].update({"f_r_cm": opts.fr, "d_cm": opts.d})
+        record.update(nav_rec)
+        tlm_period = _period(straight, tlm_exe, pause_tlm) if opts.telemetry else None
+        record["timing"] = {
+            "model": "measured (calibration)" if r.t_exe_ms is not None else
+            "statement model (spec/semantics.md 6.2)",
+            "t_exe_ms": exe, "pause_ms": pause, "pulses_ms": straight * timing.PULSE_UNIT_MS,
+            "period_ms": p_loop, "pulses_per_s": 1000 / p_loop,
+            "telemetry_loop_ms": tlm_period, "pause_telemetry_ms": pause_tlm if opts.telemetry
+            else None, "average_period_ms": period,
+            "telemetry_bytes": outcomes[True].debug_bytes if True in outcomes else 0,
+        }
+    else:
+        source, util_rec = _utility(opts, base)
+        record["parameters"] = util_rec.pop("parameters")
+        record.update(util_rec)
+    record["robot"] = _robot_record(r)
+    usage = _usage(name, source)
+    record["usage"] = usage
+    record["warnings"] = warnings
+    return Build(name, source, _round_floats(record))
+
+
+def _timing_rows(exe: float, pause: int, period: float, measured: bool) -> list[tuple[str, str]]:
+    how = "measured" if measured else "statement model"
+    return [("T_exe", f"{exe:.2f} ms ({how})"),
+            ("eq. (3) period", f"3.00 + {exe:.2f} + {pause} = {3.0 + exe + pause:.2f} ms "
+                               f"(straight; {1000 / (3.0 + exe + pause):.2f} loops/s)"),
+            ("dead-reckoning period", f"{period:.3f} ms")]
+
+
+def _robot_record(r: Robot) -> dict[str, Any]:
+    def servo(s: Any) -> dict[str, Any]:
+        if s.points:
+            return {"points": [list(p) for p in s.points]}
+        return {"center": s.center, "rpm_max": s.rpm_max, "delta0": s.delta0,
+                "dead_band": s.dead_band}
+
+    return {"source": Path(r.source).name if r.source.endswith((".toml", ".json")) else r.source,
+            "wheel_diameter_cm": r.wheel_diameter_cm, "wheelbase_cm": r.wheelbase_cm,
+            "pulse_min": r.pulse_min, "pulse_max": r.pulse_max,
+            "left": servo(r.left), "right": servo(r.right), "v_max_cm_s": r.v_max_cm_s,
+            "w_max_rad_s": r.w_max_rad_s, "t_exe_ms": r.t_exe_ms}
+
+
+def _utility(opts: BuildOptions, base: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+    """Render a utility template; its only loop is timed for eq. (3) too."""
+    r = opts.robot
+    left = tables.speed_table(r, "left", SPEED_UNIT, int(r.v_max_cm_s / SPEED_UNIT))
+    right = tables.speed_table(r, "right", SPEED_UNIT, int(r.v_max_cm_s / SPEED_UNIT))
+    vmax = left.levels
+    center_l, center_r = int(left.widths[vmax]), int(right.widths[vmax])
+    fwd_l, fwd_r = int(left.widths[-1]), int(right.widths[-1])
+    spin_l, spin_r = int(left.widths[0]), int(right.widths[-1])
+    speed = vmax * SPEED_UNIT
+    turn_rate = 2 * speed / r.wheelbase_cm
+    util: dict[str, Any] = {"center_left": center_l, "center_right": center_r,
+                            "fwd_left": fwd_l, "fwd_right": fwd_r,
+                            "spin_left": spin_l, "spin_right": spin_r, "pause_ms": 20,
+                            "distance_cm": opts.distance_cm, "speed_cm_s": speed,
+                            "wheelbase_cm": r.wheelbase_cm, "turn_rate": turn_rate}
+    pulse_sum = {"servo_centering": center_l + center_r, "straight_run": fwd_l + fwd_r,
+                 "ir_test": 0}.get(opts.template, 0)
+    exe = 0.0
+    period = 0.0
+    for _ in range(3):
+        period = _period(pulse_sum, exe, 20 if opts.template != "ir_test" else 100)
+        util.update(period_ms=period, run_pulses=timing.pulses_for_distance(
+            opts.distance_cm, speed, period), turn_pulses=timing.pulses_for_angle(
+            2 * math.pi, turn_rate, period),
+            distance_table=tables.distance_table([10, 25, 50, 100, 200], speed, period),
+            angle_table=tables.angle_table([15, 30, 45, 90, 180, 360], turn_rate, period))
+        extra = [("T_exe", f"{exe:.2f} ms (statement model)"),
+                 ("eq. (3) period", f"{period:.2f} ms ({1000 / period:.2f} loops/s)")]
+        if opts.template == "straight_run":
+            extra.insert(0, ("distance", f"{opts.distance_cm:g} cm"))
+        ctx = dict(base, parameters=_parameters(opts, "utility", extra), util=util)
+        source = render(opts.template, ctx)
+        new_exe = max(t.exe_ms for t in timing.loop_timing(source).values())
+        if r.t_exe_ms is not None and opts.template == "straight_run":
+            new_exe = r.t_exe_ms
+        if new_exe == exe:
+            break
+        exe = new_exe
+    rec: dict[str, Any] = {
+        "parameters": {"distance_cm": opts.distance_cm} if opts.template == "straight_run"
+        else {},
+        "timing": {"t_exe_ms": exe, "period_ms": period, "pulses_per_s": 1000 / period},
+        "pulses": {k: util[k] for k in ("center_left", "center_right", "fwd_left", "fwd_right",
+                                        "spin_left", "spin_right")},
+    }
+    if opts.template == "straight_run":
+        rec["tables"] = {"distance_cm_to_pulses": util["distance_table"],
+                         "angle_deg_to_pulses": util["angle_table"],
+                         "speed_cm_s": speed, "turn_rate_rad_s": turn_rate,
+                         "run_pulses": util["run_pulses"], "turn_pulses": util["turn_pulses"]}
+    return source, rec
+
+
+def write_build(result: Build, out_dir: str | Path) -> tuple[Path, Path]:
+    """Write NAME.bs2 and NAME.json into out_dir atomically (the .bs2 last, once both are ready)."""
+    folder = Path(out_dir)
+    if folder.exists() and not folder.is_dir():
+        raise StampgenError(f"{folder}: not a folder")
+    text = json.dumps(result.record, indent=2) + "\n"
+    json_path = write_atomic(folder / f"{result.name}.json", text)
+    bs2_path = write_atomic(folder / f"{result.name}.bs2", result.source)
+    return bs2_path, json_path
