@@ -202,3 +202,85 @@ def test_virtual_stamp_needs_exactly_one_transport() -> None:
     assert code == 2 and "exactly one of --pty or --rfc2217" in err
     code, _, err = run("virtual-stamp", "--pty", "--fault", "bogus")
     assert code == 2 and "unknown fault 'bogus'" in err
+
+
+def test_multi_slot_model_download_goes_to_the_slot() -> None:
+    """A BS2sx image: identify with 'X', slot byte (echo only), then the packets."""
+    code, _, err = run(
+        "flash",
+        str(CORPUS / "debug_20.json"),
+        "--stamp",
+        "BS2sx",
+        "--slot",
+        "2",
+        "--port",
+        "bs2sim://sx?instant&model=BS2sx",
+        *FAST,
+    )
+    assert code == 0, err
+    stamp = protocol_bs2sim._SHARED["sx"]
+    packets = golden_packets("debug_20")
+    assert stamp.packets_received == packets
+    last = packets[-1]  # block 0x7F of slot 2 lives at 2 * 2048 + 0x7F0
+    assert bytes(stamp.eeprom[2 * 2048 + 0x7F0 : 2 * 2048 + 0x800]) == last[1:17]
+
+
+def test_wrong_model_for_an_image_target() -> None:
+    code, _, err = run(
+        "flash",
+        str(CORPUS / "debug_20.json"),
+        "--stamp",
+        "BS2e",
+        "--port",
+        "bs2sim://?instant",
+        *FAST,
+    )
+    assert code == 23 and "is a BS2 firmware 1.0, but" in err and "for the BS2e" in err
+
+
+def test_host_at_the_wrong_baud_gets_echo_but_no_reply() -> None:
+    from stampgen.bridge.transport import register_url_handlers
+
+    register_url_handlers()
+    port = serial.serial_for_url("bs2sim://?instant", baudrate=19200, timeout=0.2)
+    try:
+        port.dtr = False
+        port.write(b"B")
+        assert port.read(2) == b"B"  # the echo is a resistor; the BS2 heard garbage
+        assert "19200 baud" in port.stamp.log[-1]
+    finally:
+        port.close()
+
+
+def test_trace_and_progress(monkeypatch: pytest.MonkeyPatch) -> None:
+    code, _, err = run(
+        "flash",
+        str(CORPUS / "debug_20.json"),
+        "--port",
+        "bs2sim://?instant",
+        "--trace",
+        "--retries",
+        "1",
+    )
+    assert code == 0
+    assert "TRACE" in err and "write 18: FD 00" in err and "read 19/19:" in err
+    import io
+
+    from stampgen.bridge.session import ProgressBar
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    stream = Tty()
+    bar = ProgressBar(stream, width=10)
+    bar(64, 128, 1152, 2304)
+    bar(128, 128, 2304, 2304)
+    bar.done()
+    assert stream.getvalue().endswith("\r[##########] 128/128 packets  2304/2304 bytes\n")
+    assert "[#####.....] 64/128 packets  1152/2304 bytes" in stream.getvalue()
+
+
+def test_ports_command_runs() -> None:
+    code, out, err = run("ports", "--all")
+    assert code == 0 and (out or "no serial ports found" in err)

@@ -22,6 +22,7 @@ import sys
 import time
 from collections.abc import Callable
 from types import FrameType
+from typing import Any
 
 from stampgen.bridge.errors import BridgeError
 from stampgen.bridge.virtual import VirtualStamp
@@ -90,13 +91,16 @@ def serve_pty(
                     chunk = b""
                 if chunk:
                     if chunk[0] == 0:
+                        stamp.host_baud = _pty_baud(termios, slave)
                         stamp.receive(chunk[1:], now)
                     elif chunk[0] & termios.TIOCPKT_FLUSHREAD:
                         stamp.reset(now)
             if stamp.closed:
+                _drain_log(stamp, say)
                 say("virtual Stamp: the port closes now (fault injection)")
                 return
             out = stamp.poll(time.monotonic())
+            _drain_log(stamp, say)
             if out:
                 try:
                     os.write(master, out)
@@ -110,6 +114,26 @@ def serve_pty(
                 pass
         if link and os.path.islink(link):
             os.unlink(link)
+
+
+def _pty_baud(termios, fd: int) -> int | None:  # type: ignore[no-untyped-def]
+    """The host's line speed as set on the slave (protocol.md 8: the master can read it)."""
+    try:
+        speed = termios.tcgetattr(fd)[4]
+    except OSError:
+        return None
+    for baud in (300, 1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200):
+        if getattr(termios, f"B{baud}", None) == speed:
+            return baud
+    return None
+
+
+def _drain_log(stamp: VirtualStamp, say: Say) -> None:
+    """Tell the operator what the Stamp did (resets, runs, faults), as it happens."""
+    start = getattr(stamp, "_log_shown", 0)
+    for line in stamp.log[start:]:
+        say(f"virtual Stamp: {line}")
+    stamp._log_shown = len(stamp.log)  # type: ignore[attr-defined]
 
 
 def parse_host_port(text: str) -> tuple[str, int]:
@@ -173,7 +197,7 @@ def serve_rfc2217(
             client, peer = server.accept()
             say(f"client {peer[0]}:{peer[1]} connected")
             try:
-                _serve_client(port, client, rfc2217, stop, until)
+                _serve_client(port, client, rfc2217, stop, until, say)
             finally:
                 client.close()
                 if not port.stamp.closed:
@@ -188,11 +212,12 @@ def serve_rfc2217(
 
 
 def _serve_client(
-    port,
+    port: Any,
     client: socket.socket,
-    rfc2217,
-    stop: list[bool],  # type: ignore[no-untyped-def]
+    rfc2217: Any,
+    stop: list[bool],
     until: Callable[[], bool] | None,
+    say: Say,
 ) -> None:
     client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     manager = rfc2217.PortManager(port, _Conn(client))
@@ -217,6 +242,7 @@ def _serve_client(
         if stamp.closed:
             return
         out = stamp.poll(time.monotonic())
+        _drain_log(stamp, say)
         if out:
             port._rx += out  # keep pyserial semantics for anyone reading the port object
             data_out = bytes(port._rx)

@@ -195,6 +195,8 @@ class VirtualStamp:
         self.break_on = False
         self.runner: ProgramRunner | None = None
         self.program_start = 0.0
+        self.runner_error: str | None = None
+        self.host_baud: int | None = None  # the host's line speed, when the front end knows it
         self._power_up(now)
 
     # ---- events from the front end ------------------------------------------------------------
@@ -217,6 +219,7 @@ class VirtualStamp:
         self._rx_free = now
         self.log.append(f"{now:.3f} reset")
         self._garbage_due = self.faults.garbage > 0
+        self._baud_warned = False
 
     def set_dtr(self, level: bool, now: float) -> None:
         """DTR drives ATN through a capacitor (Board of Education): a rising edge resets."""
@@ -316,6 +319,15 @@ class VirtualStamp:
             self._emit(t, byte)
         else:
             return  # unplugged: nothing reaches the firmware either
+        if self.host_baud is not None and self.host_baud != self.model.baud:
+            # The echo is a resistor, so it is exact at any speed; the firmware's UART is not.
+            if not self._baud_warned:
+                self._baud_warned = True
+                self.log.append(f"{t:.3f} the host talks at {self.host_baud} baud, the "
+                                f"{self.model.name} at {self.model.baud}: its bytes are garbled")
+            if self.state is not State.RUNNING:
+                self.state = State.MUTE
+            return
         if self._packet and t - self._last_rx > PACKET_GAP_S:
             self.log.append(f"{t:.3f} gap inside a packet: mute")
             self._packet.clear()
@@ -410,7 +422,13 @@ class VirtualStamp:
         self.program_start = t
         base = self._slot * self.model.eeprom_size
         image = bytes(self.eeprom[base : base + self.model.eeprom_size])
-        self.runner = self.runner_factory(image) if any(image) else None
+        self.runner = None
+        if any(image):
+            try:
+                self.runner = self.runner_factory(image)
+            except Exception as exc:  # noqa: BLE001 - a real Stamp runs garbage too, silently
+                self.runner_error = f"{type(exc).__name__}: {exc}"
+                self.log.append(f"{t:.3f} the program cannot run on the virtual BS2: {exc}")
         self.log.append(f"{t:.3f} run")
 
 

@@ -114,7 +114,10 @@ class Serial(SerialBase):
             self.is_open = False
 
     def _reconfigure_port(self) -> None:
-        """Line settings: recorded only (the virtual Stamp always talks at its model's baud)."""
+        """Line settings: the Stamp talks at its model's baud; another speed garbles its input."""
+        if self.is_open:
+            with self._lock:
+                self.stamp.host_baud = int(self._baudrate)
 
     def _check(self) -> VirtualStamp:
         if not self.is_open:
