@@ -36,13 +36,6 @@ N_ADDRESSES = 16384  # real code addresses: 0 .. N_ADDRESSES - 1
 
 MAX_BLOCK = 48  # instructions per block, so that the time limit is checked often enough
 
-#: instructions that end a block
-BLOCK_ENDS = frozenset(
-    {
-        oc.OP_END, oc.OP_STOP, oc.OP_GOTO, oc.OP_GOSUB, oc.OP_RETURN, oc.OP_IF, oc.OP_NEXT,
-        oc.OP_BRANCH, oc.OP_BUTTON, oc.OP_WRITE, oc.OP_SERIN_NOFLOW, oc.OP_SERIN_FLOW,
-    }
-)
 SERIN_OPS = (oc.OP_SERIN_NOFLOW, oc.OP_SERIN_FLOW)
 
 _PYCMP = {oc.GE: ">=", oc.LE: "<=", oc.EQ: "==", oc.NE: "!=", oc.GT: ">", oc.LT: "<"}
@@ -275,8 +268,15 @@ class BlockCompiler:
 
     # ---- instructions ---------------------------------------------------------------------
 
-    def instruction(self, ins: Instr, lines: list[str]) -> tuple[str | None, bool]:
-        """Append Python for one instruction; returns (exit expression or None, falls through)."""
+    def instruction(self, ins: Instr, lines: list) -> tuple | None:
+        """Append Python for one instruction to `lines`; returns how control leaves it.
+
+        None: it falls through to the next instruction. Otherwise one of ('goto', addr),
+        ('gosub', id, addr), ('return',), ('cond', python_condition, addr) (a jump taken when
+        the condition holds, else fall through), ('dyn', python_address), ('halt', pc) or
+        ('serin', python_call). `lines` may hold ('exit_if', condition, addr) markers: leave the
+        block for addr when the condition holds.
+        """
         stack: list = []
         self.run_items(ins.pushes, stack, lines)
         real_args = [self.val(n) for n in stack]
@@ -285,21 +285,21 @@ class BlockCompiler:
         args = ["0"] * 8 + real_args
         op, f, nxt = ins.op, ins.fields, ins.end
         if op == oc.OP_DONE:
-            return None, True
+            return None
         if op == oc.OP_END:
-            return str(END_PC), False
+            return ("halt", END_PC)
         if op == oc.OP_STOP:
-            return str(STOP_PC), False
+            return ("halt", STOP_PC)
         if op == oc.OP_GOTO:
-            return str(f[0]), False
+            return ("goto", f[0])
         if op == oc.OP_GOSUB:
-            lines.append(f"GOSUB({f[0]})")
-            return str(f[1]), False
+            lines.append(f"S[SP[0] & 3] = {f[0]}; SP[0] += 1")
+            return ("gosub", f[0], f[1])
         if op == oc.OP_RETURN:
-            return "RET()", False
+            return ("return",)
         if op == oc.OP_IF:
             c = self.cond(stack[-1]) if stack else "0"
-            return f"({f[0]} if {c} else {nxt})", False
+            return ("cond", c, f[0])
         if op == oc.OP_NEXT:
             end, start = args[-2], args[-1]
             cs = self.inline(f[0], lines)
@@ -311,11 +311,11 @@ class BlockCompiler:
             self.store(f[1], "_v", lines)
             vm = "_v" if m == 0xFFFF else f"(_v & {m})"
             inside = f"(_s <= {vm} <= _e if _s <= _e else _e <= {vm} <= _s)"
-            return f"({f[2]} if {inside} else {nxt})", False
+            return ("cond", inside, f[2])
         if op == oc.OP_BRANCH:
             targets = f[0]
             lines.append(f"_i = {args[-1]}")
-            return f"({targets!r}[_i] if _i < {len(targets)} else {nxt})", False
+            return ("dyn", f"({targets!r}[_i] if _i < {len(targets)} else {nxt})")
         if op == oc.OP_LOOKUP:
             vals = [self.val(self.inline(e, lines)[-1]) for e in f[0]]
             lines.append(f"_i = {args[-1]}")
@@ -323,7 +323,7 @@ class BlockCompiler:
             body: list[str] = []
             self.store(f[1], f"({', '.join(vals)},)[_i]", body)
             lines.extend("    " + b for b in body)
-            return None, True
+            return None
         if op == oc.OP_LOOKDOWN:
             cmp, exprs, wr = f
             vals = [self.val(self.inline(e, lines)[-1]) for e in exprs]
@@ -334,60 +334,63 @@ class BlockCompiler:
             self.store(wr, "_i", body)
             lines.extend("        " + b for b in body)
             lines.append("        break")
-            return None, True
+            return None
         if op == oc.OP_RANDOM:
             self.store(f[0], f"RND({args[-1]})", lines)
-            return None, True
+            return None
         if op == oc.OP_READ:
             self.store(f[1], f"ee[{args[-1]} & 2047]", lines)
-            return None, True
+            return None
         if op == oc.OP_WRITE:
-            lines.append(f"t = WRITE(t, {args[-1]}, {args[-2]})")
-            return str(nxt), False
+            # the byte and the write count inline; the helper only when the byte changes, and
+            # the block is left at once if that changed compiled code
+            lines.append(f"_l = {args[-1]} & 2047; _w = {args[-2]} & 255; EW[_l] += 1")
+            lines.append(("exit_if", "ee[_l] != _w and WRITE(_l, _w)", nxt))
+            return None
         if op == oc.OP_PAUSE:
             lines.append(f"t += {args[-1]} * 1000")
-            return None, True
+            return None
         pin_ops = {
             oc.OP_HIGH: "HIGH", oc.OP_LOW: "LOW", oc.OP_TOGGLE: "TOGGLE", oc.OP_INPUT: "INPUT",
             oc.OP_OUTPUT: "OUTPUT", oc.OP_REVERSE: "REVERSE",
         }
         if op in pin_ops:
             lines.append(f"PINOP(t, {args[-1]}, {pin_ops[op]!r})")
-            return None, True
+            return None
         if op == oc.OP_PULSOUT:
             lines.append(f"t = PULSOUT(t, {args[-1]}, {args[-2]})")
-            return None, True
+            return None
         if op in (oc.OP_PULSIN, oc.OP_RCTIME, oc.OP_COUNT):
             name = {oc.OP_PULSIN: "PULSIN", oc.OP_RCTIME: "RCTIME", oc.OP_COUNT: "COUNT"}[op]
             lines.append(f"t, _v = {name}(t, {args[-1]}, {args[-2]})")
             self.store(f[0], "_v", lines)
-            return None, True
+            return None
         if op in (oc.OP_FREQOUT1, oc.OP_FREQOUT2):
             f2 = args[-1] if op == oc.OP_FREQOUT2 else "0"
             pin, dur, f1 = (args[-4:-1] if op == oc.OP_FREQOUT2 else args[-3:])
             lines.append(f"t = FREQOUT(t, {pin}, {dur}, {f1}, {f2})")
-            return None, True
+            return None
         if op == oc.OP_DTMFOUT:
             keys = [self.val(self.inline(e, lines)[-1]) for e in f[0]]
             lines.append(f"t = DTMF(t, {args[-3]}, {args[-1]}, {args[-2]}, ({', '.join(keys)},))")
-            return None, True
+            return None
         if op == oc.OP_XOUT:
             pairs = []
             for e in f[0]:
                 vs = self.inline(e, lines)
                 pairs.append(f"({self.val(vs[-2])}, {self.val(vs[-1])})")
             lines.append(f"t = XOUT(t, {args[-2]}, {args[-1]}, ({', '.join(pairs)},))")
-            return None, True
+            return None
         if op == oc.OP_PWM:
             lines.append(f"t = PWM(t, {args[-1]}, {args[-3]}, {args[-2]})")
-            return None, True
+            return None
         if op in (oc.OP_NAP, oc.OP_SLEEP):
             name = "NAP" if op == oc.OP_NAP else "SLEEP"
             lines.append(f"t = {name}(t, {args[-1]})")
-            return None, True
+            return None
         if op in (oc.OP_SEROUT_NOFLOW, oc.OP_SEROUT_FLOW):
             self.serout(ins, args, lines)
-            return None, True
+            return None
         if op == oc.OP_SHIFTOUT:
             pairs = []
             for e in f[0]:
@@ -396,7 +399,7 @@ class BlockCompiler:
             lines.append(
                 f"t = SHIFTOUT(t, {args[-2]}, {args[-1]}, {args[-3]}, ({', '.join(pairs)},))"
             )
-            return None, True
+            return None
         if op == oc.OP_SHIFTIN:
             counts = [self.val(self.inline(e, lines)[-2]) for e, _ in f[0]]
             lines.append(
@@ -404,14 +407,14 @@ class BlockCompiler:
             )
             for k, (_, wr) in enumerate(f[0]):
                 self.store(wr, f"_vs[{k}]", lines)
-            return None, True
+            return None
         if op == oc.OP_BUTTON:
             down, delay, rate, target, ws, pin = args[-6:]
             lines.append(f"t, _w, _b = BUTTON(t, {pin}, {down}, {delay}, {rate}, {ws}, {target})")
             self.store(f[0], "_w", lines)
-            return f"({f[1]} if _b else {nxt})", False
+            return ("cond", "_b", f[1])
         if op in SERIN_OPS:
-            return f"SERIN(t, {ins.addr}, ({', '.join(real_args)},))", False
+            return ("serin", f"SERIN(t, {ins.addr}, ({', '.join(real_args)},))")
         raise AssertionError(op)
 
     def serout(self, ins: Instr, args: list[str], lines: list[str]) -> None:
@@ -449,71 +452,125 @@ class BlockCompiler:
 
     # ---- blocks ---------------------------------------------------------------------------
 
-    def compile_block(self, stream: Stream, addr: int) -> Block:
-        """Decode and compile the block at `addr` (DecodeError if its first instruction fails)."""
+    def compile_block(self, stream: Stream, addr: int, slots: list[int]) -> Block:
+        """Decode and compile the block at `addr` (DecodeError if its first instruction fails).
+
+        The block is a trace: it follows GOTO and GOSUB targets, and a RETURN whose GOSUB is in
+        the same trace, into one function; conditional jumps (IF, NEXT, BUTTON) become side
+        exits and the trace goes on with the fall-through. A jump back to the block's own start
+        becomes a `while` loop (checking the time limit on each pass), so a tight loop runs
+        without returning to the dispatcher. `slots` is the GOSUB return table.
+        """
         self.tmp = 0
-        body: list[str] = []
-        pend = 0  # µs not yet added to t
-        count = 0
+        body: list[str] = []  # lines relative to the function body (loop indent added at the end)
+        state = {"pend": 0, "loop": False}
+        done = 0  # instructions executed along the current path
         pos = addr
         low_bit = addr
-        exit_expr = str(addr)
+        visited: set[int] = set()
+        gosubs: list[int] = []  # GOSUB IDs pushed by this trace, innermost last
+        predictable = True  # False once a 5th nested GOSUB may have overwritten an entry
+
+        def exit_to(target: int | str, indent: str = "") -> None:
+            """Lines that leave the block for `target` (or loop, for the block's own start)."""
+            pend = state["pend"]
+            if target == addr:
+                state["loop"] = True
+                if pend:
+                    body.append(f"{indent}t += {pend}")
+                body.append(f"{indent}N[0] += {done}")
+                body.append(f"{indent}if t >= LIM[0]:")
+                body.append(f"{indent}    return {addr}, t")
+                body.append(f"{indent}continue")
+                return
+            tpart = f"t + {pend}" if pend else "t"
+            body.append(f"{indent}N[0] += {done}")
+            body.append(f"{indent}return {target}, {tpart}")
+
         while True:
+            if pos in visited or done >= MAX_BLOCK:
+                exit_to(pos)
+                break
             try:
                 ins = decode_at(stream, pos)
             except DecodeError:
-                if count == 0:
+                if done == 0:
                     raise
-                exit_expr = str(pos)  # the error is raised if execution gets there
+                exit_to(pos)  # the error is raised if execution gets there
                 break
-            if ins.op in SERIN_OPS and count > 0:
-                exit_expr = str(pos)  # a SERIN starts its own block so that it can be retried
+            if ins.op in SERIN_OPS and done > 0:
+                exit_to(pos)  # a SERIN starts its own block so that it can be retried
                 break
-            lines: list[str] = []
-            exit_code, falls = self.instruction(ins, lines)
-            cost = instruction_cost(ins.op, ins.nitems)
-            count += 1
+            visited.add(pos)
+            lines: list = []
+            how = self.instruction(ins, lines)
+            done += 1
             low_bit = max(low_bit, ins.end)
-            needs_t = any(_T_WORD.search(x) for x in lines) or (
-                exit_code is not None and _T_WORD.search(exit_code) is not None
-            )
-            if needs_t:
-                if pend + cost:
-                    body.append(f"t += {pend + cost}")
-                pend = 0
+            cost = instruction_cost(ins.op, ins.nitems)
+            texts = [x if isinstance(x, str) else x[1] for x in lines]
+            if how is not None and how[0] in ("cond", "dyn", "serin"):
+                texts.append(how[1])
+            if any(_T_WORD.search(x) for x in texts):
+                if state["pend"] + cost:
+                    body.append(f"t += {state['pend'] + cost}")
+                state["pend"] = 0
             else:
-                pend += cost
-            body.extend(lines)
-            if needs_t and exit_code is None and any(_TIMED.match(x) for x in lines):
-                # a long instruction: stop here if it ran past the caller's time limit
-                body.append(("limit", count, ins.end))
-            if exit_code is not None:
-                exit_expr = exit_code
+                state["pend"] += cost
+            timed = False
+            for x in lines:
+                if isinstance(x, str):
+                    body.append(x)
+                    timed = timed or bool(_TIMED.match(x))
+                else:
+                    body.append(f"if {x[1]}:")
+                    exit_to(x[2], "    ")
+            nxt = ins.end
+            if how is None:
+                if timed:  # a long instruction: stop here if it ran past the caller's limit
+                    body.append("if t >= LIM[0]:")
+                    exit_to(nxt, "    ")
+                pos = nxt
+                continue
+            kind = how[0]
+            if kind == "halt":
+                exit_to(how[1])
                 break
-            if not falls or ins.op in BLOCK_ENDS or count >= MAX_BLOCK:
-                exit_expr = str(ins.end)
+            if kind == "serin":
+                body.append(f"N[0] += {done}")
+                body.append(f"return {how[1]}")
                 break
-            pos = ins.end
-        if exit_expr.startswith("SERIN("):
-            ret = f"return {exit_expr}"  # SERIN returns (next address, t) itself
-        elif pend:
-            ret = f"return {exit_expr}, t + {pend}"
-        else:
-            ret = f"return {exit_expr}, t"
-        if body and isinstance(body[-1], tuple):
-            body.pop()  # the block ends right after it anyway
-        text: list[str] = []
-        for x in body:
-            if isinstance(x, tuple):
-                _, done, nxt = x
-                text.append("if t >= LIM[0]:")
-                text.append(f"    ADJ[0] += {count - done}")
-                text.append(f"    return {nxt}, t")
-            else:
-                text.append(x)
-        src = "def _block(t):\n" + "".join(f"    {x}\n" for x in text) + f"    {ret}\n"
+            if kind == "dyn":
+                exit_to(f"{how[1]}")
+                break
+            if kind == "cond":
+                body.append(f"if {how[1]}:")
+                exit_to(how[2], "    ")
+                pos = nxt
+                continue
+            if kind == "gosub":
+                if len(gosubs) >= 4:
+                    predictable = False
+                gosubs.append(how[1])
+                pos = how[2]
+                continue
+            if kind == "goto":
+                pos = how[1]
+                continue
+            # return
+            if gosubs and predictable and gosubs[-1] < len(slots):
+                gid = gosubs.pop()
+                body.append("SP[0] -= 1")
+                pos = slots[gid]
+                continue
+            exit_to("RET()")
+            break
+        indent = "        " if state["loop"] else "    "
+        src = "def _block(t):\n"
+        if state["loop"]:
+            src += "    while True:\n"
+        src += "".join(f"{indent}{x}\n" for x in body)
         code = compile(src, f"<bs2 block at bit {addr}>", "exec")
         ns: dict = {}
         exec(code, self.env, ns)
         low_byte = 2047 - (low_bit - 1) // 8
-        return Block(ns["_block"], count, low_byte, src)
+        return Block(ns["_block"], done, low_byte, src)

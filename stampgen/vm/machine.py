@@ -32,8 +32,8 @@ from stampgen.vm.decode import (
     Stream,
     decode_at,
     header,
-    reachable,
     is_number_input,
+    reachable,
     serial_labels,
 )
 from stampgen.vm.devices import Device
@@ -123,21 +123,21 @@ class Machine:
         self._inpos = 0
         self._input_closed = False
         self._input_time = 0
-        self._stack = [0] * GOSUB_DEPTH
-        self._sp = 0  # pending GOSUBs, 0..4
-        self._sp_raw = 0  # circular stack pointer (only its low 2 bits matter)
+        self._stack = [0] * GOSUB_DEPTH  # GOSUB IDs, a circular buffer
+        self._sp = [0]  # its pointer (only the low 2 bits matter), shared with generated code
+        self._slots: list[int] = []  # return slot addresses by GOSUB ID (256 entries)
         self._t = 0
-        self._n = 0
+        self._executed = [0]  # instructions executed, counted by the generated code
         self._limit = math.inf
         self._lim = [math.inf]  # the run's time limit, seen by the generated code
-        self._adj = [0]  # instructions counted but not run (blocks left early at the limit)
+        self._stream_dirty = False
+        self._instr_cache: dict[int, Instr] = {}
         self._wait_resume = 0
         self.stop_reason: StopReason | None = None
         #: why the program crashed (StopReason.CRASH): the decode error at the bad address
         self.crash_message: str | None = None
         self._code_modified = False
         self._fns: list = [None] * N_PCS
-        self._cnt = [0] * N_PCS
         self._code_low = EEPROM_SIZE
         self._env = self._make_env()
         self._compiler = BlockCompiler(self._env)
@@ -155,7 +155,7 @@ class Machine:
     @property
     def statements(self) -> int:
         """Instructions executed since reset (each opcode counts once; LET is one)."""
-        return self._n
+        return self._executed[0]
 
     @property
     def ram(self) -> bytes:
@@ -178,11 +178,6 @@ class Machine:
     def debug_output(self) -> bytes:
         """Every byte sent to the programming port (DEBUG, SEROUT 16) since reset."""
         return bytes(self._debug)
-
-    @property
-    def gosub_depth(self) -> int:
-        """Pending GOSUBs (0..4)."""
-        return self._sp
 
     def attach(self, device: Device) -> Device:
         """Plug a device into the pins; it sees every event from now on. Returns the device."""
@@ -218,9 +213,8 @@ class Machine:
         limit = math.inf if until_us is None else until_us
         self._limit = limit
         self._lim[0] = limit
-        self._adj[0] = 0
-        fns, cnt = self._fns, self._cnt
-        pc, t, n = self._pc, self._t, self._n
+        fns = self._fns
+        pc, t = self._pc, self._t
         if pc == WAIT_PC:
             pc = self._wait_resume
             t = max(t, self._input_time)
@@ -231,12 +225,11 @@ class Machine:
                 if f is None:
                     self._t = t
                     f = compile_block(pc)
-                n += cnt[pc]
                 pc, t = f(t)
         except _Halt:
             pass
         finally:
-            self._pc, self._t, self._n = pc, t, n - self._adj[0]
+            self._pc, self._t = pc, t
         if pc == END_PC:
             reason = StopReason.END
         elif pc == STOP_PC:
@@ -260,8 +253,11 @@ class Machine:
         """Compile the block at bit address pc (VMError if it cannot be decoded)."""
         if not 0 <= pc < N_ADDRESSES:
             raise VMError(f"the program jumped to bit address {pc}, outside the EEPROM")
+        if self._stream_dirty:
+            self._stream = Stream(self.eeprom)
+            self._stream_dirty = False
         try:
-            block = self._compiler.compile_block(self._stream, pc)
+            block = self._compiler.compile_block(self._stream, pc, self._slots)
         except DecodeError as exc:
             if not self._code_modified:
                 raise VMError(exc.message) from None
@@ -274,23 +270,26 @@ class Machine:
             self._fns[pc] = crashed
             return crashed
         self._fns[pc] = block.fn
-        self._cnt[pc] = block.count
         self._code_low = min(self._code_low, block.low_byte)
         return block.fn
 
     def block_source(self, pc: int) -> str:
         """The generated Python of the block at `pc` (for debugging the VM)."""
-        return self._compiler.compile_block(self._stream, pc).source
+        return self._compiler.compile_block(self._stream, pc, self._slots).source
 
     def _load_program(self) -> None:
         """(Re)read the header and drop every compiled block (after reset or a WRITE into code)."""
         self._stream = Stream(self.eeprom)
+        self._stream_dirty = False
+        self._instr_cache.clear()
         try:
-            start, slots = header(self._stream)
+            start, _slots = header(self._stream)
         except DecodeError as exc:
             raise VMError(exc.message) from None
         self._start = start
-        self._slots = slots
+        # RETURN reads slot ID at bit 14·ID; IDs above the GOSUB count (only from damaged code)
+        # read whatever the stream holds there, as the firmware would
+        self._slots[:] = [self._stream.address(14 * k, 14 * k) for k in range(256)]
         for i in range(N_ADDRESSES):
             self._fns[i] = None
         self._code_low = min(EEPROM_SIZE, 2047 - (start - 1) // 8)
@@ -312,7 +311,11 @@ class Machine:
             "__builtins__": {"max": max, "min": min, "enumerate": enumerate, "bytes": bytes},
             "r": self._words,
             "LIM": self._lim,
-            "ADJ": self._adj,
+            "N": self._executed,
+            "S": self._stack,
+            "SP": self._sp,
+            "SL": self._slots,
+            "EW": self.eeprom_writes,
             "ee": self.eeprom,
             "isqrt": math.isqrt,
             "SIN": ops.SIN_TABLE,
@@ -335,7 +338,6 @@ class Machine:
             "SYNC": self._sync,
             "RD": self._read_var,
             "WR": self._write_var,
-            "GOSUB": self._gosub,
             "RET": self._return,
             "WRITE": self._eeprom_write,
             "PINOP": self._pin_op,
@@ -651,34 +653,24 @@ class Machine:
 
     # ---- EEPROM and GOSUB ---------------------------------------------------------------------
 
-    def _eeprom_write(self, t: int, loc: int, value: int) -> int:
-        """WRITE: one byte (location wraps at 2048); a write into the program recompiles it."""
-        loc &= 2047
-        value &= 255
-        self.eeprom_writes[loc] += 1
-        if self.eeprom[loc] != value:
-            self.eeprom[loc] = value
-            self._stream.set_byte(loc, value)  # blocks compiled from now on see the new byte
-            if loc >= self._code_low:  # compiled code may hold the old one: recompile all
-                self._load_program()
-            if loc >= self._program_low:
-                self._code_modified = True
-        return t
-
-    def _gosub(self, gid: int) -> None:
-        """Push a GOSUB ID on the 4-entry circular return stack (a 5th overwrites the oldest)."""
-        self._stack[self._sp_raw & 3] = gid
-        self._sp_raw += 1
-        self._sp = min(self._sp + 1, GOSUB_DEPTH)
+    def _eeprom_write(self, loc: int, value: int) -> bool:
+        """WRITE of a changed byte (the generated code counts the write and masks loc to 11
+        bits); True when it changed compiled code, which is then dropped for recompilation."""
+        self.eeprom[loc] = value
+        self._stream_dirty = True  # blocks compiled from now on see the new byte
+        if loc >= self._program_low:
+            self._code_modified = True
+        if loc >= self._code_low:
+            self._load_program()
+            return True
+        return False
 
     def _return(self) -> int:
-        """Pop a GOSUB ID and go to its return slot; ID 0 (empty stack) is slot 0, the start."""
-        self._sp_raw -= 1
-        self._sp = max(self._sp - 1, 0)
-        gid = self._stack[self._sp_raw & 3]
-        if gid < len(self._slots):
-            return self._slots[gid]
-        raise VMError(f"RETURN to GOSUB ID {gid}, but the image has only {len(self._slots) - 1}")
+        """Pop a GOSUB ID from the 4-entry circular stack (GOSUB pushes inline: a 5th nested
+        GOSUB overwrites the oldest) and go to its return slot; a never-used entry holds ID 0,
+        whose slot is the start address."""
+        self._sp[0] -= 1
+        return self._slots[self._stack[self._sp[0] & 3]]
 
     # ---- serial ---------------------------------------------------------------------------------
 
@@ -725,7 +717,9 @@ class Machine:
         The whole statement is atomic: if the input runs out part-way, RAM and the input position
         are restored, and the statement is retried when more input comes (WAIT_PC), or it times out.
         """
-        ins = decode_at(self._stream, addr)
+        ins = self._instr_cache.get(addr)
+        if ins is None:
+            ins = self._instr_cache[addr] = decode_at(self._stream, addr)
         flow = ins.op == oc.OP_SERIN_FLOW
         npins = 3 if flow else 2
         mode, pin = vals[-npins], vals[-npins + 1]
@@ -753,10 +747,12 @@ class Machine:
                     if timeout_ms is not None and (self._input_closed or deadline < math.inf):
                         return tlabel, max(t, deadline)
                     self._wait_resume = addr
+                    self._executed[0] -= 1  # counted again when it is retried
                     return WAIT_PC, t
                 if deadline <= self._limit:
                     return tlabel, deadline
                 self._wait_resume = addr
+                self._executed[0] -= 1
                 return WAIT_PC, max(t, self._limit)
             # a device pin: poll every ms in virtual time
             t += 1000
@@ -764,6 +760,7 @@ class Machine:
                 return tlabel, deadline
             if t >= self._limit:
                 self._wait_resume = addr
+                self._executed[0] -= 1
                 return WAIT_PC, t
 
     def _serin_items(self, t: int, ins: Instr, pin: int, baud: int, period: int,
