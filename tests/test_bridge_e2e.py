@@ -175,3 +175,31 @@ def test_rfc2217_nak_fault() -> None:
     with virtual_stamp("--rfc2217", "0", "--instant", "--fault", "nak2@1") as (url, _):
         result = stampgen("flash", str(CORPUS / "debug_20.json"), "--port", url, *FAST)
         assert result.returncode == 32 and b"EEPROM write error" in result.stderr
+
+
+@needs_pty
+def test_monitor_reports_a_vanished_port() -> None:
+    with virtual_stamp("--pty", "--instant") as (port, server):
+        monitor = subprocess.Popen(
+            [*CLI, "monitor", "--port", port, "--duration", "10"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+        )
+        try:
+            import time
+
+            time.sleep(1.0)
+            server.terminate()  # the "USB cable" is pulled
+            _, err = monitor.communicate(timeout=10)
+        finally:
+            if monitor.poll() is None:
+                monitor.kill()
+                monitor.wait(5)
+        assert monitor.returncode == 13, err.decode()
+        assert err.decode().strip().endswith(")") and "vanished while in use" in err.decode()
+
+
+def test_rfc2217_port_closing_mid_download() -> None:
+    with virtual_stamp("--rfc2217", "0", "--instant", "--fault", "close@2") as (url, _):
+        result = stampgen("flash", str(CORPUS / "boebot_maneuvers.json"), "--port", url, *FAST)
+        assert result.returncode == 13 and b"vanished while in use" in result.stderr

@@ -188,3 +188,31 @@ def test_debug_output_streams_after_sign_off() -> None:
     stamp = VirtualStamp(paced=False)
     link = flash(stamp, split_packets(bytes.fromhex(doc["packet_bytes"])))
     assert link.run_for(1.0) == b"Value: 0\rbA = 0\r"
+
+
+LOOPING_SRC = """' {$STAMP BS2}
+' {$PBASIC 2.5}
+DO
+  DEBUG "tick", CR
+LOOP
+"""
+
+
+@pytest.mark.parametrize("modem_lines", [True, False], ids=["dtr-break", "pty-flush"])
+def test_reflash_while_debug_output_is_streaming(modem_lines: bool) -> None:
+    """protocol.md 8's last fault: a reset arrives while the program floods DEBUG output."""
+    pytest.importorskip("stampgen.vm.machine")
+    from stampgen.pbasic import tokenize
+
+    looping = [bytes(p) for p in tokenize(LOOPING_SRC).packets]
+    stamp = VirtualStamp()  # paced
+    link = flash(stamp, looping, modem_lines)
+    streamed = link.run_for(0.2)
+    assert streamed.startswith(b"tick\rtick\r") and len(streamed) > 50
+    # Flash again with output still coming: the reset stops it, the flush discards it.
+    other = split_packets(bytes.fromhex(golden("debug_20")["packet_bytes"]))
+    identity = protocol.identify(link, target=protocol.BS2, attempts=1)
+    protocol.download(link, identity, other)
+    assert protocol.sign_off(link)
+    assert stamp.packets_received[-len(other) :] == other
+    assert link.run_for(0.5) == b"Value: 0\rbA = 0\r"

@@ -202,6 +202,7 @@ def serve_rfc2217(
                 client.close()
                 if not port.stamp.closed:
                     port.dtr = False  # the client hung up: its DTR drops
+            _drain_log(port.stamp, say)
             if port.stamp.closed:
                 say("virtual Stamp: the port closes now (fault injection)")
                 return

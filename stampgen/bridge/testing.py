@@ -59,8 +59,13 @@ class ScriptedLink:
 class MemLink:
     """protocol.Link wired straight to a VirtualStamp, on a virtual clock (see module doc)."""
 
-    def __init__(self, stamp: VirtualStamp, timing: ResetTiming | None = None,
-                 modem_lines: bool = True, start: float = 0.0) -> None:
+    def __init__(
+        self,
+        stamp: VirtualStamp,
+        timing: ResetTiming | None = None,
+        modem_lines: bool = True,
+        start: float = 0.0,
+    ) -> None:
         self.stamp = stamp
         self.timing = timing or ResetTiming()
         self.modem_lines = modem_lines

@@ -196,6 +196,7 @@ class VirtualStamp:
         self.runner: ProgramRunner | None = None
         self.program_start = 0.0
         self.runner_error: str | None = None
+        self._t0 = now
         self.host_baud: int | None = None  # the host's line speed, when the front end knows it
         self._power_up(now)
 
@@ -217,7 +218,7 @@ class VirtualStamp:
         self._download_count = 0
         self._dirty = False
         self._rx_free = now
-        self.log.append(f"{now:.3f} reset")
+        self.log.append(f"{now - self._t0:.3f} reset")
         self._garbage_due = self.faults.garbage > 0
         self._baud_warned = False
 
@@ -286,6 +287,7 @@ class VirtualStamp:
     def _power_up(self, now: float) -> None:
         self.state = State.MUTE  # so that reset() has no earlier state to advance
         self.reset(now)
+        self.log[-1] = f"{now - self._t0:.3f} power up"
 
     def _emit(self, t: float, byte: int) -> None:
         self._seq += 1
@@ -323,13 +325,15 @@ class VirtualStamp:
             # The echo is a resistor, so it is exact at any speed; the firmware's UART is not.
             if not self._baud_warned:
                 self._baud_warned = True
-                self.log.append(f"{t:.3f} the host talks at {self.host_baud} baud, the "
-                                f"{self.model.name} at {self.model.baud}: its bytes are garbled")
+                self.log.append(
+                    f"{t - self._t0:.3f} the host talks at {self.host_baud} baud, the "
+                    f"{self.model.name} at {self.model.baud}: its bytes are garbled"
+                )
             if self.state is not State.RUNNING:
                 self.state = State.MUTE
             return
         if self._packet and t - self._last_rx > PACKET_GAP_S:
-            self.log.append(f"{t:.3f} gap inside a packet: mute")
+            self.log.append(f"{t - self._t0:.3f} gap inside a packet: mute")
             self._packet.clear()
             self.state = State.MUTE
         self._last_rx = t
@@ -369,7 +373,7 @@ class VirtualStamp:
         elif not self.break_seen and self._id_index == 0:
             self._start_program(t)  # choice: a stray byte at boot without break = normal boot
         else:
-            self.log.append(f"{t:.3f} unexpected ID byte 0x{byte:02X}: mute")
+            self.log.append(f"{t - self._t0:.3f} unexpected ID byte 0x{byte:02X}: mute")
             self.state = State.MUTE
 
     def _on_download_byte(self, byte: int, t: float) -> None:
@@ -384,7 +388,9 @@ class VirtualStamp:
         elif byte == 0x00:
             self._start_program(t)
         else:
-            self.log.append(f"{t:.3f} byte 0x{byte:02X} where a packet should start: mute")
+            self.log.append(
+                f"{t - self._t0:.3f} byte 0x{byte:02X} where a packet should start: mute"
+            )
             self.state = State.MUTE
 
     def _on_packet(self, packet: bytes, t: float) -> None:
@@ -392,7 +398,7 @@ class VirtualStamp:
         n = self._download_count
         f = self.faults
         if f.close_at == n:
-            self.log.append(f"{t:.3f} fault: port closes at packet {n}")
+            self.log.append(f"{t - self._t0:.3f} fault: port closes at packet {n}")
             self.state = State.CLOSED
             self._out.clear()
             if self.on_close is not None:
@@ -415,8 +421,10 @@ class VirtualStamp:
 
     def _start_program(self, t: float) -> None:
         """Sign-off (or boot): clear RAM by starting a fresh machine on the EEPROM image."""
-        if self._dirty and self.on_download is not None:
-            self.on_download(bytes(self.eeprom))
+        if self._dirty:
+            self.log.append(f"{t - self._t0:.3f} {self._download_count} packets written to EEPROM")
+            if self.on_download is not None:
+                self.on_download(bytes(self.eeprom))
         self._dirty = False
         self.state = State.RUNNING
         self.program_start = t
@@ -428,8 +436,10 @@ class VirtualStamp:
                 self.runner = self.runner_factory(image)
             except Exception as exc:  # noqa: BLE001 - a real Stamp runs garbage too, silently
                 self.runner_error = f"{type(exc).__name__}: {exc}"
-                self.log.append(f"{t:.3f} the program cannot run on the virtual BS2: {exc}")
-        self.log.append(f"{t:.3f} run")
+                self.log.append(
+                    f"{t - self._t0:.3f} the program cannot run on the virtual BS2: {exc}"
+                )
+        self.log.append(f"{t - self._t0:.3f} run")
 
 
 def eeprom_from_packets(packets: Iterable[bytes], size: int = 2048) -> bytes:
