@@ -3,7 +3,7 @@
 API (stable; other parts of stampgen build on it):
 
 * `Machine(eeprom)`: a BS2 with one 2048-byte image; `.attach(device)`, `.run(until_us=...)` ->
-  `StopReason` (END, STOP, TIME, INPUT), `.ram` (32 bytes), `.words`, `.pins`, `.time_us`,
+  `StopReason` (END, STOP, TIME, INPUT, CRASH), `.ram` (32 bytes), `.words`, `.pins`, `.time_us`,
   `.statements`, `.debug_output`, `.feed_input(bytes)`, `.close_input()`, `.eeprom`,
   `.eeprom_writes`.
 * `emulate(source_or_image, max_time=..., input=b"") -> EmulationResult` (`.debug` bytes, `.reason`,
@@ -25,9 +25,9 @@ chosen here and tested in tests/test_vm_unknowns.py:
    REV 0 = 0 and REV n > 16 keeps reversing into a 16-bit result; ABS $8000 = $8000; NCD 0 = 0.
 5. Comparisons give $FFFF for true, 0 for false.
 6. GOSUB uses a 4-entry circular return stack: a 5th nested GOSUB overwrites the oldest entry, so
-   the outermost RETURN "forgets its way back". A RETURN with no GOSUB pending pops a never-used
-   entry, ID 0, and return slot 0 is the start address: the program starts over with RAM kept
-   (M22 p.210). After earlier GOSUBs it returns to a stale address (M18 p.266).
+   the outermost RETURN "forgets its way back" (M22 p.210) and goes to a stale address. A RETURN
+   with no GOSUB pending pops the entry below the pointer; never used, it holds ID 0, and return
+   slot 0 is the start address: the program starts over with RAM kept (M22 p.210).
 7. RANDOM: 16 steps of a 16-bit XNOR LFSR (taps 16, 14, 13, 11); 0 is an ordinary seed.
 8. BUTTON: workspace 0 and pressed -> act and load `delay`; delay 0 acts on every pressed pass;
    delay 255 acts once per press; otherwise the workspace counts down each pressed pass and acts
@@ -43,6 +43,12 @@ chosen here and tested in tests/test_vm_unknowns.py:
     and waits. Pin numbers above 15 in HIGH/LOW/... use their low 4 bits.
 14. END, STOP, NAP and SLEEP do not model the watchdog's 18 ms output glitches; XOUT assumes
     60 Hz mains (11 cycles per code); PWM lasts 1.152 ms per cycle (EME-PWM).
+15. A program that WRITEs over its own code and then reaches bits that no longer parse "will most
+    likely crash" (M22 p.461): the machine halts with StopReason.CRASH and `crash_message` names
+    the bit address. An image that is undecodable from the start raises VMError instead.
+16. Timing (stampgen.vm.timing): an instruction's action happens after its fetch cost; an input
+    read by an expression (`x = IN9` right after FREQOUT) is sampled at the end of that
+    statement's fetch (180 µs for a LET of one pin).
 """
 
 from stampgen.vm.devices import Device

@@ -282,11 +282,12 @@ class Machine:
         self._stream = Stream(self.eeprom)
         self._stream_dirty = False
         self._instr_cache.clear()
-        try:
-            start, _slots = header(self._stream)
-        except DecodeError as exc:
-            raise VMError(exc.message) from None
-        self._start = start
+        if not hasattr(self, "_start"):  # the header is checked once, at reset
+            try:
+                self._start, _slots = header(self._stream)
+            except DecodeError as exc:
+                raise VMError(exc.message) from None
+        start = self._start
         # RETURN reads slot ID at bit 14·ID; IDs above the GOSUB count (only from damaged code)
         # read whatever the stream holds there, as the firmware would
         self._slots[:] = [self._stream.address(14 * k, 14 * k) for k in range(256)]
