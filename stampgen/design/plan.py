@@ -41,10 +41,10 @@ SPEED_UNIT = 0.25  # cm/s per wheel speed level
 COORD_LIMIT_CM = 500.0  # |x|, |y| of any goal: 500 * 32 = 16000 < 16383
 V_CAP = 8191  # |v| and |w| in levels stay below this, so v +- w fits a signed word
 COS_Q16 = 516  # 127 * 516 = 65532: |COS a| * 516 is |cos a| as a ** fraction
-TARGET_PERIOD_MS = 24.6  # RBB's servo loop period
+TARGET_PERIOD_MS = 23.0  # per pass: under the servos' ~25 ms pulse timeout, with a margin
 RAM_LIMIT = 26
 EEPROM_LIMIT = 2048
-MAX_WAYPOINTS = 64
+MAX_WAYPOINTS = 16  # wp is a Nib
 K_MAX = 100.0
 NAVIGATION = ("navigation",)
 
@@ -238,8 +238,8 @@ def _command(opts: BuildOptions, kind: str) -> str:
     return " ".join(parts)
 
 
-def _navigation(opts: BuildOptions, period_ms: float, pause_ms: int, pause_tlm: int,
-                t_exe_ms: float) -> tuple[dict[str, Any], dict[str, Any]]:
+def _navigation(opts: BuildOptions, period_ms: float, pauses: dict[str, int],
+                exes: dict[str, float]) -> tuple[dict[str, Any], dict[str, Any]]:
     """(template context `nav`, record fragment) for a loop period of `period_ms`."""
     r = opts.robot
     g = _gains(opts, period_ms)
@@ -273,9 +273,8 @@ def _navigation(opts: BuildOptions, period_ms: float, pause_ms: int, pause_tlm: 
         "center_left": int(left.widths[vmax]), "center_right": int(right.widths[vmax]),
         "gains": [x for x in g.values() if x is not None],
         "kv": g["kv"], "ka": g["ka"], "kb": g["kb"], "kth": g["kth"], "kxy": g["kxy"],
-        "pause_ms": pause_ms, "pause_tlm": pause_tlm, "period_ms": period_ms,
-        "telemetry": opts.telemetry,
-        "goal_indent": 6 if opts.template == "obstacle_avoidance" else 4,
+        "pauses": pauses, "period_ms": period_ms, "target_ms": TARGET_PERIOD_MS,
+        "telemetry": opts.telemetry, "goal_indent": 6,
         "d_r_cm": d_r, "beta": beta, "beta_deg": math.degrees(beta_rad),
         "back_away": 128 - beta, "dr_pos": dr_pos,
     }
@@ -293,7 +292,6 @@ def _navigation(opts: BuildOptions, period_ms: float, pause_ms: int, pause_tlm: 
             "left_max_error_cm_s": left.max_error, "right_max_error_cm_s": right.max_error,
         },
         "limits": {"dist_cap_units": dist_cap, "v_cap_levels": V_CAP},
-        "t_exe_ms": t_exe_ms,
     }
     if opts.template == "obstacle_avoidance":
         rec["avoidance"] = {
@@ -420,36 +418,39 @@ def build(opts: BuildOptions) -> Build:
     warnings: list[str] = []
     if info.kind == "navigation":
         straight = 2 * 750.0  # complementary pulses always sum to 3.0 ms (robot.md 1.4)
-        exe, tlm_exe, pause, pause_tlm = 10.0, 10.0, 20, 20
-        for _ in range(5):  # render, time, choose the pauses, until nothing changes
-            period = _period(straight, exe, pause)
-            if opts.telemetry:
-                n = opts.telemetry
-                period = ((n - 1) * period + _period(straight, tlm_exe, pause_tlm)) / n
-            nav, nav_rec = _navigation(opts, period, pause, pause_tlm, exe)
+        names = ["A", "B", "T1", "T2"] if opts.telemetry else ["A", "B"]
+        exes = {n: 10.0 for n in names}
+        pauses = {n: 10 for n in names}
+        for _ in range(6):  # render, time each pass, choose the pauses, until nothing changes
+            periods = {n: _period(straight, exes[n], pauses[n]) for n in names}
+            period = (periods["A"] + periods["B"]) / 2  # what dead reckoning integrates
+            nav, nav_rec = _navigation(opts, period, pauses, exes)
             ctx = dict(base, parameters=_parameters(opts, info.kind, _timing_rows(
-                exe, pause, period, r.t_exe_ms is not None)), nav=nav)
+                exes, pauses, periods, r.t_exe_ms is not None)), nav=nav)
             source = render(opts.template, ctx)
-            outcomes = timing.loop_timing(source)
-            new_exe = outcomes[False].exe_ms
-            new_tlm = outcomes[True].exe_ms if True in outcomes else new_exe
-            if r.t_exe_ms is not None:  # measured: keep the model only for the DEBUG extra
-                new_tlm, new_exe = r.t_exe_ms + (new_tlm - new_exe), r.t_exe_ms
-            state = (new_exe, new_tlm, _pause_for(new_exe, straight),
-                     _pause_for(new_tlm, straight))
-            if state == (exe, tlm_exe, pause, pause_tlm):
+            passes = timing.loop_passes(source)
+            if len(passes) != len(names):  # pragma: no cover - a template bug
+                raise StampgenError(f"template {opts.template}: {len(passes)} passes, "
+                                    f"expected {len(names)}")
+            new_exes = {n: t.exe_ms for n, t in zip(names, passes, strict=True)}
+            if r.t_exe_ms is not None:  # measured T_exe of the heavier pass A
+                scale = r.t_exe_ms / new_exes["A"]
+                new_exes = {n: v * scale for n, v in new_exes.items()}
+            new_pauses = {n: _pause_for(new_exes[n], straight) for n in names}
+            if (new_exes, new_pauses) == (exes, pauses):
                 break
-            exe, tlm_exe, pause, pause_tlm = state
+            exes, pauses = new_exes, new_pauses
         else:  # pragma: no cover - the model converges in two or three passes
             raise StampgenError("timing model did not converge")
-        p_loop = _period(straight, exe, pause)
-        if p_loop > 30.0:
-            warnings.append(f"loop period {p_loop:.1f} ms exceeds 30 ms: the servos slow down "
-                            "between pulses")
+        p_loop = max(periods.values())
+        if p_loop > 25.0:
+            warnings.append(f"a servo loop pass takes {p_loop:.1f} ms, more than the servos' "
+                            "~25 ms pulse timeout: they slow down between pulses")
+        cycle = periods["A"] + periods["B"]
         for gain_name, k in (("k1", opts.k1), ("k2", opts.k2)):
-            if k * p_loop / 1000 >= 1:
-                warnings.append(f"{gain_name} * period = {k * p_loop / 1000:.2f} >= 1: the sampled "
-                                "loop overshoots (>= 2 oscillates)")
+            if k * cycle / 1000 >= 1:
+                warnings.append(f"{gain_name} * control period = {k * cycle / 1000:.2f} >= 1: "
+                                "the sampled loop overshoots (>= 2 oscillates)")
         record["parameters"] = {"k1": opts.k1, "k2": opts.k2, "goals_cm": opts.targets,
                                 "stop_radius_cm": opts.stop_radius_cm,
                                 "waypoint_radius_cm": opts.waypoint_radius_cm,
@@ -457,15 +458,15 @@ def build(opts: BuildOptions) -> Build:
         if opts.template == "obstacle_avoidance":
             record["parameters"].update({"f_r_cm": opts.fr, "d_cm": opts.d})
         record.update(nav_rec)
-        tlm_period = _period(straight, tlm_exe, pause_tlm) if opts.telemetry else None
         record["timing"] = {
             "model": "measured (calibration)" if r.t_exe_ms is not None else
             "statement model (spec/semantics.md 6.2)",
-            "t_exe_ms": exe, "pause_ms": pause, "pulses_ms": straight * timing.PULSE_UNIT_MS,
-            "period_ms": p_loop, "pulses_per_s": 1000 / p_loop,
-            "telemetry_loop_ms": tlm_period, "pause_telemetry_ms": pause_tlm if opts.telemetry
-            else None, "average_period_ms": period,
-            "telemetry_bytes": outcomes[True].debug_bytes if True in outcomes else 0,
+            "target_pass_ms": TARGET_PERIOD_MS, "pulses_ms": straight * timing.PULSE_UNIT_MS,
+            "passes": {n: {"t_exe_ms": exes[n], "pause_ms": pauses[n], "period_ms": periods[n]}
+                       for n in names},
+            "t_exe_ms": exes["A"], "period_ms": period, "pulses_per_s": 1000 / period,
+            "control_period_ms": cycle,
+            "telemetry_bytes": 19 if opts.telemetry else 0,
         }
     else:
         source, util_rec = _utility(opts, base)
@@ -478,12 +479,12 @@ def build(opts: BuildOptions) -> Build:
     return Build(name, source, _round_floats(record))
 
 
-def _timing_rows(exe: float, pause: int, period: float, measured: bool) -> list[tuple[str, str]]:
+def _timing_rows(exes: dict[str, float], pauses: dict[str, int], periods: dict[str, float],
+                 measured: bool) -> list[tuple[str, str]]:
     how = "measured" if measured else "statement model"
-    return [("T_exe", f"{exe:.2f} ms ({how})"),
-            ("eq. (3) period", f"3.00 + {exe:.2f} + {pause} = {3.0 + exe + pause:.2f} ms "
-                               f"(straight; {1000 / (3.0 + exe + pause):.2f} loops/s)"),
-            ("dead-reckoning period", f"{period:.3f} ms")]
+    rows = [(f"pass {n}", f"3.00 + T_exe {exes[n]:.2f} + PAUSE {pauses[n]} = {periods[n]:.2f} ms")
+            for n in exes]
+    return [("eq. (3) per pass", f"l_r + l_l + T_exe + T ({how})"), *rows]
 
 
 def _robot_record(r: Robot) -> dict[str, Any]:

@@ -364,3 +364,62 @@ def subroutines(source: str) -> dict[str, str]:
 def loop_timing(source: str, label: str = "Main") -> Outcomes:
     """Slowest pass through the program's servo loop, with and without DEBUG output."""
     return time_statements(main_loop_body(source, label), subroutines(source))
+
+
+def _slowest(outcomes: Outcomes) -> PathTime:
+    return max(outcomes.values(), key=lambda t: t.total_ms)
+
+
+def loop_passes(source: str, label: str = "Main") -> list[PathTime]:
+    """Time of each kind of pass through a servo loop built as one IF/ELSEIF chain.
+
+    A loop `DO <pre> IF c0 THEN <b0> ELSEIF c1 THEN <b1> ... ENDIF <post> LOOP` does one
+    branch per pass; each pass costs pre + the tests up to its branch + the branch (+ the jump
+    over the rest) + post. A loop without such a chain is one kind of pass (its slowest path).
+    """
+    body = main_loop_body(source, label).splitlines()
+    subs = subroutines(source)
+    texts = [_strip_comment(raw) for raw in body]
+    start = next((i for i, t in enumerate(texts)
+                  if re.fullmatch(r"(?i)IF\s+.+\s+THEN", t)), None)
+    if start is None:
+        return [_slowest(time_statements("\n".join(body), subs))]
+    depth = 0
+    branches: list[tuple[str, list[str]]] = []  # (condition or "", lines)
+    end = None
+    for i in range(start, len(texts)):
+        t = texts[i]
+        head = t.split()[0].upper() if t else ""
+        multi_if = head == "IF" and re.fullmatch(r"(?i)IF\s+.+\s+THEN", t) is not None
+        if multi_if:
+            depth += 1
+            if depth == 1:
+                branches.append((t[2:].rsplit("THEN", 1)[0].strip(), []))
+                continue
+        elif head == "ENDIF":
+            depth -= 1
+            if depth == 0:
+                end = i
+                break
+        elif depth == 1 and head == "ELSEIF":
+            branches.append((t[6:].rsplit("THEN", 1)[0].strip(), []))
+            continue
+        elif depth == 1 and head == "ELSE":
+            branches.append(("", []))
+            continue
+        branches[-1][1].append(body[i])
+    if end is None:
+        raise ValueError("IF without ENDIF in the servo loop")
+    pre = _slowest(time_statements("\n".join(body[:start]), subs))
+    post = _slowest(time_statements("\n".join(body[end + 1:]), subs))
+    passes: list[PathTime] = []
+    tests = PathTime()
+    for k, (cond, lines) in enumerate(branches):
+        if cond:
+            base, included = _COSTS["IF"]
+            tests = tests + PathTime(
+                exe_ms=base + max(0, _elements(_tokens(cond)) - included) * ELEMENT_MS)
+        branch = _slowest(time_statements("\n".join(lines), subs))
+        jump = PathTime(exe_ms=_COSTS["ELSE"][0]) if k < len(branches) - 1 else PathTime()
+        passes.append(pre + tests + branch + jump + post)
+    return passes
