@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from stampgen.pbasic.errors import PBasicError
 
 # element kinds
-END = 0  # value: END_HARD (line end) | END_SOFT (':'); folded ends keep both bits
+END = 0  # value: END_HARD (line end, comment) or END_SOFT (':')
 END_SOFT = 1
 END_HARD = 2
 CONST = 1  # value: the 16-bit number (characters of strings too)
@@ -66,135 +66,180 @@ def _char_value(ch: str) -> int:
 
 
 def elementize(source: str, lang250: bool) -> list[Element]:
-    """Split *source* into elements; raise PBasicError 101-109/154 for bad characters or numbers."""
-    out: list[Element] = []
-    append = out.append
-    n = len(source)
-    i = 0
-    after_comma = False  # 2.5: a ',' hides the line end that follows it
-    while i < n:
-        ch = source[i]
-        if ch == " " or ch == "\t":
-            i += 1
-            continue
-        if ch == "'":
-            # a comment runs to the line end; that end element is reported at the quote
-            comment = i
-            while i < n and not _is_line_end(source[i]):
-                i += 1
-            if not (lang250 and after_comma):
-                _add_end(out, True, comment)
-            i += 1
-            continue
-        if _is_line_end(ch):
-            if not (lang250 and after_comma):
-                _add_end(out, True, i)
-            i += 1
-            continue
-        after_comma = False
-        if ch == ":":
-            _add_end(out, False, i)
-            i += 1
-        elif ch in _SYMBOL_START:
-            j = i + 1
-            while j < n and source[j] in _SYMBOL_CHARS:
-                j += 1
-            if j - i > 32:
-                raise PBasicError(106, i, 33)
-            append(Element(SYMBOL, source[i:j].upper(), i, j - i))
-            i = j
-        elif ch in _DIGITS:
-            i = _number(source, i, i, _DIGITS, 10, out)
-        elif ch == "$":
-            if lang250:
-                j = i + 1
-                while j < n and source[j] in _SYMBOL_CHARS:
-                    j += 1
-                word = source[i + 1 : j].upper()
-                if word in _DOLLAR_SYMBOLS:
-                    append(Element(SYMBOL, "$" + word, i, j - i))
-                    i = j
-                    continue
-            i = _number(source, i, i + 1, _HEX, 16, out)
-        elif ch == "%":
-            i = _number(source, i, i + 1, _BIN, 2, out)
-        elif ch == '"':
-            i = _string(source, i, out)
-        elif ch == "#":
-            if not lang250:
-                raise PBasicError(103, i, 1)
-            j = i + 1
-            while j < n and source[j] in _SYMBOL_CHARS:
-                j += 1
-            word = source[i + 1 : j].upper()
-            if word not in _DIRECTIVES:
-                raise PBasicError(154, i, j - i if j > i + 1 else 1)
-            append(Element(DIRECTIVE, "#" + word, i, j - i))
-            i = j
-        elif ch in _SINGLE_OPS:
-            j = i + 1
-            while j < n and (source[j] == " " or source[j] == "\t"):
-                j += 1
-            pair = _PAIRS.get(ch + source[j]) if j < n else None
-            if pair is not None:
-                append(Element(OPERATOR, pair, i, j + 1 - i))
-                i = j + 1
+    """Split *source* into elements; raise PBasicError 101-109/154 for bad characters or numbers.
+
+    Follows Parallax's element engine: an end is not entered right after another end (nor, in 2.5,
+    after a comma), but a ':' always enters a soft end; a comment's end is reported at its quote.
+    """
+    lex = _Lexer(source, lang250)
+    lex.run()
+    return lex.out
+
+
+class _Lexer:
+    """State of one elementize pass (kept in an object so the helpers stay small)."""
+
+    __slots__ = ("src", "n", "lang250", "out", "i", "start", "end_entered")
+
+    def __init__(self, source: str, lang250: bool) -> None:
+        self.src = source
+        self.n = len(source)
+        self.lang250 = lang250
+        self.out: list[Element] = []
+        self.i = 0  # next character (Parallax's SrcIdx)
+        self.start = 0  # start of the current element (StartOfSymbol)
+        self.end_entered = True  # no end element right after another one
+
+    def char(self, k: int) -> str:
+        """Character *k*; line-end characters and the end of the text read as ETX."""
+        if k >= self.n:
+            return "\x03"
+        ch = self.src[k]
+        return "\x03" if _is_line_end(ch) else ch
+
+    def enter(self, kind: int, value: object) -> None:
+        self.out.append(Element(kind, value, self.start, self.i - self.start))
+        self.end_entered = False
+
+    def enter_end(self, value: int) -> None:
+        if self.end_entered:
+            return
+        self.out.append(Element(END, value, self.start, self.i - self.start))
+        self.end_entered = True
+
+    def error(self, code: int, extra: int = 0) -> PBasicError:
+        return PBasicError(code, self.start, self.i - self.start + extra)
+
+    def run(self) -> None:
+        src = self.src
+        n = self.n
+        while self.i < n:
+            self.start = self.i
+            ch = self.char(self.i)
+            self.i += 1
+            if ch == "\x03":
+                self.enter_end(END_HARD)
+            elif ch == " " or ch == "\t":
+                continue
+            elif ch == ",":
+                self.enter(PUNCT, ",")
+                self.end_entered = self.lang250  # 2.5: a list may go on on the next line
+            elif ch == ":":
+                self.end_entered = False
+                self.enter_end(END_SOFT)
+            elif ch == "'":
+                self.enter_end(END_HARD)
+                while self.i < n and self.char(self.i) != "\x03":
+                    self.i += 1
+                self.i += 1
+            elif ch == '"':
+                self.string()
+            elif ch == "%":
+                self.number(2)
+            elif ch == "$":
+                word_end = self.symbol_end()
+                name = src[self.start : word_end].upper()
+                if self.lang250 and name[1:] in _DOLLAR_SYMBOLS:
+                    self.i = word_end
+                    self.enter(SYMBOL, name)
+                else:
+                    self.i = self.start + 1
+                    self.number(16)
+            elif ch in _DIGITS:
+                self.number(10)
+            elif ch == "#":
+                if not self.lang250:
+                    raise self.error(103)
+                self.i = self.symbol_end()
+                word = src[self.start + 1 : self.i].upper()
+                if word not in _DIRECTIVES:
+                    raise self.error(154)
+                self.enter(DIRECTIVE, "#" + word)
+            elif ch in _SYMBOL_START:
+                self.i = self.symbol_end()
+                self.enter(SYMBOL, src[self.start : self.i].upper())
             else:
-                append(Element(OPERATOR, ch, i, 1))
-                i += 1
-        elif ch in _PUNCT:
-            append(Element(PUNCT, ch, i, 1))
-            i += 1
-            if ch == ",":
-                after_comma = True
+                self.operator(ch)
+        if self.end_entered and self.out and self.out[-1].kind != END:
+            # the text ended right after a comma (2.5): the end goes just past it
+            last = self.out[-1]
+            self.start = last.start + last.length + 1
+            self.i = self.start + 1
+            self.end_entered = False
+        self.enter_end(END_HARD)
+
+    def symbol_end(self) -> int:
+        """Index after a symbol starting at self.start (its first character is consumed).
+
+        Error 106 when the symbol would exceed 32 characters (Parallax stops at 33).
+        """
+        j = self.start + 1
+        count = 32
+        while count > 0 and self.char(j) in _SYMBOL_CHARS:
+            j += 1
+            count -= 1
+        if count == 0:
+            self.i = j
+            raise self.error(106)
+        return j
+
+    def number(self, base: int) -> None:
+        """A number; self.i points after its first character ($ and % prefixes included)."""
+        digits = _DIGITS if base == 10 else _HEX if base == 16 else _BIN
+        if base == 10:
+            cur = self.src[self.start]
         else:
-            raise PBasicError(103, i, 1)
-    _add_end(out, True, n)
-    return out
+            cur = self.char(self.i).upper()
+            self.i += 1
+            if cur not in digits:
+                self.start += 1
+                raise self.error(104 if base == 16 else 105)
+        value = 0
+        count = 17
+        while cur in digits and value <= 0xFFFF and count > 0:
+            value = value * base + int(cur, 16)
+            cur = self.char(self.i).upper()
+            self.i += 1
+            count -= 1
+        if value > 0xFFFF:
+            raise self.error(109)
+        self.i -= 1
+        if count == 0:
+            raise self.error(108)
+        self.enter(CONST, value)
+
+    def string(self) -> None:
+        """"text": one constant per character with commas between (Parallax's positions)."""
+        if self.char(self.i) == '"':
+            raise self.error(101, 1)
+        while self.char(self.i) != '"':
+            if self.char(self.i) == "\x03":
+                raise self.error(102)
+            value = _char_value(self.src[self.i])
+            self.i += 1
+            self.enter(CONST, value)
+            if self.char(self.i) != '"':
+                self.start = self.i
+                self.i += 1
+                self.enter(PUNCT, ",")
+                self.i -= 1
+        self.i += 1
+
+    def operator(self, ch: str) -> None:
+        """One- or two-character operators and punctuation; blanks may sit inside a pair."""
+        j = self.i
+        while j < self.n and self.src[j] in " \t":
+            j += 1
+        pair = _PAIRS.get(ch + self.char(j))
+        if pair is not None:
+            self.i = j + 1
+            self.enter(OPERATOR, pair)
+            return
+        if ch in _SINGLE_OPS:
+            self.enter(OPERATOR, ch)
+        elif ch in _PUNCT:
+            self.enter(PUNCT, ch)
+        else:
+            raise self.error(103)
 
 
-def _add_end(out: list[Element], hard: bool, pos: int) -> None:
-    """Append an end element; ends in a row fold into one and leading ends are dropped."""
-    if not out:
-        return
-    last = out[-1]
-    bit = END_HARD if hard else END_SOFT
-    if last.kind == END:
-        last.value = int(last.value) | bit  # type: ignore[call-overload]
-        return
-    out.append(Element(END, bit, pos, 1))
-
-
-def _number(source: str, start: int, i: int, digits: frozenset[str], base: int,
-            out: list[Element]) -> int:
-    """Scan a decimal, $hex or %binary number starting at *i*; return the index after it."""
-    n = len(source)
-    j = i
-    while j < n and source[j] in digits:
-        j += 1
-    if j == i:
-        raise PBasicError(104 if base == 16 else 105, i, 1)
-    value = int(source[i:j], base)
-    if value > 0xFFFF:
-        raise PBasicError(109, start, j - start + 1)
-    if j - i > 16:
-        raise PBasicError(108, start, j - start + 1)
-    out.append(Element(CONST, value, start, j - start))
-    return j
-
-
-def _string(source: str, i: int, out: list[Element]) -> int:
-    """Scan "text": one constant per character, with commas between them."""
-    n = len(source)
-    j = i + 1
-    while j < n and source[j] != '"' and not _is_line_end(source[j]):
-        j += 1
-    if j >= n or source[j] != '"':
-        raise PBasicError(102, i, j - i + 1 if j < n else j - i)
-    if j == i + 1:
-        raise PBasicError(101, i, 2)
-    for k in range(i + 1, j):
-        if k > i + 1:
-            out.append(Element(PUNCT, ",", k, 1))
-        out.append(Element(CONST, _char_value(source[k]), k, 1))
-    return j + 1
