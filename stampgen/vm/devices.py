@@ -9,6 +9,11 @@ undriven input reads 0.
 Every method has a do-nothing default, so a device overrides only what it cares about. Events
 are delivered in virtual-time order. Pin numbers are 0..15; DEBUG and SEROUT 16 are reported as
 serial bytes on pin 16.
+
+Event order inside one instruction: a pin that an instruction makes an output reports `level`
+first, then the instruction's own event (`pulse`, `tone`, `serial`, `pwm`). A PULSOUT is only a
+`pulse` (the pin returns to its level), not two `level` events. DEBUG bytes are `serial(t, 16,
+byte, 9600)`, one per byte, 1.04 ms apart.
 """
 
 from __future__ import annotations
@@ -33,5 +38,17 @@ class Device:
         """Level (0/1) this device drives on input `pin` at `t_us`, or None if it does not."""
         return None
 
+    def pwm(self, t_us: float, pin: int, duration_us: float, duty: int) -> None:
+        """PWM: `duration_us` of output averaging duty/256 of 5 V, then the pin becomes an input."""
+
+    def receive(self, t_us: float, pin: int, baud: int) -> int | None:
+        """The next byte this device sends to SERIN on `pin` (0..15), or None if it has none now.
+
+        SERIN asks again every virtual millisecond until its timeout. Pin 16 (DEBUGIN) is fed with
+        `Machine.feed_input` instead.
+        """
+        return None
+
     def finish(self, t_us: float) -> None:
-        """The machine stopped running at `t_us` (END, STOP, time limit): flush state up to then."""
+        """`Machine.run` returned at `t_us` (END, STOP, time limit, waiting for input): flush
+        state up to then. Called at the end of every `run`, so possibly many times."""

@@ -111,11 +111,39 @@ def _in_item(expr, wr) -> str:
     return f"STR B{(mark & 0xFF) - 6}\\{st[-1]}{end}"
 
 
+#: stack order (bottom -> top) to source order of the arguments, where they differ
+_SOURCE_ORDER = {
+    oc.OP_PULSOUT: (1, 0), oc.OP_PULSIN: (1, 0), oc.OP_RCTIME: (1, 0), oc.OP_COUNT: (1, 0),
+    oc.OP_WRITE: (1, 0), oc.OP_PWM: (2, 0, 1), oc.OP_BUTTON: (5, 0, 1, 2, 4, 3),
+    oc.OP_DTMFOUT: (0, 2, 1), oc.OP_SHIFTOUT: (1, 2, 0), oc.OP_SHIFTIN: (1, 2, 0),
+}
+
+
+def _merge_text(items: list[str]) -> list[str]:
+    """Join runs of quoted single characters ('H', 'i') into one string ("Hi")."""
+    out: list[str] = []
+    run = ""
+    for it in items:
+        if len(it) == 3 and it[0] == it[2] == "'" and it[1] != '"':
+            run += it[1]
+            continue
+        if run:
+            out.append(f'"{run}"')
+            run = ""
+        out.append(it)
+    if run:
+        out.append(f'"{run}"')
+    return out
+
+
 def describe(ins: Instr) -> str:
-    """One instruction as readable text (without its address)."""
+    """One instruction as readable text (without its address), arguments in source order."""
     args, stores = infix(ins.pushes)
     op, f = ins.op, ins.fields
     name = ins.name
+    order = _SOURCE_ORDER.get(op)
+    if order and len(args) == len(order):
+        args = [args[i] for i in order]
     if op == oc.OP_DONE:
         return "LET      " + "; ".join(stores)
     pre = ("; ".join(stores) + "; ") if stores else ""
@@ -142,7 +170,10 @@ def describe(ins: Instr) -> str:
     elif op in (oc.OP_SEROUT_NOFLOW, oc.OP_SEROUT_FLOW):
         if args[-2:] == ["84", "16"] and op == oc.OP_SEROUT_NOFLOW:
             name, a = "DEBUG", ""
-        text = (a + ", " if a else "") + "[" + ", ".join(_out_item(e) for e in f[0]) + "]"
+        if len(args) in (2, 3) and a:  # (pace,) baud, pin -> pin, baud(, pace)
+            a = ", ".join(reversed(args))
+        text = (a + ", " if a else "") + "[" + ", ".join(_merge_text([_out_item(e) for e in f[0]]))
+        text += "]"
         labels = serial_labels(ins)
         if labels[1] is not None:
             text += f" timeout -> {labels[1]}"

@@ -1,0 +1,97 @@
+"""`stampgen emulate` and `stampgen disasm` from the command line (click's CliRunner)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from click.testing import CliRunner
+
+from stampgen.cli import main
+
+CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
+HEAD = "' {$STAMP BS2}\n' {$PBASIC 2.5}\n"
+
+
+def invoke(*args: str) -> tuple[int, bytes, str]:
+    # click < 8.2 mixes stderr into stdout unless told not to; 8.2+ always keeps them apart
+    separate = "mix_stderr" in CliRunner.__init__.__code__.co_varnames
+    runner = CliRunner(mix_stderr=False) if separate else CliRunner()
+    res = runner.invoke(main, list(args), catch_exceptions=False)
+    return res.exit_code, res.stdout_bytes, res.stderr
+
+
+def test_emulate_source_prints_debug_and_stats(tmp_path: Path) -> None:
+    src = tmp_path / "p.bs2"
+    src.write_text(HEAD + 'x VAR Word\nDEBUGIN DEC x\nDEBUG "x*2=", DEC x * 2, CR\nEND\n')
+    code, out, err = invoke("emulate", str(src), "--input", r"21\r", "--stats")
+    assert code == 0
+    assert out == b"x*2=42\r"
+    stats = json.loads(err.strip().splitlines()[-1])
+    assert stats["statements"] == 3 and stats["reason"] == "end"
+    assert stats["virtual_s"] > 0 and stats["wall_s"] > 0
+
+
+def test_emulate_image_with_trace_and_time_limit(tmp_path: Path) -> None:
+    image = tmp_path / "servo.bin"
+    doc = json.loads((CORPUS / "boebot_forward.json").read_text())
+    image.write_bytes(bytes.fromhex(doc["eeprom"]))
+    trace = tmp_path / "pins.csv"
+    code, out, err = invoke("emulate", str(image), "--max-time", "2.5", "--trace", str(trace))
+    assert code == 0 and out == b""
+    assert "time limit" in err  # the runaway-style note
+    rows = trace.read_text().splitlines()
+    assert rows[0] == "t_us,pin,event,value,detail"
+    assert "380,4,tone,2000000,3000 0" in rows  # FREQOUT 4, 2000, 3000 after its fetch
+    assert any(",13,pulse,1700," in r for r in rows) and any(",12,pulse,1300," in r for r in rows)
+
+
+def test_emulate_input_file_and_exclusive_options(tmp_path: Path) -> None:
+    src = tmp_path / "echo.bs2"
+    src.write_text(HEAD + "c VAR Byte\nDO\n DEBUGIN c\n DEBUG c\nLOOP\n")
+    data = tmp_path / "in.txt"
+    data.write_bytes(b"abc")
+    code, out, err = invoke("emulate", str(src), "--input-file", str(data))
+    assert code == 0 and out == b"abc"
+    assert "waits for more DEBUGIN" in err
+    code, _, err = invoke("emulate", str(src), "--input", "x", "--input-file", str(data))
+    assert code == 2 and "not both" in err
+
+
+def test_emulate_bad_inputs_give_one_line_errors(tmp_path: Path) -> None:
+    short = tmp_path / "short.bin"
+    short.write_bytes(bytes(100))
+    code, out, err = invoke("emulate", str(short))
+    assert code == 1 and out == b""
+    assert err.strip() == (
+        f"stampgen: error: {short}: a BS2 EEPROM image is 2048 bytes, this file has 100"
+    )
+    bad = tmp_path / "bad.bs2"
+    bad.write_text(HEAD + "x = 5 +\n")
+    code, _, err = invoke("emulate", str(bad))
+    assert code == 1 and err.startswith(f"stampgen: error: {bad}:3:")
+    assert "Traceback" not in err
+    corrupt = tmp_path / "corrupt.bin"
+    corrupt.write_bytes(b"\xff" * 2048)
+    code, _, err = invoke("emulate", str(corrupt))
+    assert code == 1 and "bit address" in err
+
+
+def test_disasm_lists_instructions_with_bit_addresses() -> None:
+    code, out, _ = invoke("disasm", str(CORPUS / "boebot_forward.json"))
+    assert code == 0
+    lines = out.decode().splitlines()
+    # source: FREQOUT 4, 2000, 3000 / FOR counter = 1 TO 122 / PULSOUT 13, 850 /
+    # PULSOUT 12, 650 / PAUSE 20 / NEXT / END; counter is W0 (the only word variable)
+    assert lines[0] == "start 14; GOSUB return slots: none"
+    assert lines[1] == "00014  FREQOUT1 4, 2000, 3000"
+    assert lines[2] == "00066  LET      W0 = 1"
+    assert lines[3] == "00092  PULSOUT  13, 850"
+    assert lines[6].startswith("00181  NEXT     W0 = W0 +/- 1 in [1..122] -> 92")
+    assert lines[-1] == "00254  END"
+
+
+def test_help_texts_have_examples() -> None:
+    for cmd in ("emulate", "disasm"):
+        code, out, _ = invoke(cmd, "--help")
+        assert code == 0 and b"Examples:" in out
