@@ -210,6 +210,9 @@ def monitor_cmd(**options: Any) -> None:
 @click.option("--image", "image_path", type=click.Path(dir_okay=False, exists=True),
               metavar="FILE", help="Start with this program in EEPROM (any input flash accepts).")
 @click.option("--link", metavar="PATH", help="With --pty: also make PATH a symlink to the pty.")
+@click.option("--boot-window", type=click.FloatRange(0.01, 60), metavar="S",
+              help="After a reset without BREAK, run the program if no ID byte came within S "
+                   "seconds (default 1.0 on a pty, where BREAK is invisible; 0.3 otherwise).")
 @expected_errors
 def virtual_stamp_cmd(**options: Any) -> None:
     """Serve a virtual BASIC Stamp 2 that speaks the download protocol, for any downloader.

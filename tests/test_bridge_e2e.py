@@ -60,7 +60,8 @@ def test_pty_flash_then_monitor_reads_debug_output() -> None:
         assert flashed.returncode == 0, flashed.stderr.decode()
         assert b"every packet acknowledged" in flashed.stderr
         # Opening the pty flushes it: the virtual Stamp resets and runs the program from EEPROM.
-        shown = stampgen("monitor", "--port", port, "--duration", "1.2")
+        # The pty boot window is 1.0 s (BREAK is invisible there), so give it 2 s.
+        shown = stampgen("monitor", "--port", port, "--duration", "2")
         assert shown.returncode == 0, shown.stderr.decode()
         assert text(shown) == "Value: 0\nbA = 0\n"
 

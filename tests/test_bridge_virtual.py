@@ -216,3 +216,23 @@ def test_reflash_while_debug_output_is_streaming(modem_lines: bool) -> None:
     assert protocol.sign_off(link)
     assert stamp.packets_received[-len(other) :] == other
     assert link.run_for(0.5) == b"Value: 0\rbA = 0\r"
+
+
+def test_break_alone_enters_the_download_monitor() -> None:
+    stamp = VirtualStamp(paced=False, runner_factory=lambda image: None, now=0.0)
+    stamp.poll(1.0)
+    assert stamp.state is State.RUNNING  # powered up, no BREAK: the EEPROM program runs
+    stamp.set_break(True, 2.0)  # a host that forgets DTR
+    stamp.set_break(False, 2.04)
+    stamp.discard_output(2.06)
+    stamp.receive(b"B", 2.1)
+    assert stamp.poll(2.1) == b"B\xbe"
+
+
+def test_pty_boot_window_waits_for_a_slow_downloader() -> None:
+    stamp = VirtualStamp(paced=False, boot_window_s=1.0, runner_factory=lambda i: None, now=0.0)
+    stamp.reset(5.0)  # the flush at the end of the host's reset sequence
+    stamp.poll(5.9)
+    assert stamp.state is State.WAIT_ID
+    stamp.receive(b"B", 5.95)
+    assert stamp.poll(5.95) == b"B\xbe"

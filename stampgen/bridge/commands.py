@@ -11,7 +11,6 @@ import click
 
 from stampgen.bridge import ports as ports_mod
 from stampgen.bridge import protocol
-from stampgen.bridge.errors import BridgeError
 from stampgen.bridge.session import ProgressBar, Timeouts
 from stampgen.errors import UsageError
 
@@ -126,12 +125,15 @@ def virtual_stamp(
     eeprom: str | None,
     image_path: str | None,
     link: str | None,
+    boot_window: float | None = None,
 ) -> None:
     from stampgen.bridge import servers
     from stampgen.bridge.urlhandler import protocol_bs2sim
+    from stampgen.bridge.virtual import BOOT_WINDOW_PTY_S, BOOT_WINDOW_S
 
     if use_pty == bool(rfc2217):
         raise UsageError("give exactly one of --pty or --rfc2217 [HOST:]PORT")
+    address = None if use_pty else servers.parse_host_port(rfc2217 or "")
     options: dict[str, list[str]] = {"model": [model], "fault": list(faults)}
     if instant:
         options["instant"] = [""]
@@ -139,19 +141,18 @@ def virtual_stamp(
         options["eeprom"] = [eeprom]
     if image_path:
         options["image"] = [image_path]
-    try:
-        stamp = protocol_bs2sim.make_stamp(options, now=time.monotonic())
-    except BridgeError:
-        raise
-    announce = _announce
-    if use_pty:
-        servers.serve_pty(stamp, announce=announce, say=servers.stderr_say, link=link)
+    window = boot_window
+    if window is None:
+        window = BOOT_WINDOW_PTY_S if use_pty else BOOT_WINDOW_S
+    stamp = protocol_bs2sim.make_stamp(options, now=time.monotonic(), boot_window_s=window)
+    if address is None:
+        servers.serve_pty(stamp, announce=_announce, say=servers.stderr_say, link=link)
     else:
-        address = servers.parse_host_port(rfc2217 or "")
+        # The RFC 2217 server talks to the Stamp through a bs2sim:// port object (DTR, BREAK).
         name = f"rfc2217-server-{os.getpid()}"
         protocol_bs2sim._SHARED[name] = stamp
         servers.serve_rfc2217(
-            f"bs2sim://{name}", address, announce=announce, say=servers.stderr_say
+            f"bs2sim://{name}", address, announce=_announce, say=servers.stderr_say
         )
 
 

@@ -126,6 +126,7 @@ class SerialLink:
         except (serial.SerialException, OSError, ValueError, NotImplementedError) as exc:
             raise open_error(exc, port) from None
         self.ser = ser
+        self.lost = False
         self._trace(f"open {port} at {baud} baud")
 
     # ---- protocol.Link ------------------------------------------------------------------------
@@ -184,8 +185,11 @@ class SerialLink:
         return first + rest
 
     def close(self) -> None:
+        """Close with DTR low (a directly wired ATN must not hold the Stamp in reset, protocol.md
+        7); skip that on a lost port, where it could only time out."""
         try:
-            self.ser.dtr = False
+            if not self.lost and self.modem_lines:
+                self.ser.dtr = False
         except (OSError, serial.SerialException):
             pass
         try:
@@ -206,28 +210,34 @@ class SerialLink:
                 self.ser.dtr = dtr
             except OSError as exc:  # ENOTTY/EINVAL: pty, socat pair
                 if exc.errno not in (errno.ENOTTY, errno.EINVAL, errno.ENOSYS):
+                    self.lost = True
                     raise _lost(self.port, exc) from None
                 self.modem_lines = False
                 self._trace("no modem lines on this port (pty?): DTR skipped")
             except serial.SerialException as exc:
+                self.lost = True
                 raise _lost(self.port, exc) from None
         if brk is not None:
             try:
                 self.ser.break_condition = brk
             except OSError as exc:
                 if exc.errno not in (errno.ENOTTY, errno.EINVAL, errno.ENOSYS):
+                    self.lost = True
                     raise _lost(self.port, exc) from None
             except serial.SerialException as exc:
+                self.lost = True
                 raise _lost(self.port, exc) from None
 
     def _io(self, fn: Callable[[], Any]) -> Any:
         try:
             return fn()
         except serial.SerialTimeoutException as exc:
+            self.lost = True
             raise errors.PortLost(
                 f"{self.port}: write timed out (port stuck or gone): {exc}"
             ) from None
         except (serial.SerialException, OSError) as exc:
+            self.lost = True
             raise _lost(self.port, exc) from None
 
     def _trace(self, text: str) -> None:

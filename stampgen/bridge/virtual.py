@@ -25,8 +25,12 @@ from stampgen.bridge.protocol import BS2, PACKET_SIZE, Model, bs2_challenge_repl
 
 #: 24LC16B page write: a few ms; 5 ms is the usual datasheet maximum (protocol.md 6 has no figure).
 EEPROM_WRITE_S = 0.005
-#: Choice: after a reset without BREAK (pty, power-up) the program runs if no ID byte comes soon.
+#: Choice: after a reset without BREAK (power-up, DTR pulse alone) the program runs if no ID byte
+#: comes within this window.
 BOOT_WINDOW_S = 0.3
+#: On a pty no BREAK is visible, so every reset looks like one without BREAK: wait longer for a
+#: downloader's first ID byte (hosts pause up to ~200 ms after the reset, protocol.md 2).
+BOOT_WINDOW_PTY_S = 1.0
 #: Choice: after packets but no sign-off, run the program once the line is idle this long.
 SIGNOFF_IDLE_S = 2.0
 #: Choice: a gap this long inside an 18-byte packet abandons it (protocol.md 8 suggests ~1 s).
@@ -233,6 +237,10 @@ class VirtualStamp:
         """BREAK on SIN at boot means 'host wants to talk'; its end reflects a 0x00 (IDE#194)."""
         self._update(now)
         if on and not self.break_on:
+            if self.state not in (State.WAIT_ID, State.CLOSED):
+                # Choice (lenient): a BREAK alone also restarts into the download monitor, so a
+                # host that forgets DTR still gets in; a real BS2 needs the ATN pulse as well.
+                self.reset(now)
             self.break_seen = True
         if not on and self.break_on and not self.faults.no_echo and self.state is not State.CLOSED:
             self._emit(now, 0x00)

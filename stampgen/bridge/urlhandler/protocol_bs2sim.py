@@ -25,7 +25,7 @@ from pathlib import Path
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
 from stampgen.bridge import protocol
-from stampgen.bridge.virtual import Faults, VirtualStamp, eeprom_from_packets
+from stampgen.bridge.virtual import BOOT_WINDOW_S, Faults, VirtualStamp, eeprom_from_packets
 from stampgen.errors import StampgenError
 
 _SHARED: dict[str, VirtualStamp] = {}
@@ -47,7 +47,9 @@ def parse_url(url: str) -> tuple[str, dict[str, list[str]]]:
     return (parts.netloc + parts.path).strip("/"), options
 
 
-def make_stamp(options: dict[str, list[str]], *, now: float) -> VirtualStamp:
+def make_stamp(
+    options: dict[str, list[str]], *, now: float, boot_window_s: float = BOOT_WINDOW_S
+) -> VirtualStamp:
     """Build the Stamp a URL describes (shared by the pty and RFC 2217 servers' options)."""
     model = protocol.model_by_name(options["model"][-1]) if options.get("model") else protocol.BS2
     faults = Faults.parse(options.get("fault", []))
@@ -75,6 +77,7 @@ def make_stamp(options: dict[str, list[str]], *, now: float) -> VirtualStamp:
         faults=faults,
         on_download=on_download,
         now=now,
+        boot_window_s=boot_window_s,
     )
 
 
