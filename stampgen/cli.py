@@ -413,3 +413,134 @@ def templates_cmd() -> None:
 
     for info in list_templates():
         click.echo(f"{info.name:20s} {info.kind:11s} {info.summary}")
+
+
+# ---- simulated Boe-Bot: simulate, sweep (stampgen.sim) ----------------------------------------
+
+
+def _world_help() -> str:
+    return "World file (TOML/JSON) or the name of a bundled world: square, square_obstacle, ..."
+
+
+@main.command("simulate")
+@click.argument("firmware", required=False, type=click.Path(exists=True, dir_okay=False),
+                metavar="[FIRMWARE.bs2|IMAGE]")
+@click.option("--world", "world", default="square", show_default=True, metavar="WORLD",
+              help=_world_help())
+@click.option("--max-time", type=float, default=60.0, show_default=True, metavar="S",
+              help="Virtual seconds to run at most.")
+@click.option("--trace", type=click.Path(dir_okay=False), metavar="FILE.csv",
+              help="Write t, x, y, theta, both pulse widths and the IR readings per servo loop "
+                   "(and the firmware's telemetry estimate, if it sends one).")
+@click.option("--plot", type=click.Path(dir_okay=False), metavar="FILE.png",
+              help="Draw the world, the run and the host float model's path (needs the "
+                   "'plot' extra).")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
+@click.option("--k1", type=float, default=None, metavar="GAIN",
+              help="Build firmware with these gains first (instead of FIRMWARE).")
+@click.option("--k2", type=float, default=None, metavar="GAIN", help="With --k1.")
+@click.option("--template", default=None, metavar="NAME",
+              help="With --k1/--k2: template to build. Default: obstacle_avoidance in a world "
+                   "with obstacles, else path_following.")
+@click.option("--fr", type=float, default=100.0, show_default=True, metavar="CM",
+              help="With --k1/--k2: eq. (5) f_r.")
+@click.option("--d", "d", type=float, default=5.0, show_default=True, metavar="CM",
+              help="With --k1/--k2: eq. (5) d.")
+@click.option("--telemetry", type=click.IntRange(0, 255), default=0, show_default=True,
+              metavar="N", help="With --k1/--k2: a telemetry line every N loops.")
+@click.option("--stop-radius", type=float, default=2.0, show_default=True, metavar="CM",
+              help="With --k1/--k2: the firmware's stop radius.")
+@click.option("--calibration", type=click.Path(dir_okay=False), metavar="FILE",
+              help="The robot model (servo curves, wheels) for the build and the simulation.")
+@click.option("--noise", is_flag=True,
+              help="Seeded imperfections: wheel speed spread, IR misses and false hits, "
+                   "heading drift.")
+@click.option("--seed", type=int, default=1, show_default=True, help="Seed for --noise.")
+@click.option("--trim-left", type=float, default=0.0, show_default=True, metavar="UNITS",
+              help="Move the simulated left servo's stop point (PULSOUT units).")
+@click.option("--trim-right", type=float, default=0.0, show_default=True, metavar="UNITS",
+              help="Move the simulated right servo's stop point (PULSOUT units).")
+@click.option("--tau-ms", type=float, default=None, metavar="MS",
+              help="Wheel speed lag time constant (default 60 ms).")
+@expected_errors
+def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str | None,
+                 plot: str | None, as_json: bool, k1: float | None, k2: float | None,
+                 template: str | None, fr: float, d: float, telemetry: int, stop_radius: float,
+                 calibration: str | None, noise: bool, seed: int, trim_left: float,
+                 trim_right: float, tau_ms: float | None) -> None:
+    """Drive a simulated Boe-Bot with the exact firmware image on the virtual BS2.
+
+    The image runs on the virtual BASIC Stamp with its pins wired to a simulated robot (servos
+    on P13/P12, IR on P8/P9 and P2/P0, whiskers P5/P7, piezo P4) in WORLD. Time is virtual:
+    60 s of driving take a fraction of a second. Prints whether the robot reached the target,
+    when, how far off it ended, how close it came to obstacles and how often it touched one.
+    The firmware's target is in its start frame, so build it for the world's target as seen
+    from the world's start pose (that is what --k1/--k2 does).
+
+    \b
+    Examples:
+      stampgen simulate --k1 1 --k2 10 --world square --plot fig6.png
+      stampgen simulate firmware/path_following.bs2 --world square --json
+      stampgen simulate --k1 1 --k2 10 --world square_obstacle --trace run.csv
+      stampgen simulate --k1 10 --k2 0 --noise --seed 3 --trim-left 5
+    """
+    from stampgen.sim import commands
+
+    robot = commands.robot_model(calibration)
+    params = commands.robot_params(seed, noise, trim_left, trim_right, tau_ms)
+    fw = commands.resolve_firmware(firmware, k1, k2, world, template=template, fr=fr, d=d,
+                                   telemetry=telemetry, stop_radius=stop_radius, robot=robot,
+                                   calibration=calibration)
+    commands.simulate_command(fw, world, max_time=max_time, trace=trace, plot=plot,
+                              as_json=as_json, robot=robot, params=params, echo=click.echo,
+                              echo_err=lambda s: click.echo(s, err=True))
+
+
+@main.command("sweep")
+@click.option("--k1", "k1_spec", required=True, metavar="A:B:N",
+              help="k1 values: N evenly spaced from A to B (or one value).")
+@click.option("--k2", "k2_spec", required=True, metavar="A:B:N", help="k2 values, likewise.")
+@click.option("--world", "world", default="square", show_default=True, metavar="WORLD",
+              help=_world_help())
+@click.option("--max-time", type=float, default=60.0, show_default=True, metavar="S",
+              help="Robot seconds per pair.")
+@click.option("--period-ms", type=float, default=None, metavar="MS",
+              help="Control period of the host model. Default: the firmware's, from a build.")
+@click.option("--stop-radius", type=float, default=2.0, show_default=True, metavar="CM",
+              help="The firmware's stop radius.")
+@click.option("--calibration", type=click.Path(dir_okay=False), metavar="FILE",
+              help="The robot model (wheel base, top speed).")
+@click.option("--top", type=click.IntRange(1, 1000), default=10, show_default=True,
+              help="How many of the fastest pairs to list.")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as one JSON object.")
+@click.option("--csv", "csv_path", type=click.Path(dir_okay=False), metavar="FILE.csv",
+              help="Write one row per pair: k1, k2, reached, collided, time, errors.")
+@click.option("--plot", type=click.Path(dir_okay=False), metavar="FILE.png",
+              help="Map success and time to target over the grid (needs the 'plot' extra).")
+@click.option("--verify", type=click.IntRange(0, 50), default=0, show_default=True, metavar="N",
+              help="Build the best N pairs' firmware and re-run them on the virtual BS2.")
+@expected_errors
+def sweep_cmd(k1_spec: str, k2_spec: str, world: str, max_time: float, period_ms: float | None,
+              stop_radius: float, calibration: str | None, top: int, as_json: bool,
+              csv_path: str | None, plot: str | None, verify: int) -> None:
+    """Run the host float model over a whole (k1, k2) grid at once.
+
+    Every pair drives the paper's closed loop (eq. 4, with the firmware's wheel-speed
+    saturation and control period) from the world's start to its target, all pairs together
+    in one numpy run. Success = within the world's tolerance of the target at the end without
+    touching an obstacle or leaving the platform. --verify N then builds the N fastest pairs'
+    firmware and runs each image on the virtual BS2 with the simulated robot.
+
+    \b
+    Examples:
+      stampgen sweep --k1 0.5:10:100 --k2 0:20:100 --world square --plot sweep.png
+      stampgen sweep --k1 1:5:5 --k2 5:15:3 --verify 3
+      stampgen sweep --k1 1 --k2 0:20:41 --csv k2.csv
+    """
+    from stampgen.sim import commands
+
+    robot = commands.robot_model(calibration)
+    commands.sweep_command(k1_spec, k2_spec, world, max_time=max_time, period_ms=period_ms,
+                           stop_radius=stop_radius, robot=robot, calibration=calibration,
+                           top=top, as_json=as_json, csv_path=csv_path, plot=plot,
+                           verify=verify, echo=click.echo)

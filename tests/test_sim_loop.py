@@ -23,7 +23,7 @@ from stampgen.vm.devices import Device
 from stampgen.vm.machine import Machine
 
 CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
-HOLD_US = 25_000.0
+HOLD_US = 30_000.0
 
 
 def image(name: str) -> bytes:
@@ -66,7 +66,7 @@ def test_forward_program_travel() -> None:
     assert result.reason == "end"
     pulses = pulse_log("boebot_forward")
     left, right = wheel_travel(pulses, 13, "left"), wheel_travel(pulses, 12, "right")
-    # 121 gaps of one loop period + the last pulse's 25 ms, at 16.72 cm/s: about 50.2 cm
+    # 121 gaps of one loop period + the last pulse's 30 ms, at 16.72 cm/s: about 50.2 cm
     assert left == pytest.approx(right)
     assert 49.0 < left < 51.0
     # the left wheel starts ~2 ms before the right one, so the robot runs at a heading of about

@@ -20,7 +20,7 @@ from stampgen.sim.robot import BoeBot, RobotParams, ir_sensitivity
 from stampgen.sim.world import Pose, World
 
 TAU = 0.06  # s, the default lag
-HOLD = 0.025  # s, the default drive time after a pulse
+HOLD = 0.030  # s, the default drive time after a pulse
 # full-speed wheel: 48 rpm · tanh((100 - 2 dead band) / 35) on a 6.7 cm wheel (robot.md §1.2, §4.2)
 V_FULL = 48 * math.tanh(98 / 35) * math.pi * 6.7 / 60  # ≈ 16.72 cm/s
 L = 10.6  # wheel base, cm
@@ -58,7 +58,7 @@ def test_straight_run_with_lag() -> None:
 
 def test_spin_in_place() -> None:
     bot = BoeBot(empty_world())
-    drive(bot, 850, 850, loops=40)  # left forward, right backward, until 0.8067 s
+    drive(bot, 850, 850, loops=40)  # left forward, right backward, until 0.8117 s
     t = 0.8
     bot.advance(t * 1e6)
     # ω = (v_R - v_L) / L = -2 V_FULL / L, through the lag; v = 0 so the axle does not move
@@ -70,17 +70,17 @@ def test_servo_stops_when_pulses_stop() -> None:
     bot = BoeBot(empty_world())
     drive(bot, 850, 650, loops=1)
     bot.finish(2e6)
-    assert bot.x == pytest.approx(V_FULL * HOLD, rel=1e-9)  # 0.418 cm
+    assert bot.x == pytest.approx(V_FULL * HOLD, rel=1e-9)  # 0.50 cm
     assert bot.v_left == pytest.approx(0.0, abs=1e-9)
 
 
 def test_slow_pulses_run_slower() -> None:
-    # 20 pulses 50 ms apart: each drives the wheels for only 25 ms of the 50
+    # 20 pulses 50 ms apart: each drives the wheels for only 30 ms of the 50
     slow = BoeBot(empty_world())
     drive(slow, 850, 650, loops=20, period_us=50_000.0)
     slow.finish(5e6)
     assert slow.x == pytest.approx(20 * V_FULL * HOLD, rel=1e-9)
-    # 20 pulses 20 ms apart: driven without a break from the first to 25 ms after the last
+    # 20 pulses 20 ms apart: driven without a break from the first to 30 ms after the last
     fast = BoeBot(empty_world())
     drive(fast, 850, 650, loops=20)
     fast.finish(5e6)

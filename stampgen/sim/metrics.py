@@ -102,3 +102,26 @@ def summarize(
         duration_s=float(t[-1]) if t.size else 0.0,
         path_length_cm=length,
     )
+
+
+def path_deviation(
+    xa: NDArray[np.float64],
+    ya: NDArray[np.float64],
+    xb: NDArray[np.float64],
+    yb: NDArray[np.float64],
+) -> float:
+    """Largest distance from a point of path A to the polyline of path B (cm).
+
+    "Stays within 5 cm of the float model's path" means this is at most 5 with A the emulated
+    run and B the host model.
+    """
+    if len(xb) == 1:
+        return float(np.hypot(xa - xb[0], ya - yb[0]).max())
+    ax, ay = xb[:-1][None, :], yb[:-1][None, :]
+    dx, dy = np.diff(xb)[None, :], np.diff(yb)[None, :]
+    den = dx * dx + dy * dy
+    den = np.where(den == 0.0, 1.0, den)
+    px, py = xa[:, None], ya[:, None]
+    t = np.clip(((px - ax) * dx + (py - ay) * dy) / den, 0.0, 1.0)
+    d = np.hypot(ax + t * dx - px, ay + t * dy - py).min(axis=1)
+    return float(d.max())

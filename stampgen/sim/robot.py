@@ -12,6 +12,8 @@ Model (numbers from ../shared/spec/robot.md §4; each is a field of `RobotParams
   package's transfer curve: dead band, saturation) shifted by a per-servo trim, when the pulse
   *ends*. The motor is driven for `hold_ms` after each pulse; if no new pulse arrives by then
   the target drops to 0 (a servo whose pulses stop, stops; one fed too slowly runs slower).
+  robot.md §4.1 puts the onset of that slowdown at gaps of ~25–30 ms; the default 30 ms is
+  also where `stampgen build` starts warning about a slow loop.
   The wheel follows its target through a first-order lag of time constant `tau_s`.
 * Kinematics: v = (v_R + v_L)/2, ω = (v_R − v_L)/L. Between breakpoints (pin events, pulse
   ends, hold expiries) both wheels relax exponentially towards constant targets, so θ(t) has a
@@ -104,7 +106,7 @@ class RobotParams:
     """
 
     tau_s: float = 0.06
-    hold_ms: float = 25.0
+    hold_ms: float = 30.0
     body_radius_cm: float = 7.0
     trim_left: float = 0.0
     trim_right: float = 0.0
@@ -112,7 +114,7 @@ class RobotParams:
     ir_yaw_deg: float = 25.0
     ir_half_angle_deg: float = 20.0
     ir_range_cm: float = 25.0
-    ir_window_us: float = 1000.0
+    ir_window_us: float = 500.0
     whisker_base_cm: tuple[float, float] = (5.0, 3.0)
     whisker_yaw_deg: float = 25.0
     whisker_length_cm: float = 6.0

@@ -1,0 +1,540 @@
+"""The `simulate` and `sweep` commands' logic (stampgen/cli.py only parses their options)."""
+
+from __future__ import annotations
+
+import bisect
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stampgen.design.robot import DEFAULT_ROBOT, Robot, load_calibration
+from stampgen.errors import UsageError
+from stampgen.files import write_atomic
+from stampgen.sim.loop import SimResult, run_image
+from stampgen.sim.metrics import path_deviation
+from stampgen.sim.robot import RobotParams
+from stampgen.sim.sweep import SweepResult, host_trajectory, parse_range, sweep
+from stampgen.sim.telemetry import rows_to_csv
+from stampgen.sim.world import World, load_world
+
+Echo = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class Firmware:
+    """An image to simulate and what is known about how it was built."""
+
+    image: bytes
+    label: str
+    k1: float | None = None
+    k2: float | None = None
+    pos_per_cm: float | None = None
+    stop_radius_cm: float = 1.0
+    record: dict[str, Any] | None = None
+
+
+def robot_model(calibration: str | None) -> Robot:
+    """The Boe-Bot the firmware was designed for: the calibration file's, or the defaults."""
+    return load_calibration(calibration) if calibration else DEFAULT_ROBOT
+
+
+def robot_params(
+    seed: int | None, noise: bool, trim_left: float, trim_right: float, tau_ms: float | None
+) -> RobotParams:
+    """The simulated robot's own imperfections (all off unless asked for)."""
+    p = RobotParams(trim_left=trim_left, trim_right=trim_right, seed=seed)
+    if noise:
+        # robot.md §4.2/§4.3: ~5 % wheel gain spread, a few % IR misses, ~1 % false detections,
+        # 0.5°/√s heading walk (carpet)
+        p = replace(p, speed_spread=0.05, ir_miss=0.03, ir_false=0.01, heading_walk_deg=0.5)
+    if tau_ms is not None:
+        if not (math.isfinite(tau_ms) and 0 <= tau_ms <= 1000):
+            raise UsageError(f"--tau-ms must be in [0, 1000] ms, got {tau_ms:g}")
+        p = replace(p, tau_s=tau_ms / 1000.0)
+    return p
+
+
+def load_firmware(path: str) -> Firmware:
+    """A .bs2 source, 2048-byte image or corpus JSON, with NAME.json beside it if a build record."""
+    from stampgen.vm.emulate import load_program
+
+    image = load_program(path)
+    record = None
+    side = Path(path).with_suffix(".json")
+    if side.is_file() and side != Path(path):
+        try:
+            doc = json.loads(side.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            doc = None
+        if isinstance(doc, dict) and "eeprom" not in doc:
+            record = doc
+    return firmware_from_record(image, Path(path).name, record)
+
+
+def firmware_from_record(image: bytes, label: str, record: dict[str, Any] | None) -> Firmware:
+    """Pick the gains and units the plot and the host model need out of a build record."""
+    if not record:
+        return Firmware(image=image, label=label)
+    params = record.get("parameters") or {}
+    units = record.get("units") or {}
+
+    def num(src: dict[str, Any], key: str) -> float | None:
+        v = src.get(key)
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            return float(v)
+        return None
+
+    return Firmware(
+        image=image,
+        label=label,
+        k1=num(params, "k1"),
+        k2=num(params, "k2"),
+        pos_per_cm=num(units, "position_per_cm"),
+        stop_radius_cm=num(params, "stop_radius_cm") or 1.0,
+        record=record,
+    )
+
+
+def control_period_s(record: dict[str, Any] | None) -> float | None:
+    """How often the firmware evaluates its control law (s), from its build record."""
+    timing = (record or {}).get("timing") or {}
+    for key in ("control_period_ms", "period_ms"):
+        v = timing.get(key)
+        if isinstance(v, (int, float)) and v > 0:
+            return float(v) / 1000.0
+    return None
+
+
+def default_template(world: World) -> str:
+    """Obstacle avoidance where there is something to avoid, plain path following otherwise."""
+    sees = bool(world.obstacles) or (world.bounds is not None and world.bounds.walls)
+    return "obstacle_avoidance" if sees else "path_following"
+
+
+def build_firmware(
+    k1: float,
+    k2: float,
+    world: World,
+    *,
+    template: str | None = None,
+    fr: float = 100.0,
+    d: float = 5.0,
+    telemetry: int = 0,
+    stop_radius: float = 2.0,
+    robot: Robot = DEFAULT_ROBOT,
+    calibration: str | None = None,
+) -> Firmware:
+    """`stampgen build` for the world's goals seen from its start pose, tokenized, in memory."""
+    from stampgen.design.plan import BuildOptions, build
+    from stampgen.pbasic import tokenize
+
+    goals = tuple(world.to_robot_frame(p) for p in world.waypoints)
+    opts = BuildOptions(
+        template=template or default_template(world),
+        k1=k1,
+        k2=k2,
+        fr=fr,
+        d=d,
+        targets=tuple((round(x, 3), round(y, 3)) for x, y in goals),
+        robot=robot,
+        calibration_file=calibration,
+        telemetry=telemetry,
+        stop_radius_cm=stop_radius,
+    )
+    result = build(opts)
+    image = tokenize(result.source).eeprom
+    return firmware_from_record(bytes(image), f"{result.name}.bs2 (built)", result.record)
+
+
+def resolve_firmware(
+    firmware: str | None,
+    k1: float | None,
+    k2: float | None,
+    world_spec: str,
+    **build_options: Any,
+) -> Firmware:
+    """FIRMWARE, or a build from --k1/--k2 for the world; exactly one of the two."""
+    if firmware is not None:
+        if k1 is not None or k2 is not None:
+            raise UsageError("give FIRMWARE or --k1/--k2 (to build one), not both")
+        return load_firmware(firmware)
+    if k1 is None or k2 is None:
+        raise UsageError("give FIRMWARE, or both --k1 and --k2 to build firmware for the world")
+    return build_firmware(k1, k2, load_world(world_spec), **build_options)
+
+
+# ---- simulate -----------------------------------------------------------------------------------
+
+
+def simulate_firmware(
+    firmware: Firmware,
+    world: World,
+    *,
+    max_time: float,
+    robot: Robot,
+    params: RobotParams,
+) -> SimResult:
+    if not (math.isfinite(max_time) and max_time > 0):
+        raise UsageError(f"--max-time must be a positive number of seconds, got {max_time:g}")
+    return run_image(firmware.image, world, max_time_s=max_time, robot=robot, params=params)
+
+
+def loop_period_s(result: SimResult) -> float | None:
+    """Median time between left-servo pulses in the run (the firmware's loop period)."""
+    t = [s.t_s for s in result.samples[:-1]]
+    if len(t) < 3:
+        return None
+    return float(np.median(np.diff(t)))
+
+
+def report(
+    firmware: Firmware, world: World, result: SimResult, robot: Robot
+) -> tuple[dict[str, Any], tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
+    """The JSON summary, and the host model's path when the gains are known."""
+    summary = result.summary.as_dict()
+    period = loop_period_s(result)
+    out: dict[str, Any] = {
+        **summary,
+        "world": world.name,
+        "firmware": firmware.label,
+        "k1": firmware.k1,
+        "k2": firmware.k2,
+        "ended": result.reason,
+        "virtual_s": round(result.virtual_s, 3),
+        "wall_s": round(result.wall_s, 4),
+        "speedup": round(result.speedup) if math.isfinite(result.speedup) else None,
+        "statements": result.statements,
+        "loop_period_ms": round(period * 1000, 3) if period else None,
+    }
+    host = None
+    control = control_period_s(firmware.record) or period
+    if firmware.k1 is not None and firmware.k2 is not None and control:
+        host = host_trajectory(
+            firmware.k1,
+            firmware.k2,
+            world,
+            duration_s=max(result.virtual_s, 1.0),
+            period_s=control,
+            robot=robot,
+            stop_radius_cm=firmware.stop_radius_cm,
+        )
+        _, x, y, _ = result.arrays()
+        out["host_max_deviation_cm"] = round(path_deviation(x, y, host[1], host[2]), 3)
+    return out, host
+
+
+def summary_text(out: dict[str, Any], world: World) -> str:
+    """The human-readable summary `simulate` prints."""
+    gx, gy = world.target
+    lines = []
+    if out["reached"]:
+        lines.append(
+            f"{world.name}: reached the target ({gx:g}, {gy:g}) in {out['time_s']:.2f} s, "
+            f"final error {out['final_error_cm']:.1f} cm"
+        )
+    else:
+        lines.append(
+            f"{world.name}: did NOT reach the target ({gx:g}, {gy:g}): final error "
+            f"{out['final_error_cm']:.1f} cm (tolerance {world.tolerance_cm:g} cm)"
+        )
+    if out["min_clearance_cm"] is not None:
+        lines.append(
+            f"closest approach to an obstacle {out['min_clearance_cm']:.1f} cm, "
+            f"{out['collisions']} collision{'s' if out['collisions'] != 1 else ''}"
+        )
+    elif out["collisions"]:
+        lines.append(f"left the platform {out['collisions']} time(s)")
+    if "host_max_deviation_cm" in out:
+        lines.append(
+            "largest distance from the host float model's path "
+            f"{out['host_max_deviation_cm']:.1f} cm"
+        )
+    period = f", loop period {out['loop_period_ms']:.2f} ms" if out["loop_period_ms"] else ""
+    lines.append(
+        f"path {out['path_length_cm']:.1f} cm; {out['virtual_s']:.2f} s of virtual time "
+        f"(ended: {out['ended']}){period}; {out['wall_s']:.3f} s wall"
+    )
+    return "\n".join(lines)
+
+
+def trace_csv(result: SimResult, pos_per_cm: float | None) -> str:
+    """Robot truth per left-servo pulse, with the firmware's own telemetry estimate beside it."""
+    parser, tlm = result.serial.telemetry(pos_per_cm=pos_per_cm)
+    tlm_t = [r["t_s"] for r in tlm]
+    rows = []
+    for s in result.samples:
+        row: dict[str, Any] = {
+            "t_s": round(s.t_s, 6),
+            "x_cm": round(s.x, 3),
+            "y_cm": round(s.y, 3),
+            "theta_deg": round(math.degrees(s.theta), 3),
+            "pulse_left": int(s.left_width),
+            "pulse_right": int(s.right_width),
+            "in9_ir_left": s.ir_left,
+            "in0_ir_right": s.ir_right,
+        }
+        k = bisect.bisect_right(tlm_t, s.t_s) - 1
+        if k >= 0:
+            est = tlm[k]
+            if pos_per_cm:
+                row["est_x_cm"], row["est_y_cm"] = est["x_cm"], est["y_cm"]
+            row["est_heading_deg"] = est["heading_deg"]
+            row["est_t_s"] = est["t_s"]
+        rows.append(row)
+    cols = [
+        "t_s",
+        "x_cm",
+        "y_cm",
+        "theta_deg",
+        "pulse_left",
+        "pulse_right",
+        "in9_ir_left",
+        "in0_ir_right",
+    ]
+    if tlm:
+        cols += (["est_x_cm", "est_y_cm"] if pos_per_cm else []) + ["est_heading_deg", "est_t_s"]
+    return rows_to_csv(cols, rows)
+
+
+def simulate_command(
+    firmware: Firmware,
+    world_spec: str,
+    *,
+    max_time: float,
+    trace: str | None,
+    plot: str | None,
+    as_json: bool,
+    robot: Robot,
+    params: RobotParams,
+    echo: Echo,
+    echo_err: Echo | None = None,
+) -> dict[str, Any]:
+    """Run, then print the summary (text or JSON) and write the trace and plot if asked."""
+    world = load_world(world_spec)
+    warning = check_firmware_target(firmware, world)
+    if warning and echo_err:
+        echo_err(f"stampgen: {warning}")
+    if plot:
+        from stampgen.sim.plot import pyplot
+
+        pyplot()  # fail before the run, not after it, when matplotlib is missing
+    result = simulate_firmware(firmware, world, max_time=max_time, robot=robot, params=params)
+    out, host = report(firmware, world, result, robot)
+    if trace:
+        write_atomic(trace, trace_csv(result, firmware.pos_per_cm))
+    if plot:
+        plot_run(plot, firmware, world, result, host, params)
+    echo(json.dumps(out) if as_json else summary_text(out, world))
+    return out
+
+
+def plot_run(
+    path: str,
+    firmware: Firmware,
+    world: World,
+    result: SimResult,
+    host: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+    params: RobotParams,
+    title: str | None = None,
+) -> None:
+    from stampgen.sim.plot import Track, plot_tracks
+
+    _, x, y, _ = result.arrays()
+    tracks = [Track("emulated firmware (virtual BS2)", x, y, "-", "tab:blue")]
+    if host is not None:
+        tracks.append(Track("host float model", host[1], host[2], "--", "tab:orange"))
+    marks = [(s.x, s.y) for s in result.samples if s.ir_left == 0 or s.ir_right == 0]
+    gains = f"k1={firmware.k1:g}, k2={firmware.k2:g}" if firmware.k1 is not None else firmware.label
+    s = result.summary
+    note = (
+        f"reached: {s.reached}  time {s.time_s if s.time_s is None else round(s.time_s, 2)} s  "
+        f"final error {s.final_error_cm:.1f} cm  collisions {s.collisions}"
+    )
+    plot_tracks(
+        path,
+        world,
+        tracks,
+        title=title or f"{world.name}: {gains}",
+        body_radius=params.body_radius_cm,
+        marks=marks,
+        note=note,
+    )
+
+
+# ---- sweep ----------------------------------------------------------------------------------
+
+
+def sweep_command(
+    k1_spec: str,
+    k2_spec: str,
+    world_spec: str,
+    *,
+    max_time: float,
+    period_ms: float | None,
+    stop_radius: float,
+    robot: Robot,
+    calibration: str | None = None,
+    top: int = 10,
+    as_json: bool = False,
+    csv_path: str | None = None,
+    plot: str | None = None,
+    verify: int = 0,
+    echo: Echo,
+) -> SweepResult:
+    """Sweep the grid on the host model, report the fastest pairs, optionally verify them."""
+    world = load_world(world_spec)
+    k1s, k2s = parse_range(k1_spec, "--k1"), parse_range(k2_spec, "--k2")
+    if period_ms is None:
+        period_ms = firmware_period_ms(world, robot, calibration, stop_radius)
+    if not (math.isfinite(period_ms) and 1.0 <= period_ms <= 1000.0):
+        raise UsageError(f"--period-ms must be in [1, 1000], got {period_ms:g}")
+    if plot:
+        from stampgen.sim.plot import pyplot
+
+        pyplot()
+    result = sweep(
+        k1s,
+        k2s,
+        world,
+        duration_s=max_time,
+        period_s=period_ms / 1000.0,
+        robot=robot,
+        stop_radius_cm=stop_radius,
+    )
+    ranked = result.ranked()
+    if csv_path:
+        write_atomic(csv_path, sweep_csv(result))
+    if plot:
+        from stampgen.sim.plot import plot_sweep
+
+        title = (
+            f"{world.name}: host model, {max_time:g} s per pair, control period {period_ms:.1f} ms"
+        )
+        plot_sweep(plot, result, title=title)
+    checks = [
+        verify_pair(
+            k1,
+            k2,
+            t,
+            world,
+            max_time=max_time,
+            stop_radius=stop_radius,
+            robot=robot,
+            calibration=calibration,
+        )
+        for k1, k2, t in ranked[:verify]
+    ]
+    best = [{"k1": a, "k2": b, "time_s": round(t, 3)} for a, b, t in ranked[:top]]
+    if as_json:
+        echo(
+            json.dumps(
+                {
+                    "world": world.name,
+                    "pairs": int(result.reached.size),
+                    "succeeded": int(result.success.sum()),
+                    "period_ms": round(period_ms, 3),
+                    "best": best,
+                    "verified": checks,
+                }
+            )
+        )
+        return result
+    echo(
+        f"{world.name}: {result.reached.size} (k1, k2) pairs, {max_time:g} s each, control "
+        f"period {period_ms:.2f} ms: {int(result.success.sum())} reach the target without a "
+        "collision"
+    )
+    if ranked:
+        echo(f"fastest {len(best)} (host model):")
+        echo("      k1       k2   time_s")
+        for row in best:
+            echo(f"{row['k1']:8.3f} {row['k2']:8.3f} {row['time_s']:8.2f}")
+    if checks:
+        echo("verified on the virtual BS2 (built firmware, simulated robot):")
+        echo("      k1       k2  host_s  emulated_s  final_cm  collisions  reached")
+        for c in checks:
+            emu = "-" if c["time_s"] is None else f"{c['time_s']:.2f}"
+            echo(
+                f"{c['k1']:8.3f} {c['k2']:8.3f} {c['host_time_s']:7.2f} {emu:>11} "
+                f"{c['final_error_cm']:9.1f} {c['collisions']:11d}  {c['reached']}"
+            )
+    return result
+
+
+def firmware_period_ms(
+    world: World, robot: Robot, calibration: str | None, stop_radius: float
+) -> float:
+    """The control period of the firmware `build` makes for this world (default gains)."""
+    fw = build_firmware(
+        1.0, 10.0, world, robot=robot, calibration=calibration, stop_radius=stop_radius
+    )
+    period = control_period_s(fw.record)
+    return 1000.0 * period if period else 24.6
+
+
+def verify_pair(
+    k1: float,
+    k2: float,
+    host_time: float,
+    world: World,
+    *,
+    max_time: float,
+    stop_radius: float,
+    robot: Robot,
+    calibration: str | None,
+) -> dict[str, Any]:
+    """Build one pair's firmware and run it in closed loop: does the emulator agree?"""
+    fw = build_firmware(
+        k1, k2, world, robot=robot, calibration=calibration, stop_radius=stop_radius
+    )
+    result = run_image(fw.image, world, max_time_s=max_time, robot=robot)
+    return {"k1": k1, "k2": k2, "host_time_s": round(host_time, 3), **result.summary.as_dict()}
+
+
+def sweep_csv(result: SweepResult) -> str:
+    rows = []
+    for j, k2 in enumerate(result.k2):
+        for i, k1 in enumerate(result.k1):
+            t = result.time_s[j, i]
+            rows.append(
+                {
+                    "k1": round(float(k1), 6),
+                    "k2": round(float(k2), 6),
+                    "reached": int(result.reached[j, i]),
+                    "collided": int(result.collided[j, i]),
+                    "time_s": "" if math.isnan(t) else round(float(t), 4),
+                    "final_error_cm": round(float(result.final_error_cm[j, i]), 3),
+                    "min_clearance_cm": ""
+                    if result.min_clearance_cm is None
+                    else round(float(result.min_clearance_cm[j, i]), 3),
+                }
+            )
+    cols = ["k1", "k2", "reached", "collided", "time_s", "final_error_cm", "min_clearance_cm"]
+    return rows_to_csv(cols, rows)
+
+
+def check_firmware_target(firmware: Firmware, world: World) -> str | None:
+    """A warning when the build record's goals are not the world's (seen from its start)."""
+    goals = ((firmware.record or {}).get("parameters") or {}).get("goals_cm")
+    if not isinstance(goals, list) or not goals:
+        return None
+    want = [world.to_robot_frame(p) for p in world.waypoints]
+    try:
+        got = [(float(g[0]), float(g[1])) for g in goals]
+    except (TypeError, ValueError, IndexError):
+        return None
+    if len(got) != len(want) or any(
+        math.hypot(a[0] - b[0], a[1] - b[1]) > 0.5 for a, b in zip(got, want, strict=True)
+    ):
+        shown = ", ".join(f"({x:g}, {y:g})" for x, y in got)
+        wanted = ", ".join(f"({x:.4g}, {y:.4g})" for x, y in want)
+        return (
+            f"warning: the firmware drives to {shown} cm from its start, but in world "
+            f"{world.name} the goals are at {wanted} from the start pose"
+        )
+    return None
