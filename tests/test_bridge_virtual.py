@@ -236,3 +236,20 @@ def test_pty_boot_window_waits_for_a_slow_downloader() -> None:
     assert stamp.state is State.WAIT_ID
     stamp.receive(b"B", 5.95)
     assert stamp.poll(5.95) == b"B\xbe"
+
+
+def test_download_without_sign_off_is_kept_and_runs_after_idle() -> None:
+    """stampbc (SBL) never sends the 0x00: the EEPROM is written anyway, and the program runs."""
+    saved: list[bytes] = []
+    packets = split_packets(bytes.fromhex(golden("debug_20")["packet_bytes"]))
+    stamp = VirtualStamp(paced=False, on_download=saved.append, runner_factory=lambda i: None)
+    link = MemLink(stamp)
+    protocol.download(link, protocol.identify(link, target=protocol.BS2), packets)
+    assert stamp.state is State.WAIT_PKT
+    link.run_for(2.5)
+    assert stamp.state is State.RUNNING and len(saved) == 1
+    stamp2 = VirtualStamp(paced=False, on_download=saved.append, runner_factory=lambda i: None)
+    link2 = MemLink(stamp2)
+    protocol.download(link2, protocol.identify(link2, target=protocol.BS2), packets)
+    link2.reset()  # the next session resets before the idle timeout: still saved once
+    assert len(saved) == 2 and saved[1] == saved[0]

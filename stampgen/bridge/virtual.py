@@ -202,6 +202,7 @@ class VirtualStamp:
         self.runner_error: str | None = None
         self._t0 = now
         self.host_baud: int | None = None  # the host's line speed, when the front end knows it
+        self._dirty = False
         self._power_up(now)
 
     # ---- events from the front end ------------------------------------------------------------
@@ -210,8 +211,10 @@ class VirtualStamp:
         self._update(now)
         if self.state is State.CLOSED:
             return
+        self._commit_download(now)  # a download without sign-off (SBL) still changed EEPROM
         self._out.clear()
         self.runner = None
+        self.runner_error = None
         self.state = State.WAIT_ID
         self.reset_time = now
         self.break_seen = self.break_on
@@ -220,6 +223,7 @@ class VirtualStamp:
         self._last_rx = now
         self._slot = 0
         self._download_count = 0
+        self._written = 0
         self._dirty = False
         self._rx_free = now
         self.log.append(f"{now - self._t0:.3f} reset")
@@ -317,6 +321,9 @@ class VirtualStamp:
         if self.state is State.RUNNING and self.runner is not None:
             for t_rel, byte in self.runner.advance(now - self.program_start):
                 self._emit(self.program_start + t_rel, byte)
+            if self.runner.error is not None and self.runner_error is None:
+                self.runner_error = self.runner.error
+                self.log.append(f"{now - self._t0:.3f} the program stopped: {self.runner.error}")
 
     def _handle(self, byte: int, t: float) -> None:
         if self.state is State.CLOSED:
@@ -422,23 +429,30 @@ class VirtualStamp:
             base = self._slot * self.model.eeprom_size + (packet[0] - 0x80) * 16
             self.eeprom[base : base + 16] = packet[1:17]
             self.packets_received.append(packet)
+            self._written += 1
             self._dirty = True
             ack = 0x00
         write = self.eeprom_write_s if ack == 0 else 0.0
         self._reply(t + write, ack)
 
-    def _start_program(self, t: float) -> None:
-        """Sign-off (or boot): clear RAM by starting a fresh machine on the EEPROM image."""
+    def _commit_download(self, t: float) -> None:
+        """EEPROM is written packet by packet; report (and persist) a finished download once."""
         if self._dirty:
-            self.log.append(f"{t - self._t0:.3f} {self._download_count} packets written to EEPROM")
+            self._dirty = False
+            self.log.append(f"{t - self._t0:.3f} {self._written} packets written to EEPROM")
             if self.on_download is not None:
                 self.on_download(bytes(self.eeprom))
-        self._dirty = False
+
+    def _start_program(self, t: float) -> None:
+        """Sign-off (or boot): clear RAM by starting a fresh machine on the EEPROM image."""
+        self._commit_download(t)
         self.state = State.RUNNING
         self.program_start = t
+        # Choice (protocol.md 10, question 5): the slot just written runs; after a boot, slot 0.
         base = self._slot * self.model.eeprom_size
         image = bytes(self.eeprom[base : base + self.model.eeprom_size])
         self.runner = None
+        self.runner_error = None
         if any(image):
             try:
                 self.runner = self.runner_factory(image)
