@@ -123,6 +123,19 @@ def test_serin_timeout_jumps_to_its_label_when_no_input_comes() -> None:
     assert emulate(src, max_time=5, input="x").debug == b"got"
 
 
+def test_serin_timeout_runs_on_across_runs_while_waiting() -> None:
+    # streaming use (a virtual Stamp on a serial port): the program waits, the host calls run()
+    # in small steps; the 500 ms timeout counts from the first attempt, not from each retry
+    m = machine('x VAR Byte\nSERIN 16, 84, 500, Late, [x]\nDEBUG "got"\nEND\n'
+                'Late: DEBUG "late"\nEND\n')
+    for until in (100_000, 200_000, 300_000, 400_000):
+        assert m.run(until_us=until) is StopReason.INPUT
+        assert m.time_us == until
+    assert m.run(until_us=900_000) is StopReason.END
+    assert m.debug_output == b"late"
+    assert 500_000 <= m.time_us < 510_000 + 20_000
+
+
 def test_serin_formatters() -> None:
     src = HEAD + ("a VAR Word\nb VAR Word\ns VAR Byte(4)\n"
                   "DEBUGIN WAIT(\"GO\"), SKIP 1, HEX a, SDEC b, STR s\\4\\\";\"\n"

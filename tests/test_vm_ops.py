@@ -47,6 +47,17 @@ def test_operator_values(expr: str, value: int) -> None:
     assert out(f"w = {expr}\nDEBUG DEC w") == str(value).encode()
 
 
+def test_lookdown_comparison_operator() -> None:
+    # M22 p.273: "Value greater than item 2 in list" because the first item 17 is greater
+    # than is 13; the comparison is Target op Value
+    src = ("result VAR Nib\nb = 17\nresult = 15\nLOOKDOWN b, >[26, 177, 13, 1, 0, 17, 99], result\n"
+           "DEBUG \"Value greater than item \", DEC result, \" in list\"")
+    assert out(src) == b"Value greater than item 2 in list"
+    # no item satisfies the comparison: the variable is left unaffected (M22 p.271)
+    assert out("result VAR Nib\nresult = 15\nLOOKDOWN 5, <[1, 2], result\nDEBUG DEC result") \
+        == b"15"
+
+
 def test_byte_store_truncates() -> None:
     # -99 stored into a byte is 157 (M22 p.105): $FF9D & $FF
     assert out("b = -99\nDEBUG DEC b, \" \", SDEC b") == b"157 157"

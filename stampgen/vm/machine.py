@@ -119,8 +119,10 @@ class Machine:
         self._ldirs = 0  # pin state last reported to devices
         self._louts = 0
         self._debug = bytearray()
-        self._input = bytearray()
-        self._inpos = 0
+        self._rx16: list = [bytearray(), 0]  # DEBUGIN input fed so far, read position
+        self._rx: dict[int, list] = {}  # the same for SERIN on pins 0..15, filled by devices
+        self._resuming: int | None = None  # SERIN address being retried after a wait
+        self._wait_deadline: float | None = None
         self._input_closed = False
         self._input_time = 0
         self._stack = [0] * GOSUB_DEPTH  # GOSUB IDs, a circular buffer
@@ -191,7 +193,7 @@ class Machine:
         """
         if isinstance(data, str):
             data = data.encode("latin-1")
-        self._input.extend(data)
+        self._rx16[0].extend(data)
         if t_us is not None:
             self._input_time = max(self._input_time, int(t_us))
 
@@ -202,7 +204,7 @@ class Machine:
     @property
     def pending_input(self) -> int:
         """Fed bytes not yet read by the program."""
-        return len(self._input) - self._inpos
+        return len(self._rx16[0]) - self._rx16[1]
 
     # ---- running ---------------------------------------------------------------------------
 
@@ -217,6 +219,7 @@ class Machine:
         pc, t = self._pc, self._t
         if pc == WAIT_PC:
             pc = self._wait_resume
+            self._resuming = pc
             t = max(t, self._input_time)
         compile_block = self._compile
         try:
@@ -697,19 +700,23 @@ class Machine:
         return t
 
     def _receive(self, t: int, pin: int, baud: int) -> int | None:
-        """Next received byte for SERIN on `pin`, or None if none is there (yet)."""
-        if pin >= 16:
-            if self._inpos < len(self._input):
-                b = self._input[self._inpos]
-                self._inpos += 1
-                return b
-            return None
-        for d in self.devices:
-            rx = getattr(d, "receive", None)
-            if rx is not None:
-                b = rx(t, pin, baud)
+        """Next received byte for SERIN on `pin`, or None if none is there (yet).
+
+        Bytes are read through a buffer with a position, so an unfinished SERIN can put them
+        back; a device pin's buffer is refilled by asking the devices for one more byte.
+        """
+        buf = self._rx_buffer(pin)
+        data, pos = buf
+        if pos >= len(data) and pin < 16:
+            for d in self.devices:
+                rx = getattr(d, "receive", None)
+                b = rx(t, pin, baud) if rx is not None else None
                 if b is not None:
-                    return b & 255
+                    data.append(b & 255)
+                    break
+        if pos < len(data):
+            buf[1] = pos + 1
+            return data[pos]
         return None
 
     def _serin(self, t: int, addr: int, vals: tuple[int, ...]) -> tuple[int, int]:
@@ -733,36 +740,51 @@ class Machine:
         if pin < 16:
             self._set_pin(t, pin, 0, None)
         saved_words = list(self._words)
-        saved_pos = self._inpos
-        start = t
-        deadline = math.inf if timeout_ms is None else start + timeout_ms * 1000
+        buf = self._rx_buffer(pin)
+        saved_pos = buf[1]
+        if self._resuming == addr and self._wait_deadline is not None:
+            deadline = self._wait_deadline  # a retry keeps the timeout of the first attempt
+        else:
+            deadline = math.inf if timeout_ms is None else t + timeout_ms * 1000
+        self._resuming = None
+        self._wait_deadline = None
         while True:
             ok, t_done = self._serin_items(t, ins, pin, baud, period, seven)
             if ok:
+                if pin < 16:  # drop the bytes consumed from a device
+                    del buf[0][: buf[1]]
+                    buf[1] = 0
                 return ins.end, t_done
             # not enough input: undo and wait
             self._words[:] = saved_words
-            self._inpos = saved_pos
+            buf[1] = saved_pos
             if pin >= 16:
                 if self._input_closed or self._limit == math.inf:
-                    if timeout_ms is not None and (self._input_closed or deadline < math.inf):
+                    if timeout_ms is not None:
                         return tlabel, max(t, deadline)
-                    self._wait_resume = addr
-                    self._executed[0] -= 1  # counted again when it is retried
-                    return WAIT_PC, t
+                    return self._wait(addr, deadline, t)
                 if deadline <= self._limit:
-                    return tlabel, deadline
-                self._wait_resume = addr
-                self._executed[0] -= 1
-                return WAIT_PC, max(t, self._limit)
+                    return tlabel, max(t, deadline)
+                return self._wait(addr, deadline, max(t, self._limit))
             # a device pin: poll every ms in virtual time
             t += 1000
             if t >= deadline:
-                return tlabel, deadline
+                return tlabel, max(t - 1000, deadline)
             if t >= self._limit:
-                self._wait_resume = addr
-                self._executed[0] -= 1
-                return WAIT_PC, t
+                return self._wait(addr, deadline, t)
+
+    def _wait(self, addr: int, deadline: float, t: int) -> tuple[int, int]:
+        """Leave the run waiting for input at SERIN `addr` (retried by the next run)."""
+        self._wait_resume = addr
+        self._wait_deadline = deadline if deadline < math.inf else None
+        self._executed[0] -= 1  # counted again when it is retried
+        return WAIT_PC, t
+
+    def _rx_buffer(self, pin: int) -> list:
+        """[bytes received, read position] for SERIN on a pin (16 = the fed DEBUGIN input)."""
+        if pin >= 16:
+            return self._rx16
+        return self._rx.setdefault(pin, [bytearray(), 0])
 
     def _serin_items(self, t: int, ins: Instr, pin: int, baud: int, period: int,
                      seven: bool) -> tuple[bool, int]:
