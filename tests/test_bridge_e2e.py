@@ -143,8 +143,10 @@ def test_pty_faults(fault: str, code: int, message: bytes) -> None:
 
 
 @needs_pty
-def test_pty_garbage_after_reset_still_flashes() -> None:
-    with virtual_stamp("--pty", "--instant", "--fault", "garbage=5") as (port, _):
+def test_pty_garbage_after_reset_still_flashes(tmp_path: Path) -> None:
+    link = str(tmp_path / "stamp")  # --link: a stable name for the pty
+    with virtual_stamp("--pty", "--instant", "--fault", "garbage=5", "--link", link) as (port, _):
+        assert port == link and os.path.realpath(link).startswith("/dev/")
         result = stampgen("flash", str(CORPUS / "boebot_maneuvers.json"), "--port", port, *FAST)
         assert result.returncode == 0, result.stderr.decode()
 

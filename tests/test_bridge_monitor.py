@@ -10,7 +10,7 @@ import serial
 
 from stampgen.bridge import errors
 from stampgen.bridge.monitor import DebugRenderer, EchoFilter, run_monitor
-from stampgen.bridge.ports import PortInfo, choose_port, describe, filter_ports
+from stampgen.bridge.ports import PortInfo, choose_port, describe, filter_ports, port_advice
 from stampgen.bridge.transport import open_error
 from stampgen.errors import UsageError
 
@@ -181,3 +181,8 @@ def test_open_errors_name_the_fix(exc: Exception, platform: str, error: type, ne
         )
         == 4
     )
+
+
+def test_macos_tty_port_advice() -> None:
+    assert "use /dev/cu.usbserial-A1" in (port_advice("/dev/tty.usbserial-A1", "darwin") or "")
+    assert port_advice("/dev/ttyUSB0", "linux") is None

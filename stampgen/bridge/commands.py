@@ -23,6 +23,14 @@ def _trace(enabled: bool):  # type: ignore[no-untyped-def]
     return (lambda text: click.echo(text, err=True)) if enabled else None
 
 
+def _device(port: str | None) -> str:
+    device = ports_mod.choose_port(port)
+    advice = ports_mod.port_advice(device)
+    if advice:
+        _note(advice)
+    return device
+
+
 def _stamp(name: str | None) -> protocol.Model | None:
     return protocol.model_by_name(name) if name else None
 
@@ -47,7 +55,7 @@ def flash(
     from stampgen.bridge.transport import SerialLink
 
     loaded = image.load(program, _stamp(stamp))  # a bad file fails before the port is touched
-    device = ports_mod.choose_port(port)
+    device = _device(port)
     timeouts = Timeouts(id_s=id_timeout, packet_s=packet_timeout, attempts=retries)
     bar = ProgressBar(enabled=not no_progress)
     with SerialLink(device, trace=_trace(trace)) as link:
@@ -71,7 +79,7 @@ def flash(
 def identify(port: str | None, retries: int, id_timeout: float, trace: bool) -> None:
     from stampgen.bridge import session
 
-    device = ports_mod.choose_port(port)
+    device = _device(port)
     identity = session.identify(
         device,
         timeouts=Timeouts(id_s=id_timeout, attempts=retries),
@@ -100,7 +108,7 @@ def monitor(
     from stampgen.bridge.monitor import run_monitor
     from stampgen.bridge.transport import SerialLink
 
-    device = ports_mod.choose_port(port)
+    device = _device(port)
     with SerialLink(device) as link:
         if reset:
             link.pulse_reset()

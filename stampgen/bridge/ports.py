@@ -97,3 +97,13 @@ def choose_port(
     raise UsageError(
         f"several likely Stamp ports ({names}); choose one with --port PORT or set {ENV_PORT}"
     )
+
+
+def port_advice(port: str, platform: str = sys.platform) -> str | None:
+    """A one-line hint for port names that are known to misbehave, or None."""
+    if platform == "darwin" and port.startswith("/dev/tty."):
+        return (
+            f"{port} waits for carrier on macOS and may hang; use "
+            f"/dev/cu.{port[len('/dev/tty.') :]} instead"
+        )
+    return None
