@@ -18,7 +18,8 @@ Model (numbers from ../shared/spec/robot.md §4; each is a field of `RobotParams
 * Kinematics: v = (v_R + v_L)/2, ω = (v_R − v_L)/L. Between breakpoints (pin events, pulse
   ends, hold expiries) both wheels relax exponentially towards constant targets, so θ(t) has a
   closed form and x, y are integrated with 4-point Gauss–Legendre on sub-intervals no longer
-  than τ/2 (relative error about 1e-12); once the lag has settled the closed-form arc is used.
+  than τ/2, 2-point on steps under τ/16 (relative error below 1e-8); once the lag has
+  settled the closed-form arc is used.
 * IR: LEDs on P8 (left) and P2 (right), receivers on P9 and P0, mounted `ir_offset_cm` from the
   axle midpoint, yawed ±`ir_yaw_deg` outward, seeing a cone of half-angle `ir_half_angle_deg`.
   A FREQOUT burst on an LED pin lights it; the receiver reads 0 (active low) for
@@ -71,12 +72,14 @@ _GL_A = math.sqrt(3.0 / 7.0 - 2.0 / 7.0 * math.sqrt(6.0 / 5.0))
 _GL_B = math.sqrt(3.0 / 7.0 + 2.0 / 7.0 * math.sqrt(6.0 / 5.0))
 _GL_WA = (18.0 + math.sqrt(30.0)) / 72.0
 _GL_WB = (18.0 - math.sqrt(30.0)) / 72.0
-_GL = (
+_GL4 = (
     ((1.0 - _GL_B) / 2.0, _GL_WB),
     ((1.0 - _GL_A) / 2.0, _GL_WA),
     ((1.0 + _GL_A) / 2.0, _GL_WA),
     ((1.0 + _GL_B) / 2.0, _GL_WB),
 )
+# 2-point rule for short steps (h ≤ τ/16: relative error below (1/16)^4 / 4320 ≈ 4e-9)
+_GL2 = ((0.5 - 0.5 / math.sqrt(3.0), 0.5), (0.5 + 0.5 / math.sqrt(3.0), 0.5))
 
 
 def ir_sensitivity(freq_hz: float) -> float:
@@ -315,6 +318,13 @@ class BoeBot(Device):
     def advance(self, t_us: float) -> None:
         """Move the robot forward in virtual time to `t_us` (never backwards)."""
         pend = self._pending
+        # a pulse that repeats the running command only extends the drive: no breakpoint needed
+        while pend:
+            t_end, side, speed = pend[0]
+            if speed != self._cmd[side] or self._drive_until[side] < t_end:
+                break
+            self._drive_until[side] = t_end + self._hold_us
+            pend.pop(0)
         while self.t_us < t_us:
             while pend and pend[0][0] <= self.t_us:  # a pulse has ended: new wheel target
                 _, side, speed = pend.pop(0)
@@ -338,7 +348,8 @@ class BoeBot(Device):
         cw = (target_r - target_l) / (2.0 * half_l) * 1e-6  # rad/µs
         dl, dr = self.v_left - target_l, self.v_right - target_r
         tau = self._tau_us
-        if (abs(dl) < 1e-9 and abs(dr) < 1e-9) or tau <= 0.0:
+        # settled: a speed gap under 1e-6 cm/s moves the robot < 1e-7 cm (1e-6 · τ) in all
+        if (-1e-6 < dl < 1e-6 and -1e-6 < dr < 1e-6) or tau <= 0.0:
             self.v_left, self.v_right = target_l, target_r
             self._arc(h, cv, cw)
         else:
@@ -347,12 +358,13 @@ class BoeBot(Device):
             lag_h = min(h, 30.0 * tau)  # after 30 τ the lag is below 1e-13 of its start
             n = max(1, math.ceil(2.0 * lag_h / tau))
             step = lag_h / n
+            rule = _GL2 if step * 16.0 <= tau else _GL4
             x, y, th0 = self.x, self.y, self.theta
             exp, cos, sin = math.exp, math.cos, math.sin
             lag_w = dw * tau
             for k in range(n):
                 s0 = k * step
-                for node, weight in _GL:
+                for node, weight in rule:
                     s = s0 + node * step
                     e = exp(-s / tau)
                     th = th0 + cw * s + lag_w * (1.0 - e)

@@ -1,0 +1,82 @@
+"""Closed-loop speed: virtual seconds of Boe-Bot mission per wall second.
+
+Goal (issue 6): a 60 s virtual mission in closed loop (the generated firmware on the virtual
+BS2, the simulated robot, the world) at least 1000x real time, i.e. in 60 ms of wall time.
+The mission is a waypoint tour long enough to keep the robot driving for the whole 60 s, built
+with `stampgen build` defaults (k1 = 1, k2 = 10); a second line runs RBB's IR roaming program
+(golden corpus) in the walled box, where every loop also costs two IR cone queries.
+Run: python bench/bench_sim.py [--repeat N] [--profile]
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import pstats
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from stampgen.sim.commands import build_firmware  # noqa: E402
+from stampgen.sim.loop import run_image  # noqa: E402
+from stampgen.sim.world import Bounds, Pose, World, load_world  # noqa: E402
+
+GOAL = 1000.0
+MISSION_S = 60.0
+CORPUS = ROOT.parent / "shared" / "corpus"
+
+# three laps of an 80 cm square: ~960 cm, more than 60 s at the Boe-Bot's ~16 cm/s
+TOUR = World(
+    name="tour",
+    start=Pose(0.0, 0.0, 0.0),
+    waypoints=tuple([(80.0, 0.0), (80.0, 80.0), (0.0, 80.0), (0.0, 0.0)] * 3),
+    bounds=Bounds(-40.0, -40.0, 120.0, 120.0),
+)
+
+
+def timed(image: bytes, world: World, repeat: int) -> tuple[float, float]:
+    """(median wall s, virtual s) of `repeat` full runs."""
+    walls, virtual = [], 0.0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        result = run_image(image, world, max_time_s=MISSION_S, stop_at_rest=False)
+        walls.append(time.perf_counter() - t0)
+        virtual = result.virtual_s
+    return statistics.median(walls), virtual
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--profile", action="store_true")
+    args = ap.parse_args()
+
+    firmware = build_firmware(1.0, 10.0, TOUR).image
+    roam = bytes.fromhex(json.loads((CORPUS / "boebot_ir_roam.json").read_text())["eeprom"])
+    cases = [
+        ("path following, waypoint tour", firmware, TOUR),
+        ("RBB IR roaming, walled box", roam, load_world("waypoints_box")),
+    ]
+    if args.profile:
+        prof = cProfile.Profile()
+        prof.runcall(run_image, firmware, TOUR, max_time_s=MISSION_S, stop_at_rest=False)
+        pstats.Stats(prof).sort_stats("tottime").print_stats(15)
+    ok = True
+    for label, image, world in cases:
+        wall, virtual = timed(image, world, args.repeat)
+        ratio = virtual / wall
+        print(
+            f"{label:32s} {virtual:6.1f} s virtual in {1000 * wall:7.1f} ms wall (median of "
+            f"{args.repeat}): {ratio:7.0f}x real time (goal {GOAL:.0f}x)"
+        )
+        ok = ok and ratio >= GOAL
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
