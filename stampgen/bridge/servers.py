@@ -28,6 +28,8 @@ from stampgen.bridge.errors import BridgeError
 from stampgen.bridge.virtual import VirtualStamp
 
 Say = Callable[[str], None]
+#: Bytes kept for a host that is not reading before the oldest are dropped.
+PTY_BACKLOG = 4096
 
 
 def _stop_on_signals() -> list[bool]:
@@ -72,40 +74,45 @@ def serve_pty(
     say(f"virtual {stamp.model.name} on {path}: Ctrl-C stops it")
     stop = _stop_on_signals()
     # We keep the slave open ourselves so the master does not see EIO between hosts.
+    pending = bytearray()  # bytes for the host that the pty did not take yet
     try:
         while not stop[0] and not (until is not None and until()):
             now = time.monotonic()
             wake = stamp.next_wakeup(now)
             timeout = 0.2 if wake is None else min(0.2, max(0.0, wake - now))
             try:
-                readable, _, _ = select.select([master], [], [], timeout)
+                readable, writable, _ = select.select(
+                    [master], [master] if pending else [], [], timeout
+                )
             except InterruptedError:
                 continue
             now = time.monotonic()
             if readable:
                 try:
                     chunk = os.read(master, 4096)
-                except BlockingIOError:
-                    chunk = b""
-                except OSError:
+                except OSError:  # EAGAIN, or EIO while no host has the slave open
                     chunk = b""
                 if chunk:
                     if chunk[0] == 0:
                         stamp.host_baud = _pty_baud(termios, slave)
                         stamp.receive(chunk[1:], now)
                     elif chunk[0] & termios.TIOCPKT_FLUSHREAD:
+                        pending.clear()
                         stamp.reset(now)
             if stamp.closed:
                 _drain_log(stamp, say)
                 say("virtual Stamp: the port closes now (fault injection)")
                 return
-            out = stamp.poll(time.monotonic())
+            pending += stamp.poll(time.monotonic())
             _drain_log(stamp, say)
-            if out:
+            if pending:
                 try:
-                    os.write(master, out)
+                    del pending[: os.write(master, bytes(pending))]
                 except BlockingIOError:
-                    pass  # nobody reading and the buffer is full: bytes are lost, as on a wire
+                    pass
+                if len(pending) > PTY_BACKLOG:
+                    # Nobody is reading: the bytes are lost, as they would be on a wire.
+                    del pending[: len(pending) - PTY_BACKLOG]
     finally:
         for fd in (master, slave):
             try:
