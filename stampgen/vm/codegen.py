@@ -306,10 +306,16 @@ class BlockCompiler:
             cnt, step = self.val(cs[-2]), self.val(cs[-1])
             size = f[1][-1].size
             m = _MASKS[size]
+            vm = "_v" if m == 0xFFFF else f"(_v & {m})"
+            if end.isdigit() and start.isdigit():  # constant bounds: direction known now
+                e, s = int(end), int(start)
+                sign = "+" if s <= e else "-"
+                lines.append(f"_v = ({cnt} {sign} {step}) & 65535")
+                self.store(f[1], "_v", lines)
+                return ("cond", f"{min(s, e)} <= {vm} <= {max(s, e)}", f[2])
             lines.append(f"_e = {end}; _s = {start}; _c = {cnt}; _st = {step}")
             lines.append("_v = ((_c + _st) if _s <= _e else (_c - _st)) & 65535")
             self.store(f[1], "_v", lines)
-            vm = "_v" if m == 0xFFFF else f"(_v & {m})"
             inside = f"(_s <= {vm} <= _e if _s <= _e else _e <= {vm} <= _s)"
             return ("cond", inside, f[2])
         if op == oc.OP_BRANCH:

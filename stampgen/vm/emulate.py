@@ -69,23 +69,10 @@ def load_program(path: str | Path) -> bytes:
 
 
 def image_of(source_or_image: str | bytes | bytearray | Path | object) -> bytes:
-    """The EEPROM image of a source text, a 2048-byte image, a tokenized Program or a file path.
-
-    A path ending in .bs2 is read and tokenized; any other path is read as a raw image.
-    """
+    """The EEPROM image of a source text, a 2048-byte image, a tokenized Program or a file
+    (a Path, or a str naming an existing .bs2/.bin/.json/.eeprom file: see `load_program`)."""
     if isinstance(source_or_image, Path):
-        path = source_or_image
-        try:
-            data = path.read_bytes()
-        except OSError as exc:
-            raise StampgenError(f"{path}: cannot read ({exc.strerror or exc})") from None
-        if path.suffix.lower() == ".bs2":
-            return image_of(data.decode("latin-1"))
-        if len(data) != EEPROM_SIZE:
-            raise StampgenError(
-                f"{path}: a BS2 EEPROM image is {EEPROM_SIZE} bytes, this file has {len(data)}"
-            )
-        return data
+        return load_program(source_or_image)
     if isinstance(source_or_image, (bytes, bytearray)):
         if len(source_or_image) != EEPROM_SIZE:
             raise StampgenError(
@@ -93,6 +80,10 @@ def image_of(source_or_image: str | bytes | bytearray | Path | object) -> bytes:
             )
         return bytes(source_or_image)
     if isinstance(source_or_image, str):
+        if "\n" not in source_or_image and source_or_image.lower().endswith(
+            (".bs2", ".bin", ".json", ".eeprom")
+        ) and Path(source_or_image).is_file():
+            return load_program(source_or_image)  # a file name, not program text
         from stampgen.pbasic import tokenize  # lazy: the tokenizer is only needed for sources
 
         return bytes(tokenize(source_or_image).eeprom)
