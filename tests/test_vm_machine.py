@@ -195,9 +195,12 @@ def test_write_into_the_program_takes_effect() -> None:
     assert loc >= 1024  # 11-bit location constant, the same width as the placeholder 2000
     plain = emulate(_program(a, loc, img_a[loc]))  # writes the byte it already holds
     assert plain.debug == str(a).encode()
-    patched = emulate(_program(a, loc, img_b[loc]))
-    assert patched.machine.eeprom[loc] == img_b[loc]
-    assert patched.debug == str(b).encode()  # the recompiled code prints the new constant
+    for _ in range(2):  # the second run reuses the compiled code cached for this image
+        patched = emulate(_program(a, loc, img_b[loc]))
+        assert patched.machine.eeprom[loc] == img_b[loc]
+        assert patched.debug == str(b).encode()  # the recompiled code prints the new constant
+    # and the original image, run afterwards, still has its own code
+    assert emulate(img_a).debug == str(a).encode()  # writes 200 at 2000, below its code
 
 
 def test_image_size_is_checked() -> None:

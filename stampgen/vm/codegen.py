@@ -114,6 +114,7 @@ class Block:
     count: int
     low_byte: int
     source: str
+    code: object = None  # the compiled module code, reusable by machines with the same image
 
 
 class BlockCompiler:
@@ -576,7 +577,11 @@ class BlockCompiler:
             src += "    while True:\n"
         src += "".join(f"{indent}{x}\n" for x in body)
         code = compile(src, f"<bs2 block at bit {addr}>", "exec")
+        low_byte = 2047 - (low_bit - 1) // 8
+        return Block(self.bind(code), done, low_byte, src, code)
+
+    def bind(self, code) -> object:
+        """The block function of compiled block code, bound to this machine's state."""
         ns: dict = {}
         exec(code, self.env, ns)
-        low_byte = 2047 - (low_bit - 1) // 8
-        return Block(ns["_block"], done, low_byte, src)
+        return ns["_block"]

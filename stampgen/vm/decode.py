@@ -198,11 +198,6 @@ class Stream:
             )
         self.bits = "".join(format(b, "08b") for b in reversed(bytes(eeprom)))
 
-    def set_byte(self, addr: int, value: int) -> None:
-        """Follow a WRITE to EEPROM byte `addr` (bits 8·(0x7FF-addr) .. +7 of the stream)."""
-        p = (EEPROM_SIZE - 1 - addr) * 8
-        self.bits = self.bits[:p] + format(value & 255, "08b") + self.bits[p + 8:]
-
     def read(self, pos: int, n: int, start: int) -> int:
         """n bits at pos, MSB first; `start` names the instruction in errors."""
         if pos + n > STREAM_BITS:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections import OrderedDict
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -49,6 +50,46 @@ _DTMF = {
     7: (852, 1209), 8: (852, 1336), 9: (852, 1477), 14: (852, 1633),
     10: (941, 1209), 0: (941, 1336), 11: (941, 1477), 15: (941, 1633),
 }
+
+
+#: compiled block code by image content and bit address, shared by all machines (a sweep or a
+#: test suite runs the same image many times); the least recently used images are dropped
+_CODE_CACHE: OrderedDict[bytes, dict[int, tuple]] = OrderedDict()
+_CODE_CACHE_IMAGES = 32
+
+
+def _code_cache(image: bytes) -> dict:
+    """The cache entry of one image: block code by address, plus 'stream' and 'low' keys."""
+    blocks = _CODE_CACHE.get(image)
+    if blocks is None:
+        blocks = _CODE_CACHE[image] = {}
+        while len(_CODE_CACHE) > _CODE_CACHE_IMAGES:
+            _CODE_CACHE.popitem(last=False)
+    else:
+        _CODE_CACHE.move_to_end(image)
+    return blocks
+
+
+def _stream_of(image: bytes) -> Stream:
+    """The (immutable) bit stream of an image, shared through the cache."""
+    entry = _code_cache(image)
+    stream = entry.get("stream")
+    if stream is None:
+        stream = entry["stream"] = Stream(image)
+    return stream
+
+
+def _program_low_of(image: bytes, start: int) -> int:
+    """Lowest EEPROM byte of the code reachable in the image as loaded (cached)."""
+    entry = _code_cache(image)
+    low = entry.get("low")
+    if low is None:
+        try:
+            last = max(ins.end for ins in reachable(image).values())
+        except DecodeError:
+            last = start
+        low = entry["low"] = 2047 - (last - 1) // 8
+    return low
 
 
 class VMError(StampgenError):
@@ -257,8 +298,16 @@ class Machine:
         if not 0 <= pc < N_ADDRESSES:
             raise VMError(f"the program jumped to bit address {pc}, outside the EEPROM")
         if self._stream_dirty:
-            self._stream = Stream(self.eeprom)
+            self._image_key = bytes(self.eeprom)
+            self._stream = _stream_of(self._image_key)
             self._stream_dirty = False
+        cached = _code_cache(self._image_key).get(pc)
+        if cached is not None:  # another machine compiled this block of this image already
+            code, low_byte = cached
+            fn = self._compiler.bind(code)
+            self._fns[pc] = fn
+            self._code_low = min(self._code_low, low_byte)
+            return fn
         try:
             block = self._compiler.compile_block(self._stream, pc, self._slots)
         except DecodeError as exc:
@@ -274,6 +323,7 @@ class Machine:
             return crashed
         self._fns[pc] = block.fn
         self._code_low = min(self._code_low, block.low_byte)
+        _code_cache(self._image_key)[pc] = (block.code, block.low_byte)
         return block.fn
 
     def block_source(self, pc: int) -> str:
@@ -282,7 +332,8 @@ class Machine:
 
     def _load_program(self) -> None:
         """(Re)read the header and drop every compiled block (after reset or a WRITE into code)."""
-        self._stream = Stream(self.eeprom)
+        self._image_key = bytes(self.eeprom)
+        self._stream = _stream_of(self._image_key)
         self._stream_dirty = False
         self._instr_cache.clear()
         if not hasattr(self, "_start"):  # the header is checked once, at reset
@@ -293,18 +344,16 @@ class Machine:
         start = self._start
         # RETURN reads slot ID at bit 14·ID; IDs above the GOSUB count (only from damaged code)
         # read whatever the stream holds there, as the firmware would
-        self._slots[:] = [self._stream.address(14 * k, 14 * k) for k in range(256)]
-        for i in range(N_ADDRESSES):
-            self._fns[i] = None
+        entry = _code_cache(self._image_key)
+        slots = entry.get("slots")
+        if slots is None:
+            slots = entry["slots"] = [self._stream.address(14 * k, 14 * k) for k in range(256)]
+        self._slots[:] = slots
+        self._fns[:N_ADDRESSES] = [None] * N_ADDRESSES  # in place: run() holds the list
         self._code_low = min(EEPROM_SIZE, 2047 - (start - 1) // 8)
         if not hasattr(self, "_program_low"):
             # lowest byte of the program as loaded (reachable code), to tell a WRITE into code
-            try:
-                code = reachable(self.eeprom)
-                last = max(ins.end for ins in code.values())
-            except DecodeError:
-                last = start
-            self._program_low = 2047 - (last - 1) // 8
+            self._program_low = _program_low_of(self._image_key, start)
         if not hasattr(self, "_pc"):
             self._pc = start
 
