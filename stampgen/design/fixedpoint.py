@@ -3,7 +3,8 @@
 The BS2 has 16-bit unsigned words and no floats. A real multiplier m becomes:
 
 * `x ** K` with K = round(m * 65536), for 0 < m < 1: the high word of the 32-bit product, so
-  16 fraction bits (resolution 1.5e-5);
+  16 fraction bits (resolution 1.5e-5); a small m is scaled up, `x ** K >> s` with
+  K = round(m * 65536 * 2^s) below 4096 * 2, so that K keeps at least 12 significant bits;
 * `x */ K` with K = round(m * 256), for 1 <= m < 256: the middle word, 8.8 fixed point
   (resolution 1/256; K up to 65535 = 255.996).
 
@@ -22,6 +23,8 @@ from stampgen.errors import UsageError
 
 #: The largest relative quantization error a gain may have before `build` refuses it.
 MAX_REL_ERROR = 0.01
+#: how far a small ** constant may be scaled up (`x ** K >> shift`)
+MAX_SHIFT = 8
 BRADS_PER_TURN = 256
 
 
@@ -71,10 +74,16 @@ class FixedGain:
     value: float  #: the real multiplier
     op: str  #: "*/" or "**"
     constant: int  #: the integer after the operator
+    shift: int = 0  #: `x ** K >> shift`: a small ** constant scaled up for precision
 
     @property
     def represented(self) -> float:
-        return self.constant / (256.0 if self.op == "*/" else 65536.0)
+        return self.constant / (256.0 if self.op == "*/" else 65536.0) / (1 << self.shift)
+
+    @property
+    def pbasic(self) -> str:
+        """The operator, the constant's name and the shift, as the firmware writes them."""
+        return f"{self.op} {self.name}" + (f" >> {self.shift}" if self.shift else "")
 
     @property
     def error(self) -> float:
@@ -88,11 +97,11 @@ class FixedGain:
         """What the BS2 computes for `magnitude op constant` (magnitude 0..65535)."""
         if self.op == "*/":
             return bs2_star_slash(magnitude, self.constant)
-        return bs2_star_star(magnitude, self.constant)
+        return bs2_star_star(magnitude, self.constant) >> self.shift
 
     def record(self) -> dict[str, object]:
         return {"name": self.name, "meaning": self.meaning, "value": self.value, "op": self.op,
-                "constant": self.constant, "represented": self.represented,
+                "constant": self.constant, "shift": self.shift, "represented": self.represented,
                 "error": self.error, "rel_error": self.rel_error}
 
 
@@ -104,7 +113,8 @@ def fixed_multiplier(name: str, meaning: str, value: float, *, param: str = "",
     `param`/`per_param` let the error message speak in the user's units: for `--k1` the
     multiplier is k1 * per_param, so the allowed k1 range is the multiplier range / per_param.
     """
-    smallest = 0.5 / max_rel_error / 65536.0  # rounding error 0.5/65536 at most max_rel_error
+    # a small ** constant is scaled up by up to MAX_SHIFT bits (and the product shifted back)
+    smallest = 0.5 / max_rel_error / 65536.0 / (1 << MAX_SHIFT)
     largest = 65535 / 256.0
 
     def refuse(why: str) -> UsageError:
@@ -120,6 +130,11 @@ def fixed_multiplier(name: str, meaning: str, value: float, *, param: str = "",
         raise refuse("is too small to represent within 1 %")
     if value > largest:
         raise refuse("is too large")
-    if value * 65536 < 65535.5:  # below 1: ** keeps 16 fraction bits
-        return FixedGain(name, meaning, value, "**", int(round(value * 65536)))
+    if value * 65536 < 65535.5:  # below 1: ** keeps 16 fraction bits (more with a shift)
+        shift = 0
+        while shift < MAX_SHIFT and value * 65536 * (2 << shift) < 65535.5 \
+                and value * 65536 * (1 << shift) < 4096:
+            shift += 1
+        return FixedGain(name, meaning, value, "**", int(round(value * 65536 * (1 << shift))),
+                         shift)
     return FixedGain(name, meaning, value, "*/", to_q8_8(value))

@@ -5,14 +5,14 @@ widths, the time the interpreter spends on every other statement (T_exe) and the
 With 1.3 ms + 1.7 ms pulses, RBB's 1.6 ms overhead and PAUSE 20 it is 24.6 ms, i.e. 40.65 pulses
 per second, and 51 cm at 23 cm/s takes 51 / 23 / 0.0246 = 90 pulses (RBB p.83, p.135-136).
 
-T_exe is estimated from the program text with the model of spec/semantics.md 6.2, which
-reproduces every published BS2 figure: HIGH/LOW 0.14 ms, GOTO 0.29 ms, PAUSE 0.3 ms + its
-duration, PULSOUT 0.3 ms + its width, NEXT 0.7 ms, READ 0.55 ms, DEBUG ~1.04 ms per byte at
-9600 8N1. What no source gives is marked [estimate] below: the cost of a longer expression
-(0.05 ms per extra operand or operator, from ~3000 simple instructions/s) and of a plain
-assignment (0.14 ms, like HIGH). A figure measured in the virtual BS2 (or on a robot, with the
-straight-run utility) replaces the whole estimate through the calibration file's
-`[timing] t_exe_ms`.
+T_exe is estimated from the program text with a token-length model (spec/semantics.md 6.2:
+the BS2 fetches its program serially from the EEPROM, so a statement costs a fixed part plus
+a part per expression element), fitted so that every published BS2 figure comes out: HIGH/LOW
+0.14 ms, PULSOUT 0.3 ms + its width, READ 0.55 ms, PAUSE 0.42 ms + its duration, and RBB's
+1.6 ms overhead of the FOR/PULSOUT/PULSOUT/PAUSE/NEXT loop; DEBUG adds 1.04 ms per byte at 9600
+8N1. What no source gives is marked [estimate] below. A figure measured in the virtual BS2 (or
+on a robot, with the straight-run utility) replaces the estimate through the calibration
+file's `[timing] t_exe_ms`.
 """
 
 from __future__ import annotations
@@ -26,28 +26,36 @@ PULSE_UNIT_MS = 0.002
 #: one byte at 9600 baud, 8N1 = 10 bits
 DEBUG_BYTE_MS = 10 / 9600 * 1000
 
-# (base cost in ms, number of expression elements that base cost already includes)
-_COSTS: dict[str, tuple[float, int]] = {
-    "PULSOUT": (0.30, 2),  # RBB: two PULSOUTs cost 0.3 ms more than one
-    "PAUSE": (0.30, 1),  # M18 p.288
-    "NEXT": (0.70, 0),  # RBB loop decomposition, semantics 6.2
-    "GOTO": (0.29, 0),  # EME-SPD
-    "LOOP": (0.29, 0),  # the jump that closes DO...LOOP, like GOTO
-    "HIGH": (0.14, 1), "LOW": (0.14, 1), "TOGGLE": (0.14, 1),  # EME-SPD
-    "INPUT": (0.14, 1), "OUTPUT": (0.14, 1), "REVERSE": (0.14, 1),
-    "READ": (0.55, 2),  # Tracy Allen, F-172513
-    "WRITE": (6.0, 2),  # F-172513, EEPROM dependent
-    "FREQOUT": (0.30, 3),  # + its duration; overhead like PULSOUT [estimate]
-    "DEBUG": (0.30, 0),  # + bytes; per-item overhead below [estimate]
-    "LET": (0.14, 2),  # `x = 5` [estimate: like HIGH 1]
-    "IF": (0.29, 2),  # a conditional jump [estimate: like GOTO]
-    "ELSE": (0.29, 0),  # the jump over the other branch [estimate]
-    "FOR": (0.30, 3),
-    "GOSUB": (0.35, 0), "RETURN": (0.35, 0),
-    "END": (0.0, 0), "STOP": (0.0, 0),
+# Cost of one statement = base (ms) + ELEMENT_MS per expression element it reads (operands
+# and operators of all its arguments; for an assignment the target's write counts, the `=`
+# does not). Bases and ELEMENT_MS are fitted so that the published figures come out exactly:
+# HIGH 1 = 0.10 + 1 element = 0.14 ms (EME); PULSOUT 13, 850 = 0.22 + 2 = 0.30 ms (RBB: a
+# second PULSOUT adds 0.3 ms); READ 0, x = 0.47 + 2 = 0.55 ms (Tracy Allen); PAUSE 20 =
+# 0.38 + 1 = 0.42 ms ("almost 1 ms" with the next fetch, M18); NEXT with constant bounds
+# 0.58 ms, so FOR / 2 PULSOUT / PAUSE 20 / NEXT overhead = 0.3 + 0.3 + 0.42 + 0.58 = 1.6 ms
+# (RBB's 24.6 ms loop). The same structure and numbers as the virtual BS2's cost model
+# (stampgen/vm/timing.py), so the firmware's assumed period matches what the VM runs.
+_COSTS: dict[str, tuple[float, int]] = {  # keyword -> (base ms, elements not counted)
+    "PULSOUT": (0.22, 0),
+    "PAUSE": (0.38, 0),
+    "NEXT": (0.58, 0),  # re-reads counter, start, end, step: included in the base
+    "GOTO": (0.32, 1),  # EME measured 0.29 ms; the label is not an element
+    "LOOP": (0.32, 0),  # the jump that closes DO...LOOP
+    "HIGH": (0.10, 0), "LOW": (0.10, 0), "TOGGLE": (0.10, 0),
+    "INPUT": (0.10, 0), "OUTPUT": (0.10, 0), "REVERSE": (0.10, 0),
+    "READ": (0.47, 0),
+    "WRITE": (5.92, 0),  # about 6 ms, EEPROM dependent (F-172513)
+    "FREQOUT": (0.26, 0),  # + its duration [estimate]
+    "DEBUG": (0.20, 0),  # + 1.04 ms per byte; items below [estimate]
+    "LET": (0.10, 1),  # `x = 5`: 0.10 + 2 elements = 0.18 ms [estimate]
+    "IF": (0.25, 0),  # a conditional jump [estimate]
+    "ELSE": (0.32, 0),  # the jump over the other branches, a GOTO
+    "FOR": (0.30, 0),
+    "GOSUB": (0.36, 1), "RETURN": (0.30, 0),
+    "END": (0.10, 0), "STOP": (0.10, 0),
 }
-ELEMENT_MS = 0.05  # [estimate] each operand or operator beyond the base statement's
-DEBUG_ITEM_MS = 0.10  # [estimate] per DEBUG item (formatter set-up)
+ELEMENT_MS = 0.04  # each expression element read from the EEPROM [estimate, fitted above]
+SINGLE_LINE_IF_MS = 0.10  # `IF c THEN statement`: the extra skip [estimate, as in the VM]
 
 _TOKEN = re.compile(
     r'"[^"]*"|\$[0-9A-Fa-f]+|%[01]+|\d+|[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z0-9_]+)*'
@@ -189,8 +197,8 @@ def statement_time(stmt: str) -> PathTime:
         return PathTime()
     word = toks[0].upper()
     if word == "DEBUG":
-        nbytes, items = _debug_bytes(stmt[len("DEBUG"):])
-        return PathTime(exe_ms=_COSTS["DEBUG"][0] + items * DEBUG_ITEM_MS
+        nbytes, _ = _debug_bytes(stmt[len("DEBUG"):])
+        return PathTime(exe_ms=_COSTS["DEBUG"][0] + _elements(toks[1:]) * ELEMENT_MS
                         + nbytes * DEBUG_BYTE_MS, debug_bytes=nbytes)
     kind = word if word in _COSTS else "LET"
     if kind == "DO":
@@ -199,6 +207,9 @@ def statement_time(stmt: str) -> PathTime:
     args = toks[1:] if kind != "LET" else toks
     extra = max(0, _elements(args) - included) * ELEMENT_MS
     t = PathTime(exe_ms=base + extra)
+    if kind == "READ" and any(a.upper() == "WORD" for a in args):
+        # a Word is two byte reads, the second at address + 1 (two more elements)
+        t = PathTime(exe_ms=2 * (base + extra) + 2 * ELEMENT_MS)
     nums = [a for a in _split_top_level(stmt[len(toks[0]):])] if kind != "LET" else []
     if kind == "PAUSE" and nums and nums[0].isdigit():
         t = t + PathTime(pause_ms=float(nums[0]))
@@ -207,6 +218,11 @@ def statement_time(stmt: str) -> PathTime:
     elif kind == "FREQOUT" and len(nums) >= 2 and nums[1].isdigit():
         t = t + PathTime(exe_ms=float(nums[1]))
     return t
+
+
+def _condition_time(cond: str) -> PathTime:
+    """An IF or ELSEIF test: the jump plus the condition's elements."""
+    return PathTime(exe_ms=_COSTS["IF"][0] + _elements(_tokens(cond)) * ELEMENT_MS)
 
 
 def _seq(a: Outcomes, b: Outcomes) -> Outcomes:
@@ -264,9 +280,11 @@ def _if(stmt: str, lines: Iterator[str], subs: dict[str, str]) -> Outcomes:
     if not m:
         raise ValueError(f"cannot time {stmt!r}")
     cond, rest = m.group(1), m.group(2)
-    test = PathTime(exe_ms=_COSTS["IF"][0]
-                    + max(0, _elements(_tokens(cond)) - _COSTS["IF"][1]) * ELEMENT_MS)
-    if rest:  # single-line IF: THEN part [ELSE part]
+    test = _condition_time(cond)
+    if re.fullmatch(r"[A-Za-z_]\w*", rest):  # IF cond THEN label: just the jump
+        return _single(test)
+    if rest:  # single-line IF: THEN part [ELSE part]; its skip costs a little more
+        test = test + PathTime(exe_ms=SINGLE_LINE_IF_MS)
         parts = re.split(r"(?i)\bELSE\b", rest, maxsplit=1)
         then_text, else_text = parts[0], (parts[1] if len(parts) > 1 else "")
         then_t: Outcomes = {False: PathTime()}
@@ -289,7 +307,7 @@ def _if(stmt: str, lines: Iterator[str], subs: dict[str, str]) -> Outcomes:
             body = _seq(body, _single(PathTime(exe_ms=_COSTS["ELSE"][0])))
         branches = body if branches is None else _union(branches, body)
         if head == "ELSEIF":
-            branches = _seq(branches, _single(statement_time("x = " + ended[6:])))
+            branches = _seq(branches, _single(_condition_time(ended[6:].rsplit("THEN", 1)[0])))
         if head == "ELSE":
             has_else = True
         if head == "ENDIF":
@@ -311,17 +329,19 @@ def time_statements(source: str, subs: dict[str, str] | None = None) -> Outcomes
     return out
 
 
-def main_loop_body(source: str, label: str = "Main") -> str:
+def main_loop_body(source: str, label: str | None = "Main") -> str:
     """The body of the first DO...LOOP or FOR...NEXT after `label:` (the servo loop).
 
-    The closing LOOP / NEXT is kept (it costs time every pass); the opening line is not
-    (a plain DO compiles to nothing, a FOR runs once).
+    With `label=None` the program's first loop. The closing LOOP / NEXT is kept (it costs
+    time every pass); the opening line is not (a plain DO compiles to nothing, a FOR runs once).
     """
     lines = source.splitlines()
-    try:
-        start = next(i for i, raw in enumerate(lines) if _strip_comment(raw) == f"{label}:")
-    except StopIteration:
-        raise ValueError(f"no {label}: label in the program") from None
+    start = -1
+    if label is not None:
+        try:
+            start = next(i for i, raw in enumerate(lines) if _strip_comment(raw) == f"{label}:")
+        except StopIteration:
+            raise ValueError(f"no {label}: label in the program") from None
     depth, body = 0, []
     for raw in lines[start + 1:]:
         text = _strip_comment(raw)
@@ -361,7 +381,7 @@ def subroutines(source: str) -> dict[str, str]:
     return subs
 
 
-def loop_timing(source: str, label: str = "Main") -> Outcomes:
+def loop_timing(source: str, label: str | None = "Main") -> Outcomes:
     """Slowest pass through the program's servo loop, with and without DEBUG output."""
     return time_statements(main_loop_body(source, label), subroutines(source))
 
@@ -370,7 +390,7 @@ def _slowest(outcomes: Outcomes) -> PathTime:
     return max(outcomes.values(), key=lambda t: t.total_ms)
 
 
-def loop_passes(source: str, label: str = "Main") -> list[PathTime]:
+def loop_passes(source: str, label: str | None = "Main") -> list[PathTime]:
     """Time of each kind of pass through a servo loop built as one IF/ELSEIF chain.
 
     A loop `DO <pre> IF c0 THEN <b0> ELSEIF c1 THEN <b1> ... ENDIF <post> LOOP` does one
@@ -416,9 +436,7 @@ def loop_passes(source: str, label: str = "Main") -> list[PathTime]:
     tests = PathTime()
     for k, (cond, lines) in enumerate(branches):
         if cond:
-            base, included = _COSTS["IF"]
-            tests = tests + PathTime(
-                exe_ms=base + max(0, _elements(_tokens(cond)) - included) * ELEMENT_MS)
+            tests = tests + _condition_time(cond)
         branch = _slowest(time_statements("\n".join(lines), subs))
         jump = PathTime(exe_ms=_COSTS["ELSE"][0]) if k < len(branches) - 1 else PathTime()
         passes.append(pre + tests + branch + jump + post)
