@@ -15,12 +15,15 @@ no clock updates.
 from __future__ import annotations
 
 import re
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from types import CodeType
 
 from stampgen.pbasic import opcodes as oc
 from stampgen.vm.decode import (
     DecodeError,
     Instr,
+    Item,
     Stream,
     _static_values,
     decode_at,
@@ -110,11 +113,11 @@ def write_code(size: int, addr: int, v: str) -> list[str]:
 class Block:
     """A compiled block: its function, instruction count and lowest EEPROM byte read."""
 
-    fn: object
+    fn: Callable[[int], tuple[int, int]]
     count: int
     low_byte: int
     source: str
-    code: object = None  # the compiled module code, reusable by machines with the same image
+    code: CodeType | None = None  # module code, reusable by machines with the same image
 
 
 class BlockCompiler:
@@ -130,7 +133,8 @@ class BlockCompiler:
         self.tmp += 1
         return f"_{self.tmp}"
 
-    def run_items(self, items, stack: list, lines: list[str], value: str | None = None) -> None:
+    def run_items(self, items: Iterable[Item], stack: list, lines: list,
+                  value: str | None = None) -> None:
         """Symbolically run items on `stack`, appending Python for their stores to `lines`.
 
         `value` names the Python value a write item consumes when the stack holds nothing for it
@@ -257,13 +261,13 @@ class BlockCompiler:
             return f"(not {self.cond(n[2])})"
         return self.val(n)
 
-    def inline(self, items, lines: list[str]) -> list[tuple]:
+    def inline(self, items: Iterable[Item], lines: list) -> list[tuple]:
         """Values an inline (E0) expression leaves, as nodes."""
         stack: list = []
         self.run_items(items, stack, lines)
         return stack
 
-    def store(self, wr, value: str, lines: list[str]) -> None:
+    def store(self, wr: Iterable[Item], value: str, lines: list) -> None:
         """Store the Python value `value` through a `Wr` field."""
         self.run_items(wr, [], lines, value)
 
@@ -580,7 +584,7 @@ class BlockCompiler:
         low_byte = 2047 - (low_bit - 1) // 8
         return Block(self.bind(code), done, low_byte, src, code)
 
-    def bind(self, code) -> object:
+    def bind(self, code: CodeType) -> Callable[[int], tuple[int, int]]:
         """The block function of compiled block code, bound to this machine's state."""
         ns: dict = {}
         exec(code, self.env, ns)

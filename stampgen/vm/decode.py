@@ -10,7 +10,9 @@ so the VM never looks at raw bits while running.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 from stampgen.errors import StampgenError
 from stampgen.pbasic.opcodes import (
@@ -286,7 +288,8 @@ def is_number_input(items: tuple[Item, ...]) -> bool:
     return len(vals) >= 2 and vals[-2] is not None and bool(vals[-2] & FMT_BASE)
 
 
-def _list(stream: Stream, pos: int, start: int, element):
+def _list(stream: Stream, pos: int, start: int,
+          element: Callable[[int], tuple[Any, int]]) -> tuple[tuple, int]:
     """A list `L{...}`: each element, then 1 if another follows, 0 after the last."""
     out = []
     while True:
@@ -338,14 +341,14 @@ def _decode_fields(stream: Stream, op: int, pos: int, start: int) -> tuple[tuple
         values, pos = _list(stream, pos, start, lambda p: stream.expr(p, start))
         return (values,), pos
     if op == OP_SHIFTIN:
-        def shin(p: int):
+        def shin(p: int) -> tuple[tuple, int]:
             e, p = stream.expr(p, start)
             wr, p = stream.write_ref(p, start)
             return (e, wr), p
         values, pos = _list(stream, pos, start, shin)
         return (values,), pos
     if op in (OP_SERIN_NOFLOW, OP_SERIN_FLOW):
-        def inp(p: int):
+        def inp(p: int) -> tuple[tuple, int]:
             kind = stream.read(p, 1, start)
             p += 1
             if kind == 0:
@@ -364,7 +367,7 @@ def _decode_fields(stream: Stream, op: int, pos: int, start: int) -> tuple[tuple
     return (), pos
 
 
-def _count_items(fields) -> int:
+def _count_items(fields: object) -> int:
     """Items inside the inline fields (nested tuples of Items)."""
     if isinstance(fields, Item):
         return 1

@@ -92,7 +92,7 @@ def _out_item(e: tuple[Item, ...]) -> str:
     return f"REP {st[0]}\\{st[-1]}"
 
 
-def _in_item(expr, wr) -> str:
+def _in_item(expr: tuple[Item, ...] | None, wr: tuple[Item, ...] | None) -> str:
     if expr is None:
         return infix(wr, value="byte")[1][0].split(" =")[0]
     vals = _static_values(expr)

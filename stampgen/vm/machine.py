@@ -11,7 +11,7 @@ from __future__ import annotations
 import enum
 import math
 from collections import OrderedDict
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from stampgen.errors import StampgenError
@@ -30,6 +30,7 @@ from stampgen.vm.decode import (
     EEPROM_SIZE,
     DecodeError,
     Instr,
+    Item,
     Stream,
     decode_at,
     header,
@@ -293,7 +294,7 @@ class Machine:
     def _halt(t: int) -> tuple[int, int]:
         raise _Halt
 
-    def _compile(self, pc: int):
+    def _compile(self, pc: int) -> Callable[[int], tuple[int, int]]:
         """Compile the block at bit address pc (VMError if it cannot be decoded)."""
         if not 0 <= pc < N_ADDRESSES:
             raise VMError(f"the program jumped to bit address {pc}, outside the EEPROM")
@@ -827,7 +828,7 @@ class Machine:
         self._wait_resume = addr
         self._wait_deadline = deadline if deadline < math.inf else None
         self._executed[0] -= 1  # counted again when it is retried
-        return WAIT_PC, t
+        return WAIT_PC, math.ceil(t)  # whole µs, also when a float limit was reached
 
     def _rx_buffer(self, pin: int) -> list:
         """[bytes received, read position] for SERIN on a pin (16 = the fed DEBUGIN input)."""
@@ -900,7 +901,7 @@ class Machine:
         return True, t
 
     @staticmethod
-    def _wait_for(seq: list[int], get) -> bool:
+    def _wait_for(seq: list[int], get: Callable[[], int | None]) -> bool:
         """Consume input until `seq` has been received in a row (True) or the input runs out."""
         if not seq:
             return True
@@ -916,7 +917,7 @@ class Machine:
                 return True
 
     @staticmethod
-    def _read_number(fmt: int, get) -> int | None:
+    def _read_number(fmt: int, get: Callable[[], int | None]) -> int | None:
         """DEC/HEX/BIN/NUM input: skip junk, read digits (n at most with a count), eat the end."""
         base = 16 - (fmt & 15) or 16
         maxd = 16 - ((fmt >> 4) & 15) if fmt & oc.FMT_FIXED else 99
@@ -956,7 +957,7 @@ class Machine:
                 neg = False
         return (-value) & 0xFFFF if neg else value
 
-    def _eval(self, t: int, items) -> list[int]:
+    def _eval(self, t: int, items: tuple[Item, ...]) -> list[int]:
         """Interpret an inline expression (slow path used by SERIN) and return its values."""
         stack: list = []
         lines: list[str] = []
@@ -967,7 +968,7 @@ class Machine:
             exec(line, env)
         return [eval(self._compiler.val(n), env) for n in stack]
 
-    def _store(self, t: int, wr, value: int) -> None:
+    def _store(self, t: int, wr: tuple[Item, ...], value: int) -> None:
         """Store a value through a Wr field (slow path used by SERIN)."""
         lines: list[str] = []
         self._compiler.store(wr, str(value & 0xFFFF), lines)
