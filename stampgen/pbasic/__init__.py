@@ -42,20 +42,14 @@ def _tokenize(source: str) -> Program:
     comp.compile()
     image = comp.eeprom
     flags = comp.flags
-    used = comp.bits.to_eeprom(bytearray(2048))
-    if used:
-        program = comp.bits
-        for addr in range(2048 - used, 2048):
-            if flags[addr] & 3:
-                raise PBasicError(124, 0, 0)
-        stream = bytearray(2048)
-        program.to_eeprom(stream)
-        image[2048 - used :] = stream[2048 - used :]
-        for addr in range(2048 - used, 2048):
-            flags[addr] = FLAG_PROGRAM
-    if not used and not any(flags):
-        raise PBasicError(157, 0, 0)
+    stream = bytearray(2048)
+    used = comp.bits.to_eeprom(stream)
+    image[2048 - used :] = stream[2048 - used :]
+    for addr in range(2048 - used, 2048):
+        flags[addr] = FLAG_PROGRAM
     packets = make_packets(bytes(image), flags)
+    if not packets:
+        raise PBasicError(157, 0, 0)
     return Program(
         eeprom=bytes(image),
         flags=bytes(flags),

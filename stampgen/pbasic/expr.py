@@ -75,29 +75,46 @@ def constant_expr(value: int) -> Expr:
 
 
 @dataclass(slots=True)
-class VarRef:
-    """A parsed variable reference: size, address, and the index expression if indexed."""
+class Access:
+    """A compiled variable reference: its items, and the final size and address."""
 
+    expr: Expr
     size: int
     address: int
-    index: Expr | None
-    element: Element
+    indexed: bool
 
-    def read_into(self, out: Expr) -> None:
-        """Append the read item (after the index items, if any)."""
-        if self.index is not None:
-            out.extend(self.index)
-            out.item(oc.ITEM_READ_INDEXED | self.size, self.address, oc.ADDRESS_BITS[self.size])
-        else:
-            out.item(oc.ITEM_READ | self.size, self.address, oc.ADDRESS_BITS[self.size])
+    def high_byte_write(self) -> Expr:
+        """The same write as ``var.HIGHBYTE`` (index i becomes ``(i) 2 *``), tokens.md §4.5.
 
-    def write_into(self, out: Expr) -> None:
-        """Append the write item (after the index items, if any)."""
-        if self.index is not None:
-            out.extend(self.index)
-            out.item(oc.ITEM_WRITE_INDEXED | self.size, self.address, oc.ADDRESS_BITS[self.size])
-        else:
-            out.item(oc.ITEM_WRITE | self.size, self.address, oc.ADDRESS_BITS[self.size])
+        Only for a word variable; mirrors the tokenizer, which edits the compiled bits.
+        """
+        e = self.expr
+        out = Expr()
+        item = (oc.ITEM_WRITE_INDEXED if self.indexed else oc.ITEM_WRITE) | oc.SIZE_BYTE
+        rest = e.n - 10  # the word write item is 6 + 4 bits
+        if rest > 0:
+            out.bits = e.bits >> 10  # keeps the index items and the separating 1
+            out.n = rest
+            out.bits = (out.bits << 7) | 0b1000010  # constant 2 (code 100001, payload 0)
+            out.bits = (out.bits << 7) | (0x40 | oc.MUL)
+            out.bits = (out.bits << 1) | 1
+            out.n += 15
+        out.bits = (out.bits << 11) | (item << 5) | (self.address * 2 + 1)
+        out.n += 11
+        out.count = e.count + (2 if rest > 0 else 0)
+        return out
+
+
+@dataclass(slots=True)
+class Split:
+    """A CASE condition: the SELECT expression, then (at *value_pos*) the CASE value.
+
+    ``state`` is >0 before the jump to the value, -1 after it (Parallax's SplitExpression).
+    """
+
+    value_pos: int
+    auto_op: int  # the comparison inserted when the CASE value has none: =, >= or <=
+    state: int = 1
 
 
 class ExpressionMixin:
@@ -106,6 +123,9 @@ class ExpressionMixin:
     elements: list[Element]
     pos: int
     stack_idx: int
+    paren_count: int
+    op_stack: list[int]
+    last: Element
     symbols: dict[str, sy.Symbol]
 
     # ---- element cursor (the compiler defines these) ------------------------------------------
@@ -115,229 +135,281 @@ class ExpressionMixin:
     def unget(self) -> None:  # pragma: no cover
         raise NotImplementedError
 
+    def peek(self) -> Element:  # pragma: no cover
+        raise NotImplementedError
+
     def lookup(self, e: Element) -> sy.Symbol | None:
         """The symbol an element names, or None if it is an undefined symbol."""
         return self.symbols.get(e.value)  # type: ignore[arg-type]
 
-    # ---- stack accounting (tokens.md §2.6) -----------------------------------------------------
-    def _push_one(self, e: Element) -> None:
-        if self.stack_idx >= MAX_STACK:
-            raise PBasicError(144, e.start, e.length)
-        self.stack_idx += 1
+    def fail(self, code: int) -> PBasicError:
+        """An error at the last element fetched (Parallax's usual error position)."""
+        return PBasicError(code, self.last.start, self.last.length)
 
-    def _emit_op(self, out: Expr, code: int, e: Element) -> None:
+    # ---- items, with Parallax's run-time stack estimate (tokens.md §2.6) ------------------------
+    def enter_item(self, out: Expr, code: int, payload: int = 0, width: int = 0) -> None:
+        """EnterExpressionOperator + bits: stack check and update, then the item."""
         if code in (oc.SQR, oc.ATN) and self.stack_idx >= MAX_STACK:
-            raise PBasicError(144, e.start, e.length)
-        if code >= 8:
-            self.stack_idx -= 1
-        out.item(code)
+            raise self.fail(144)
+        if code > oc.SIN:
+            if code > 0x1F:
+                if code <= 0x33:  # constant or direct read
+                    if self.stack_idx >= MAX_STACK:
+                        raise self.fail(144)
+                    self.stack_idx += 1
+                if code > 0x3B:  # indexed write
+                    self.stack_idx -= 1
+            else:
+                self.stack_idx -= 1
+        out.item(code, payload, width)
         if out.n >= MAX_EXPRESSION_BITS:
-            raise PBasicError(144, e.start, e.length)
+            raise self.fail(144)
 
-    # ---- operands --------------------------------------------------------------------------------
-    def variable_ref(self, e: Element, sym: sy.Symbol, pin_const_index: bool = True) -> VarRef:
-        """Parse modifiers and an optional (index) after a variable element (tokens.md §2.3)."""
-        if sym[0] == sy.PIN:
-            size, addr = oc.SIZE_BIT, int(sym[1])  # type: ignore[call-overload]
-        else:
-            size, addr = sym[1]  # type: ignore[misc]
-        nxt = self.get()
-        while nxt.kind == PUNCT and nxt.value == ".":
+    def enter_constant(self, out: Expr, value: int) -> None:
+        code, payload, width = const_item(value)
+        self.enter_item(out, code, payload, width)
+
+    # ---- variables (tokens.md §2.3) ------------------------------------------------------------
+    def modifiers(self, size: int, addr: int) -> tuple[int, int]:
+        """Parallax's GetModifiers: apply ``.MOD`` suffixes to a (size, address)."""
+        while True:
+            nxt = self.peek()
+            if not (nxt.kind == PUNCT and nxt.value == "."):
+                return size, addr
+            self.pos += 1  # skip the period (no fetch: errors still point at the variable)
+            if size == oc.SIZE_BIT:
+                raise self.fail(138)
             m = self.get()
             msym = self.lookup(m) if m.kind == SYMBOL else None
             if msym is None or msym[0] != sy.MODIFIER:
-                raise PBasicError(137, m.start, m.length)
-            if size == oc.SIZE_BIT:
-                raise PBasicError(138, m.start, m.length)
+                raise self.fail(137)
             msize, k = msym[1]  # type: ignore[misc]
             if msize >= size:
-                raise PBasicError(139, m.start, m.length)
+                raise self.fail(139)
             shift = size - msize + (1 if msize == oc.SIZE_BIT else 0)
             top = (1 << shift) - 1
             if k == -1:
                 k = top
             if k > top:
-                raise PBasicError(140, m.start, m.length)
+                raise self.fail(140)
             size, addr = msize, (addr << shift) + k
-            nxt = self.get()
-        index = None
-        if nxt.kind == PUNCT and nxt.value == "(":
-            index = Expr()
-            self._machine(index, cond=False, guard=True, pin_const=pin_const_index)
-        else:
-            self.unget()
-        return VarRef(size, addr, index, e)
 
-    def _operand(self, out: Expr, e: Element, sym: sy.Symbol | None, pin_const: bool) -> bool:
-        """Emit a constant or variable read for *e*; False if *e* is not an operand."""
-        if e.kind == CONST:
-            self._push_one(e)
-            out.item(*const_item(e.value))  # type: ignore[arg-type]
-        elif sym is None:
-            return False
-        elif sym[0] == sy.CON or (sym[0] == sy.PIN and pin_const):
-            self._push_one(e)
-            out.item(*const_item(sym[1]))  # type: ignore[arg-type]
-        elif sym[0] == sy.VAR or sym[0] == sy.PIN:
-            ref = self.variable_ref(e, sym)
-            if ref.index is None:
-                self._push_one(e)
-            ref.read_into(out)
+    def enter_variable(self, out: Expr, e: Element, sym: sy.Symbol,
+                       write: bool = False) -> Access:
+        """EnterExpressionVariable: modifiers, (index) items straight into *out*, then the item.
+
+        A PIN symbol is the bit variable INp (read) or OUTp (write).
+        """
+        if sym[0] == sy.PIN:
+            size, addr = oc.SIZE_BIT, int(sym[1]) + (16 if write else 0)  # type: ignore[call-overload]
         else:
-            return False
-        if out.n >= MAX_EXPRESSION_BITS:
-            raise PBasicError(144, e.start, e.length)
-        return True
+            size, addr = sym[1]  # type: ignore[misc]
+        size, addr = self.modifiers(size, addr)
+        indexed = False
+        nxt = self.peek()
+        if nxt.kind == PUNCT and nxt.value == "(":
+            self.pos += 1
+            self.paren_count += 1  # Parallax's PushLeft; the count is not given back afterwards
+            self._push_op(_PAREN)
+            self._machine(out, cond=False, pin_const=True)
+            self.op_stack.pop()
+            close = self.get()
+            if not (close.kind == PUNCT and close.value == ")"):
+                raise self.fail(120)
+            indexed = True
+        code = (oc.ITEM_WRITE if write else oc.ITEM_READ) | size | (0x04 if indexed else 0)
+        self.enter_item(out, code, addr, oc.ADDRESS_BITS[size])
+        return Access(out, size, addr, indexed)
+
+    def read_write(self, preset: int, write: bool) -> Access:
+        """GetReadWrite: a variable (or PIN) reference as its own expression (error 135)."""
+        self.stack_idx = preset
+        self.op_stack = []
+        e = self.get()
+        sym = self.lookup(e) if e.kind == SYMBOL else None
+        if sym is None or sym[0] not in (sy.VAR, sy.PIN):
+            raise self.fail(135)
+        return self.enter_variable(Expr(), e, sym, write)
 
     # ---- the machine -----------------------------------------------------------------------------
     def value_expr(self, preset: int, pin_const: bool = False) -> Expr:
         """Compile a value expression with the run-time stack preset to *preset* values."""
         self.stack_idx = preset
+        self.op_stack = []
         out = Expr()
-        self._machine(out, cond=False, guard=False, pin_const=pin_const)
+        self._machine(out, cond=False, pin_const=pin_const)
         return out
 
-    def cond_expr(self, preset: int = 0) -> Expr:
-        """Compile a condition (IF, ELSEIF, DO/LOOP WHILE/UNTIL)."""
+    def cond_expr(self, preset: int = 0, split: Split | None = None) -> Expr:
+        """Compile a condition (IF, ELSEIF, DO/LOOP WHILE/UNTIL, and CASE with *split*)."""
         self.stack_idx = preset
+        self.op_stack = []
         out = Expr()
-        self._machine(out, cond=True, guard=False, pin_const=False)
+        self._machine(out, cond=True, pin_const=False, split=split)
         return out
 
-    def _machine(self, out: Expr, cond: bool, guard: bool, pin_const: bool) -> None:
+    def _push_op(self, code: int) -> None:
+        if len(self.op_stack) >= MAX_OPERATORS:
+            raise self.fail(144)
+        self.op_stack.append(code)
+
+    def _machine(self, out: Expr, cond: bool, pin_const: bool, split: Split | None = None) -> None:
         """Parallax's GetExpression: infix to postfix, strictly left to right (tokens.md §2.5)."""
-        ops: list[int] = [_PAREN] if guard else []
-        parens = len(ops)
-        e: Element = self.elements[self.pos]
+        saved_parens = self.paren_count
+        self.paren_count = 0
+        ops = self.op_stack
+        bottom = len(ops)
+        broken = False  # a ')' too many popped below this expression's stack
 
-        def flush() -> None:
-            while ops and ops[-1] != _PAREN:
-                self._emit_op(out, ops.pop(), e)
+        def pop_operators() -> None:
+            while len(ops) > bottom and ops[-1] != _PAREN:
+                self.enter_item(out, ops.pop())
 
-        def push(code: int) -> None:
-            if len(ops) >= MAX_OPERATORS:
-                raise PBasicError(144, e.start, e.length)
-            ops.append(code)
+        def pop_left() -> None:
+            nonlocal broken
+            if len(ops) > bottom:
+                ops.pop()
+            else:
+                broken = True
+            self.paren_count -= 1
+            pop_operators()
 
-        state = "COND" if cond else "VALUE"
+        def push_left() -> None:
+            self.paren_count += 1
+            self._push_op(_PAREN)
+
+        state = _COND if cond else _VALUE
         while True:
-            if state == "COND":
-                push(_PAREN)
-                parens += 1
+            if state == _COND:
+                push_left()
                 while True:
-                    push(_PAREN)
-                    parens += 1
+                    push_left()
                     e = self.get()
                     if not (e.kind == PUNCT and e.value == "("):
                         break
                 sym = self.lookup(e) if e.kind == SYMBOL else None
                 if sym is not None and sym[0] == sy.NOTWORD:
-                    ops.pop()
-                    ops.pop()
-                    parens -= 2
-                    push(oc.NOT)
+                    if split is not None:
+                        raise self.fail(141)
+                    del ops[-2:]
+                    self.paren_count -= 2
+                    self._push_op(oc.NOT)
                     continue
                 self.unget()
-                state = "VALUE"
-            if state == "VALUE":
+                state = _VALUE
+            if state == _VALUE:
                 e = self.get()
-                sym = self.lookup(e) if e.kind == SYMBOL else None
-                if self._operand(out, e, sym, pin_const):
-                    state = "POP"
-                elif e.kind == OPERATOR and e.value == "~":
-                    push(oc.NOT)
-                    continue
-                elif e.kind == OPERATOR and e.value == "-":
-                    push(oc.NEG)
-                    continue
-                elif e.kind == PUNCT and e.value == "(":
-                    push(_PAREN)
-                    parens += 1
+                kind = e.kind
+                sym = self.lookup(e) if kind == SYMBOL else None
+                if kind == CONST:
+                    self.enter_constant(out, int(e.value))  # type: ignore[call-overload]
+                elif kind == SYMBOL and sym is None:
+                    raise self.fail(110)
+                elif sym is not None and (sym[0] == sy.CON or (sym[0] == sy.PIN and pin_const)):
+                    self.enter_constant(out, int(sym[1]))  # type: ignore[call-overload]
+                elif sym is not None and sym[0] in (sy.VAR, sy.PIN):
+                    self.enter_variable(out, e, sym)
+                elif kind == OPERATOR and e.value == "~":
+                    self._push_op(oc.NOT)
                     continue
                 elif sym is not None and sym[0] == sy.UNARY:
-                    push(sym[1])  # type: ignore[arg-type]
+                    self._push_op(int(sym[1]))  # type: ignore[call-overload]
                     continue
-                elif e.kind == SYMBOL and sym is None:
-                    raise PBasicError(110, e.start, e.length)
+                elif kind == OPERATOR and e.value == "-":
+                    self._push_op(oc.NEG)
+                    continue
+                elif kind == PUNCT and e.value == "(":
+                    push_left()
+                    continue
                 else:
-                    raise PBasicError(141, e.start, e.length)
-            # POP
-            flush()
+                    raise self.fail(141)
+            # POP: after an operand or ')'
+            pop_operators()
             e = self.get()
             kind = e.kind
+            if split is not None and split.state > 0 and self.pos == split.value_pos + 1:
+                if not (kind == OPERATOR and e.value in COMPARISONS):
+                    self.unget()
+                    cmp = split.auto_op
+                elif split.auto_op != oc.EQ:
+                    raise self.fail(141)
+                else:
+                    cmp = COMPARISONS[str(e.value)]
+                split.state = -1
+                pop_left()
+                self._push_op(cmp)
+                push_left()
+                state = _VALUE
+                continue
             sym = self.lookup(e) if kind == SYMBOL else None
+            if kind == SYMBOL and sym is None:
+                raise self.fail(110)
             if kind == OPERATOR:
                 code = _BINARY_OPS.get(e.value)  # type: ignore[arg-type]
                 if code is not None:
-                    push(code)
-                    state = "VALUE"
+                    self._push_op(code)
+                    state = _VALUE
                     continue
                 if e.value == "~":
-                    raise PBasicError(142, e.start, e.length)
+                    raise self.fail(142)
                 if not cond:
-                    raise PBasicError(142, e.start, e.length)
-                # a comparison: close the left side, open the right side
-                if ops and ops[-1] == _PAREN:
-                    ops.pop()
-                    parens -= 1
-                flush()
-                push(COMPARISONS[e.value])  # type: ignore[index]
-                push(_PAREN)
-                parens += 1
-                state = "VALUE"
+                    raise self.fail(142)
+                pop_left()
+                self._push_op(COMPARISONS[str(e.value)])
+                push_left()
+                state = _VALUE
                 continue
             if sym is not None and sym[0] == sy.BINARY:
-                push(sym[1])  # type: ignore[arg-type]
-                state = "VALUE"
+                self._push_op(int(sym[1]))  # type: ignore[call-overload]
+                state = _VALUE
                 continue
-            if kind == SYMBOL and sym is None:
-                raise PBasicError(110, e.start, e.length)
+            if sym is not None and sym[0] == sy.LOGIC:
+                if not cond or split is not None:
+                    raise self.fail(142)
+                pop_left()
+                pop_left()
+                self._push_op(int(sym[1]))  # type: ignore[call-overload]
+                state = _COND
+                continue
             if kind == PUNCT and e.value == ")":
-                if cond and parens == 2:
-                    self.unget()
-                    break  # ENDCOND
-                if guard and parens == 1:
+                if cond and self.paren_count == 2:
+                    break  # end of the condition
+                self.paren_count -= 1
+                if len(ops) > bottom:
                     ops.pop()
-                    return
-                if parens == 0:
-                    self.unget()
-                    return
-                ops.pop()
-                parens -= 1
-                state = "POP"
-                continue
+                    state = _POP
+                    continue
+                self.pos -= 1
+                self.paren_count = saved_parens
+                return
             if (
                 kind == CONST
                 or (kind == PUNCT and e.value == "(")
-                or (sym is not None and sym[0] in (sy.CON, sy.VAR, sy.PIN, sy.UNARY))
+                or (sym is not None and sym[0] in (sy.CON, sy.VAR, sy.UNARY))
             ):
-                raise PBasicError(142, e.start, e.length)
-            if sym is not None and sym[0] == sy.LOGIC:
-                if not cond:
-                    raise PBasicError(142, e.start, e.length)
-                for _ in range(2):
-                    if ops and ops[-1] == _PAREN:
-                        ops.pop()
-                        parens -= 1
-                    flush()
-                push(sym[1])  # type: ignore[arg-type]
-                state = "COND"
+                raise self.fail(142)
+            if split is not None and split.state > 0:
+                self.pos = split.value_pos  # on to the CASE value
+                state = _POP
                 continue
-            # anything else ends the expression
-            self.unget()
             if not cond:
-                if ops:
-                    raise PBasicError(142, e.start, e.length)
+                if len(ops) > bottom:
+                    raise self.fail(142)
+                self.pos -= 1
+                self.paren_count = saved_parens
                 return
             break
-        # ENDCOND: close the comparison and the condition
-        for _ in range(2):
-            if ops and ops[-1] == _PAREN:
-                ops.pop()
-                parens -= 1
-            flush()
-        if ops:
-            raise PBasicError(142, e.start, e.length)
+        # end of a condition: close the comparison and the condition
+        pop_left()
+        pop_left()
+        if len(ops) > bottom or broken:
+            raise self.fail(142)
+        self.pos -= 1
+        self.paren_count = saved_parens
 
 
-__all__ = ["COMPARISONS", "END", "Expr", "ExpressionMixin", "VarRef", "const_item", "constant_expr"]
+_VALUE, _COND, _POP = 0, 1, 2
+
+
+__all__ = ["COMPARISONS", "END", "Access", "Expr", "ExpressionMixin", "Split", "const_item",
+           "constant_expr"]
