@@ -180,8 +180,9 @@ def monitor_cmd(**options: Any) -> None:
     On a terminal the control codes act: CLS, HOME, CRSRXY, CRSRX/Y, cursor moves, CLREOL,
     CLRDN, BELL, BKSP, TAB, CR/LF.  Piped, CR becomes a newline and the rest is dropped;
     --raw writes the bytes unchanged.  Ctrl-] quits.  Input piped into stdin is sent to the
-    Stamp.  Opening the port does not reset the Stamp (DTR is kept low), except on a
-    pseudo-terminal virtual Stamp, where every open counts as one.
+    Stamp.  DTR is kept low, but Linux and macOS raise it for a moment when a port opens,
+    which restarts the program on most boards (a pty virtual Stamp does the same); --reset
+    restarts it on purpose.
 
     \b
     Examples:

@@ -39,7 +39,10 @@ def _stop_on_signals() -> list[bool]:
         stop[0] = True
 
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, handler)
+        try:
+            signal.signal(sig, handler)
+        except ValueError:  # not the main thread (a server run inside a test): `until` stops it
+            break
     return stop
 
 

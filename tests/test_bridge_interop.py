@@ -1,0 +1,195 @@
+"""Our halves against *other* implementations written from protocol.md alone.
+
+* `flash` against a foreign Stamp: a stateless responder on a pty master, no packet mode (so
+  it never sees our resets), that sprays the reflected-break 0x00 bytes at odd moments;
+* our virtual Stamp against foreign host sequences: Parallax-IDE's (BREAK first, then DTR,
+  130 ms pause before 'B'), stampbc's (no sign-off), plain pyserial without our transport.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import serial
+from click.testing import CliRunner
+
+from stampgen.bridge.image import split_packets
+from stampgen.bridge.transport import register_url_handlers
+from stampgen.bridge.urlhandler import protocol_bs2sim
+from stampgen.cli import main
+
+CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
+needs_pty = pytest.mark.skipif(os.name != "posix", reason="pseudo-terminals are POSIX only")
+
+
+def golden_raw(name: str) -> bytes:
+    return bytes.fromhex(json.loads((CORPUS / f"{name}.json").read_text())["packet_bytes"])
+
+
+class ForeignStamp(threading.Thread):
+    """A minimal BS2 as someone else might write it: echo, answer B/S/2/version, ACK packets.
+
+    It keeps no reset state at all and ignores the pty's packet mode, so our host's resets
+    (DTR/BREAK fail silently on a pty, the flush is invisible to it) must not matter.
+    """
+
+    def __init__(self) -> None:
+        super().__init__(daemon=True)
+        import pty
+
+        self.master, self.slave = pty.openpty()
+        import tty
+
+        tty.setraw(self.slave)
+        self.path = os.ttyname(self.slave)
+        self.received = bytearray()
+        self.packets: list[bytes] = []
+        self.stop = False
+
+    def run(self) -> None:
+        import select
+
+        packet = bytearray()
+        last = -1
+        while not self.stop:
+            ready, _, _ = select.select([self.master], [], [], 0.05)
+            if not ready:
+                continue
+            try:
+                data = os.read(self.master, 256)
+            except OSError:
+                continue
+            for byte in data:
+                self.received.append(byte)
+                out = bytes([byte])  # the hardware echo
+                if packet or byte >= 0x80:
+                    packet.append(byte)
+                    if len(packet) == 18:
+                        self.packets.append(bytes(packet))
+                        out += b"\x00" if sum(packet) % 256 == 0 else b"\x01"
+                        packet.clear()
+                elif byte in b"BS2":
+                    out += bytes([(256 - byte) & 0xFF])
+                elif byte == 0 and last == ord("2"):
+                    out += b"\x10"
+                last = byte
+                os.write(self.master, out)
+
+    def close(self) -> None:
+        self.stop = True
+        self.join(2)
+        os.close(self.master)
+        os.close(self.slave)
+
+
+@needs_pty
+def test_our_flash_against_a_foreign_stamp() -> None:
+    stamp = ForeignStamp()
+    stamp.start()
+    try:
+        result = CliRunner().invoke(
+            main,
+            ["flash", str(CORPUS / "boebot_maneuvers.json"), "--port", stamp.path, "--no-progress"],
+        )
+        assert result.exit_code == 0, result.stderr
+        raw = golden_raw("boebot_maneuvers")
+        assert b"".join(stamp.packets) == raw  # byte-identical to the corpus
+        assert bytes(stamp.received) == b"BS2\x00" + raw + b"\x00"
+    finally:
+        stamp.close()
+
+
+def _ide_style_session(port: serial.SerialBase, raw: bytes, sign_off: bool) -> bytes:
+    """Parallax-IDE's order (protocol.md 2): setBreak; flush; DTR off; DTR on; 60 ms; clearBreak;
+    flush; then ~130 ms before 'B'.  Modem-line errors (pty) are ignored, as the spec says."""
+
+    def dtr(level: bool) -> None:
+        try:
+            port.dtr = level
+        except OSError:
+            pass
+
+    port.break_condition = True
+    port.reset_input_buffer()
+    dtr(False)
+    dtr(True)
+    time.sleep(0.06)
+    port.break_condition = False
+    port.reset_input_buffer()
+    time.sleep(0.13)
+    for byte, reply in ((0x42, 0xBE), (0x53, 0xAD), (0x32, 0xCE)):
+        port.write(bytes([byte]))
+        assert port.read(2) == bytes([byte, reply])
+    port.write(b"\x00")
+    version = port.read(2)
+    for i in range(0, len(raw), 18):
+        port.write(raw[i : i + 18])
+        assert port.read(19) == raw[i : i + 18] + b"\x00"
+    if sign_off:
+        port.write(b"\x00")
+        assert port.read(1) == b"\x00"
+    return version
+
+
+def test_ide_style_host_against_bs2sim() -> None:
+    register_url_handlers()
+    raw = golden_raw("debug_20")
+    port = serial.serial_for_url("bs2sim://ide?instant", timeout=1)
+    try:
+        assert _ide_style_session(port, raw, sign_off=True) == b"\x00\x10"
+    finally:
+        port.close()
+    assert protocol_bs2sim._SHARED["ide"].packets_received == split_packets(raw)
+
+
+def test_stampbc_style_host_without_sign_off() -> None:
+    """No 0x00 at the end (SBL): the program still ends up in EEPROM and runs after idle."""
+    register_url_handlers()
+    raw = golden_raw("debug_20")
+    port = serial.serial_for_url("bs2sim://sbl?instant", timeout=1)
+    try:
+        _ide_style_session(port, raw, sign_off=False)
+        stamp = protocol_bs2sim._SHARED["sbl"]
+        assert stamp.state.name == "WAIT_PKT"
+        time.sleep(2.2)
+        port.in_waiting  # noqa: B018 - polling lets the virtual Stamp's clock act
+        assert stamp.state.name == "RUNNING"
+    finally:
+        port.close()
+
+
+@needs_pty
+def test_ide_style_host_against_our_pty_server() -> None:
+    from stampgen.bridge import servers
+    from stampgen.bridge.virtual import BOOT_WINDOW_PTY_S, VirtualStamp
+
+    stamp = VirtualStamp(paced=True, boot_window_s=BOOT_WINDOW_PTY_S, runner_factory=lambda i: None)
+    paths: list[str] = []
+    done = threading.Event()
+    server = threading.Thread(
+        target=servers.serve_pty,
+        args=(stamp,),
+        daemon=True,
+        kwargs={"announce": paths.append, "say": lambda text: None, "until": done.is_set},
+    )
+    server.start()
+    try:
+        for _ in range(100):
+            if paths:
+                break
+            time.sleep(0.02)
+        raw = golden_raw("boebot_maneuvers")
+        port = serial.Serial(paths[0], 9600, timeout=1)
+        try:
+            assert _ide_style_session(port, raw, sign_off=True) == b"\x00\x10"
+        finally:
+            port.close()
+        assert stamp.packets_received == split_packets(raw)
+    finally:
+        done.set()
+        server.join(2)
