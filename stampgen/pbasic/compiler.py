@@ -73,6 +73,13 @@ class Compiler(ExpressionMixin, DeclarationMixin):
         last = elements[-1]
         self.elements = elements + [Element(END, END_HARD, last.start, last.length)] * 8
         self.cancelled = bytearray(len(self.elements))
+        # index of the first end element at or after each element (for skipping lines)
+        self.next_end = [0] * len(self.elements)
+        nxt = len(self.elements) - 1
+        for k in range(len(self.elements) - 1, -1, -1):
+            if self.elements[k].kind == END:
+                nxt = k
+            self.next_end[k] = nxt
         self.pos = 0
         self.last = elements[0]
         self.lang250 = lang250
@@ -92,7 +99,7 @@ class Compiler(ExpressionMixin, DeclarationMixin):
         self.started = False
         self._low_byte = 2048  # lowest EEPROM byte the program has reached
         self._handlers: dict[str, Callable[[Element], None]] = {
-            name[4:].upper(): getattr(self, name) for name in dir(self) if name.startswith("_st_")
+            name: getattr(self, method) for name, method in _HANDLER_NAMES.items()
         }
 
     # ---- element cursor ------------------------------------------------------------------------
@@ -1225,5 +1232,7 @@ class Compiler(ExpressionMixin, DeclarationMixin):
         self.input_sequence()
         self.expect("]", 122)
 
+
+_HANDLER_NAMES = {name[4:].upper(): name for name in dir(Compiler) if name.startswith("_st_")}
 
 __all__ = ["Compiler"]

@@ -26,6 +26,7 @@ class DeclarationMixin:
 
     elements: list[Element]
     cancelled: bytearray
+    next_end: list[int]
     pos: int
     end: int
     last: Element
@@ -86,8 +87,10 @@ class DeclarationMixin:
 
     def skip_line(self, e: Element) -> None:
         """Skip to just after the end of the current line (unless *e* is that end)."""
-        while e.kind != END and self.more():
-            e = self.get()
+        if e.kind != END:
+            end = self.next_end[self.pos]
+            self.pos = end + 1
+            self.last = self.elements[end]
 
     # ---- constant expressions (tokens.md §6.2, Parallax's ResolveConstant) ----------------------
     def resolve_constant(self, final: bool) -> tuple[int, bool]:

@@ -59,6 +59,9 @@ def _is_line_end(ch: str) -> bool:
     return o < 32 and o != 9
 
 
+_TO_ETX = {c: 3 for c in list(range(0, 9)) + list(range(10, 32))}
+
+
 def _char_value(ch: str) -> int:
     """A string character's constant: bytes >= 0x80 are sign-extended, as tokenizer 1.30 does."""
     o = ord(ch) & 0xFF
@@ -79,11 +82,13 @@ def elementize(source: str, lang250: bool) -> list[Element]:
 class _Lexer:
     """State of one elementize pass (kept in an object so the helpers stay small)."""
 
-    __slots__ = ("src", "n", "lang250", "out", "i", "start", "end_entered")
+    __slots__ = ("src", "norm", "n", "lang250", "out", "i", "start", "end_entered")
 
     def __init__(self, source: str, lang250: bool) -> None:
         self.src = source
         self.n = len(source)
+        # line-end characters become ETX, as in Parallax's first step; ETX also pads the end
+        self.norm = source.translate(_TO_ETX) + "\x03\x03"
         self.lang250 = lang250
         self.out: list[Element] = []
         self.i = 0  # next character (Parallax's SrcIdx)
@@ -92,10 +97,7 @@ class _Lexer:
 
     def char(self, k: int) -> str:
         """Character *k*; line-end characters and the end of the text read as ETX."""
-        if k >= self.n:
-            return "\x03"
-        ch = self.src[k]
-        return "\x03" if _is_line_end(ch) else ch
+        return self.norm[k] if k < self.n else "\x03"
 
     def enter(self, kind: int, value: object) -> None:
         self.out.append(Element(kind, value, self.start, self.i - self.start))
@@ -112,10 +114,11 @@ class _Lexer:
 
     def run(self) -> None:
         src = self.src
+        norm = self.norm
         n = self.n
         while self.i < n:
             self.start = self.i
-            ch = self.char(self.i)
+            ch = norm[self.i]
             self.i += 1
             if ch == "\x03":
                 self.enter_end(END_HARD)
@@ -129,9 +132,7 @@ class _Lexer:
                 self.enter_end(END_SOFT)
             elif ch == "'":
                 self.enter_end(END_HARD)
-                while self.i < n and self.char(self.i) != "\x03":
-                    self.i += 1
-                self.i += 1
+                self.i = norm.index("\x03", self.i) + 1
             elif ch == '"':
                 self.string()
             elif ch == "%":
