@@ -272,21 +272,24 @@ def emulate_cmd(program: str, max_time: float, input_text: str | None, input_fil
 
 @main.command("disasm")
 @click.argument("program", type=click.Path(exists=True, dir_okay=False), metavar="IMAGE|SRC")
+@click.option("--items", is_flag=True,
+              help="Also show each instruction's raw postfix items and its size in bits.")
 @expected_errors
-def disasm_cmd(program: str) -> None:
+def disasm_cmd(program: str, items: bool) -> None:
     """List the decoded program of an image or source, with bit addresses.
 
     Shows the start address, the GOSUB return slots and every instruction reachable from the
     start, as the virtual BS2 decodes it: the tool to debug the tokenizer and the VM.
+    PROGRAM is PBASIC source, a 2048-byte EEPROM image or a corpus JSON file.
 
     \b
     Examples:
       stampgen disasm firmware/main.bs2
-      stampgen disasm image.bin
+      stampgen disasm image.bin --items
     """
     from stampgen.vm import cli as vm_cli
 
-    vm_cli.disasm_command(program)
+    vm_cli.disasm_command(program, items)
 
 
 # ---- PBASIC tokenizer (stampgen.pbasic) -------------------------------------------------------

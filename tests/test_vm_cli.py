@@ -91,6 +91,14 @@ def test_disasm_lists_instructions_with_bit_addresses() -> None:
     assert lines[-1] == "00254  END"
 
 
+def test_disasm_items_shows_the_raw_postfix() -> None:
+    code, out, _ = invoke("disasm", str(CORPUS / "boebot_forward.json"), "--items")
+    lines = out.decode().splitlines()
+    # PULSOUT 13, 850 is P(850) P(13) OP(Pulsout) (tokens.md §4.1): (1+6+10) + (1+6+4) + (1+6) bits
+    i = lines.index("00092  PULSOUT  13, 850")
+    assert lines[i + 1] == "       ; #850 #13 | PULSOUT |  (35 bits)"
+
+
 def test_help_texts_have_examples() -> None:
     for cmd in ("emulate", "disasm"):
         code, out, _ = invoke(cmd, "--help")

@@ -69,6 +69,9 @@ class TraceRecorder(Device):
     def serial(self, t_us: float, pin: int, byte: int, baud: int) -> None:
         self.rows.append((t_us, pin, "serial", byte, str(baud)))
 
+    def pwm(self, t_us: float, pin: int, duration_us: float, duty: int) -> None:
+        self.rows.append((t_us, pin, "pwm", duration_us, f"duty {duty}"))
+
     def csv_text(self) -> str:
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
@@ -121,10 +124,10 @@ def emulate_command(program: str, max_time: float, input_text: str | None,
         print(json.dumps(line), file=sys.stderr)
 
 
-def disasm_command(program: str) -> None:
+def disasm_command(program: str, items: bool = False) -> None:
     """Print the listing of PROGRAM's decoded instructions."""
     from stampgen.vm.disasm import disassemble
 
     image = load_program(program)
-    for line in disassemble(image):
+    for line in disassemble(image, items=items):
         print(line)

@@ -202,8 +202,25 @@ def describe(ins: Instr) -> str:
     return f"{pre}{name:<8} {text}".rstrip()
 
 
-def disassemble(eeprom: bytes | bytearray) -> list[str]:
-    """The listing of every reachable instruction, in address order, with the header first."""
+def postfix(ins: Instr) -> str:
+    """The instruction's items as the stream holds them: pushes, opcode, inline fields."""
+
+    def flat(x: object) -> list[str]:
+        if isinstance(x, Item):
+            return [x.text()]
+        if isinstance(x, tuple):
+            return [t for part in x for t in flat(part)]
+        return [] if x is None else [str(x)]
+
+    pushes = " ".join(it.text() for it in ins.pushes)
+    return f"{pushes} | {ins.name} | {' '.join(flat(ins.fields))}".strip()
+
+
+def disassemble(eeprom: bytes | bytearray, items: bool = False) -> list[str]:
+    """The listing of every reachable instruction, in address order, with the header first.
+
+    With `items`, each line also shows the raw postfix items (to compare with tokens.md §4).
+    """
     stream = Stream(eeprom)
     start, slots = header(stream)
     lines = [f"start {start}; GOSUB return slots: "
@@ -211,7 +228,9 @@ def disassemble(eeprom: bytes | bytearray) -> list[str]:
     code = reachable(eeprom)
     for addr in sorted(code):
         lines.append(f"{addr:05d}  {describe(code[addr])}")
+        if items:
+            lines.append(f"       ; {postfix(code[addr])}  ({code[addr].bits} bits)")
     return lines
 
 
-__all__ = ["describe", "disassemble", "infix", "label_address", "var_name"]
+__all__ = ["describe", "disassemble", "infix", "label_address", "postfix", "var_name"]
