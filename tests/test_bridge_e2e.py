@@ -6,9 +6,10 @@ Every subprocess has a timeout and is killed in a finally block.
 from __future__ import annotations
 
 import os
-import select
+import queue
 import subprocess
 import sys
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -33,10 +34,13 @@ def virtual_stamp(*args: str) -> Iterator[tuple[str, subprocess.Popen]]:
     )
     try:
         assert proc.stdout is not None
-        ready, _, _ = select.select([proc.stdout], [], [], 20)
-        if not ready:
-            raise AssertionError("virtual-stamp printed no port within 20 s")
-        port = proc.stdout.readline().decode().strip()
+        lines: queue.Queue[bytes] = queue.Queue()
+        # A thread, not select(): select() does not take pipes on Windows.
+        threading.Thread(target=lambda: lines.put(proc.stdout.readline()), daemon=True).start()
+        try:
+            port = lines.get(timeout=20).decode().strip()
+        except queue.Empty:
+            raise AssertionError("virtual-stamp printed no port within 20 s") from None
         assert port, proc.stderr.read().decode() if proc.stderr else ""
         yield port, proc
     finally:

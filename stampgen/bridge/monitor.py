@@ -200,6 +200,22 @@ class _Keyboard:
             self._restore = None
 
 
+def _enable_windows_vt() -> None:  # pragma: no cover - Windows console
+    """Windows 10+ consoles understand the ANSI escapes once VT processing is switched on."""
+    try:
+        import ctypes
+
+        kernel32 = ctypes.windll.kernel32  # type: ignore[attr-defined]
+        handle = kernel32.GetStdHandle(-11)  # STD_OUTPUT_HANDLE
+        mode = ctypes.c_uint32()
+        if kernel32.GetConsoleMode(handle, ctypes.byref(mode)):
+            kernel32.SetConsoleMode(
+                handle, mode.value | 0x0004
+            )  # ENABLE_VIRTUAL_TERMINAL_PROCESSING
+    except (AttributeError, OSError):
+        pass
+
+
 def run_monitor(
     link: StreamLink,
     *,
@@ -218,6 +234,8 @@ def run_monitor(
     stream = out if out is not None else sys.stdout.buffer
     if ansi is None:
         ansi = getattr(stream, "isatty", lambda: False)()
+    if ansi and os.name == "nt":  # pragma: no cover - Windows console
+        _enable_windows_vt()
     renderer = DebugRenderer("ansi" if ansi else "text")
     echo_filter = None if echo else EchoFilter()
     quit_flag = threading.Event()
