@@ -239,7 +239,8 @@ def virtual_stamp_cmd(**options: Any) -> None:
 
 
 @main.command("emulate")
-@click.argument("program", type=click.Path(exists=True, dir_okay=False), metavar="SRC.bs2|IMAGE.bin")
+@click.argument("program", type=click.Path(exists=True, dir_okay=False),
+                metavar="SRC.bs2|IMAGE.bin")
 @click.option("--max-time", type=click.FloatRange(min=0), default=10.0, show_default=True,
               metavar="SECONDS", help="Stop after this much virtual time.")
 @click.option("--input", "input_text", metavar="TEXT",
