@@ -369,6 +369,10 @@ def _usage(name: str, source: str) -> dict[str, Any]:
         try:
             program = tokenize(source)
         except PBasicError as exc:
+            if exc.code in (126, 127):  # Out of variable space / EEPROM full
+                raise StampgenError(f"{name}: does not fit the BS2 ({exc.message}): it has "
+                                    f"{RAM_LIMIT} bytes of RAM and {EEPROM_LIMIT} of EEPROM; "
+                                    "use fewer waypoints") from None
             raise StampgenError(
                 f"{name}.bs2:{exc.line}:{exc.column}: the generated program does not compile "
                 f"({exc.message}); this is a stampgen template bug, please report it") from None
@@ -390,13 +394,18 @@ def _usage(name: str, source: str) -> dict[str, Any]:
         usage = {"source": "estimate (tokenizer not available)",
                  "eeprom_bytes": estimate_eeprom(source), "ram_bytes": estimate_ram(source)}
     usage["ram_limit"], usage["eeprom_limit"] = RAM_LIMIT, EEPROM_LIMIT
+    check_fit(name, usage)
+    return usage
+
+
+def check_fit(name: str, usage: dict[str, Any]) -> None:
+    """Refuse a program whose RAM or EEPROM use exceeds the BS2's."""
     if usage["ram_bytes"] > RAM_LIMIT:
         raise StampgenError(f"{name}: needs {usage['ram_bytes']} bytes of variable RAM, the BS2 "
                             f"has {RAM_LIMIT}")
     if usage["eeprom_bytes"] > EEPROM_LIMIT:
         raise StampgenError(f"{name}: needs {usage['eeprom_bytes']} bytes of EEPROM, the BS2 has "
                             f"{EEPROM_LIMIT}; use fewer waypoints")
-    return usage
 
 
 # ---- build -------------------------------------------------------------------------------------
