@@ -613,7 +613,7 @@ class Machine:
         self._set_pin(t, mpin, 1, 0)
         self._set_pin(t, zpin, 0, None)
         for _code, inv_cycles in items:
-            cycles = (inv_cycles ^ 0xFFFF) or 2
+            cycles = inv_cycles ^ 0xFFFF  # each item carries ~cycles (tokens.md §4.1)
             t += cycles * 11 * 16_667
         return t
 
