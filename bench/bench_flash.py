@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import argparse
 import os
+import queue
 import random
-import select
 import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -43,11 +44,13 @@ def served(args: list[str]) -> tuple[subprocess.Popen, str]:
         [*CLI, "virtual-stamp", *args], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL
     )
     assert proc.stdout is not None
-    ready, _, _ = select.select([proc.stdout], [], [], 20)
-    if not ready:
+    lines: queue.Queue[bytes] = queue.Queue()
+    threading.Thread(target=lambda: lines.put(proc.stdout.readline()), daemon=True).start()
+    try:
+        return proc, lines.get(timeout=20).decode().strip()
+    except queue.Empty:
         proc.kill()
-        raise SystemExit("virtual-stamp did not start")
-    return proc, proc.stdout.readline().decode().strip()
+        raise SystemExit("virtual-stamp did not start") from None
 
 
 def report(name: str, runs: list[tuple[float, float]]) -> None:
