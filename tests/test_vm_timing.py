@@ -127,3 +127,22 @@ def test_time_limit_stops_between_long_instructions() -> None:
     m, _ = run("DO\n PAUSE 100\nLOOP\n", until_s=0.55)
     # whole instructions only: it stops after the PAUSE that crosses the limit
     assert 550_000 <= m.time_us < 650_000
+
+
+def test_published_instruction_times_within_10_percent() -> None:
+    # EME: `high 1 : low 1 : high 1 : goto loop` = 710 µs per pass, HIGH/LOW 140 µs each
+    _, log = run("Main:\nHIGH 1\nLOW 1\nHIGH 1\nGOTO Main\n", until_s=0.05)
+    ev = log.of("level", 1)
+    lows = [e[1] for e in ev if e[3] == 0]
+    passes = [b - a for a, b in zip(lows, lows[1:], strict=False)]
+    assert passes and all(abs(p - 710) <= 71 for p in passes)
+    assert abs((lows[0] - ev[0][1]) - 140) <= 14  # HIGH -> LOW: one LOW
+
+    # Tracy Allen (F-172513): READ 0, x 550 µs; WRITE about 6 ms
+    def between(stmt: str) -> float:
+        _, lg = run(f"x VAR Byte\nHIGH 2\n{stmt}\nLOW 2\nEND\n")
+        e = lg.of("level", 2)
+        return e[1][1] - e[0][1] - 140  # minus LOW's own 140 µs
+
+    assert abs(between("READ 0, x") - 550) <= 55
+    assert abs(between("WRITE 0, 7") - 6000) <= 600
