@@ -127,12 +127,15 @@ class ProgramRunner:
         self.machine = Machine(bytes(eeprom))
         self.machine.attach(_DebugTap())
         self.error: str | None = None
+        self.halted = False
 
     def advance(self, t_rel: float) -> list[tuple[float, int]]:
         """Run to `t_rel` seconds after program start; (completion time, byte) of DEBUG output."""
-        if self.error is None:
+        if self.error is None and not self.halted:
             try:
-                self.machine.run(until_us=t_rel * 1e6)
+                reason = self.machine.run(until_us=t_rel * 1e6)
+                # END / STOP / CRASH: nothing more will happen until the next reset.
+                self.halted = getattr(reason, "value", reason) in ("end", "stop", "crash")
             except Exception as exc:  # noqa: BLE001 - a crashing program must not kill the port
                 self.error = f"{type(exc).__name__}: {exc}"
         done = [(t_us * 1e-6 + 10.0 / (baud or 9600), byte) for t_us, byte, baud in self._out]
@@ -287,8 +290,10 @@ class VirtualStamp:
             times.append(self.reset_time + self.boot_window_s)
         if self.state is State.WAIT_PKT and self._download_count:
             times.append(self._last_rx + SIGNOFF_IDLE_S)
-        if self.state is State.RUNNING and self.runner is not None and self.runner.error is None:
-            times.append(now + 0.01)
+        runner = self.runner
+        if self.state is State.RUNNING and runner is not None and runner.error is None:
+            if not getattr(runner, "halted", False):
+                times.append(now + 0.01)
         return min(times) if times else None
 
     @property
