@@ -1,9 +1,10 @@
 """The real link: a pyserial port with the reset sequence, timeouts and clear open errors.
 
 Every port name or URL goes through `serial.serial_for_url` (so `rfc2217://`, `socket://` and
-our `bs2sim://` work wherever a device does), opened with exclusive access and DTR deasserted
-before open so that opening does not itself reset the Stamp.  Reads block until the requested
-bytes are there or the deadline passes: there is no fixed sleep per byte or per packet.
+our `bs2sim://` work wherever a device does), opened with exclusive access and DTR set low
+before open, so pyserial leaves it low (Linux and macOS still pulse it during the open itself;
+pyserial cannot prevent that, issues #124/#729).  Reads block until the requested bytes are
+there or the deadline passes: there is no fixed sleep per byte or per packet.
 """
 
 from __future__ import annotations
@@ -59,8 +60,8 @@ def open_error(exc: BaseException, port: str, platform: str = sys.platform) -> e
     if code == errno.EACCES or "permission denied" in low:
         if platform.startswith("linux"):
             hint = (
-                "add yourself to the 'dialout' group (sudo usermod -aG dialout $USER, "
-                "then log out and in again)"
+                "add yourself to the 'dialout' group ('uucp' on Arch): sudo usermod -aG "
+                "dialout $USER, then log out and in again"
             )
         elif platform == "darwin":
             hint = "check the device's permissions (ls -l) or the adapter's driver"
