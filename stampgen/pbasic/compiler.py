@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from stampgen.pbasic import opcodes as oc
 from stampgen.pbasic import symbols as sy
 from stampgen.pbasic.bitstream import MAX_PROGRAM_BITS, BitStream
+from stampgen.pbasic.conditional import ConditionalMixin
 from stampgen.pbasic.declarations import DeclarationMixin
 from stampgen.pbasic.errors import PBasicError
 from stampgen.pbasic.expr import COMPARISONS, Expr, ExpressionMixin, Split, const_item
@@ -63,7 +64,7 @@ def _with_op(e: Expr, value: int, op: int) -> Expr:
     return out
 
 
-class Compiler(ExpressionMixin, DeclarationMixin):
+class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
     """Compiles one program; use :func:`stampgen.pbasic.tokenize` rather than this class."""
 
     def __init__(self, source: str, elements: list[Element], lang250: bool,
@@ -87,6 +88,8 @@ class Compiler(ExpressionMixin, DeclarationMixin):
         self.stack_idx = 0
         self.paren_count = 0
         self.op_stack: list[int] = []
+        self.cc_mode = False
+        self.undef_declared: set[str] = set()
         self.bits = BitStream()
         self.eeprom = bytearray(2048)
         self.flags = bytearray(2048)
@@ -211,7 +214,9 @@ class Compiler(ExpressionMixin, DeclarationMixin):
 
     # ---- the program ---------------------------------------------------------------------------
     def compile(self) -> None:
-        """All passes after the directives and conditional compilation (tokens.md §6.1)."""
+        """All passes after the editor directives (tokens.md §6.1)."""
+        if self.lang250:
+            self.compile_conditionals()
         self.compile_constants("PIN", False)
         self.compile_constants("CON", False)
         self.compile_data(False)

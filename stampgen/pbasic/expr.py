@@ -24,6 +24,8 @@ _BINARY_OPS = {
     "+": oc.ADD, "-": oc.SUB, "*": oc.MUL, "/": oc.DIV, "//": oc.MOD, "*/": oc.MULMID,
     "**": oc.MULHIGH, "&": oc.AND, "|": oc.OR, "^": oc.XOR, "<<": oc.SHL, ">>": oc.SHR,
 }
+# the only binary operators conditional-compile directives accept
+_CC_OPERATORS = frozenset((oc.ADD, oc.SUB, oc.MUL, oc.DIV, oc.AND, oc.OR, oc.XOR, oc.SHL, oc.SHR))
 COMPARISONS = {"=": oc.EQ, "<>": oc.NE, "<": oc.LT, ">": oc.GT, "<=": oc.LE, ">=": oc.GE}
 
 
@@ -125,6 +127,8 @@ class ExpressionMixin:
     stack_idx: int
     paren_count: int
     op_stack: list[int]
+    cc_mode: bool
+    undef_declared: set[str]
     last: Element
     symbols: dict[str, sy.Symbol]
 
@@ -301,19 +305,28 @@ class ExpressionMixin:
                 e = self.get()
                 kind = e.kind
                 sym = self.lookup(e) if kind == SYMBOL else None
+                cc = self.cc_mode
                 if kind == CONST:
                     self.enter_constant(out, int(e.value))  # type: ignore[call-overload]
                 elif kind == SYMBOL and sym is None:
-                    raise self.fail(110)
+                    if not cc:
+                        raise self.fail(110)
+                    if e.value in self.undef_declared:
+                        raise self.fail(195)
+                    self.enter_constant(out, 0)  # an undefined #DEFINE name counts as 0
                 elif sym is not None and (sym[0] == sy.CON or (sym[0] == sy.PIN and pin_const)):
+                    self.enter_constant(out, int(sym[1]))  # type: ignore[call-overload]
+                elif sym is not None and sym[0] in (sy.DEFINE, sy.DOLLAR, sy.MODULE):
+                    if not cc:
+                        raise self.fail(141)
                     self.enter_constant(out, int(sym[1]))  # type: ignore[call-overload]
                 elif sym is not None and sym[0] in (sy.VAR, sy.PIN):
                     self.enter_variable(out, e, sym)
-                elif kind == OPERATOR and e.value == "~":
-                    self._push_op(oc.NOT)
-                    continue
-                elif sym is not None and sym[0] == sy.UNARY:
-                    self._push_op(int(sym[1]))  # type: ignore[call-overload]
+                elif (kind == OPERATOR and e.value == "~") or (sym is not None
+                                                              and sym[0] == sy.UNARY):
+                    if cc:
+                        raise self.fail(189)
+                    self._push_op(oc.NOT if kind == OPERATOR else int(sym[1]))  # type: ignore[index]
                     continue
                 elif kind == OPERATOR and e.value == "-":
                     self._push_op(oc.NEG)
@@ -322,7 +335,7 @@ class ExpressionMixin:
                     push_left()
                     continue
                 else:
-                    raise self.fail(141)
+                    raise self.fail(188 if cc else 141)
             # POP: after an operand or ')'
             pop_operators()
             e = self.get()
@@ -347,6 +360,8 @@ class ExpressionMixin:
             if kind == OPERATOR:
                 code = _BINARY_OPS.get(e.value)  # type: ignore[arg-type]
                 if code is not None:
+                    if self.cc_mode and code not in _CC_OPERATORS:
+                        raise self.fail(189)
                     self._push_op(code)
                     state = _VALUE
                     continue
@@ -360,6 +375,8 @@ class ExpressionMixin:
                 state = _VALUE
                 continue
             if sym is not None and sym[0] == sy.BINARY:
+                if self.cc_mode:
+                    raise self.fail(189)
                 self._push_op(int(sym[1]))  # type: ignore[call-overload]
                 state = _VALUE
                 continue

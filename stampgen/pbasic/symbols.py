@@ -23,6 +23,7 @@ FORMATTER = 11  # value: ('NUM', word) or ('ASC'|'STR'|'REP'|'SKIP'|'WAITSTR'|'W
 SIZE = 12  # value: size (BIT NIB BYTE WORD)
 MODULE = 13  # value: module number (BS2 = 2 ...); usable in CON and #IF expressions
 DOLLAR = 14  # $STAMP / $PBASIC / $PORT: value is filled in from the directives
+DEFINE = 15  # value: a #DEFINE'd number (PBASIC 2.5 conditional compilation)
 
 Symbol = tuple[int, object]
 
