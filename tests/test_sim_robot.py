@@ -224,7 +224,7 @@ def test_piezo_and_trace_rows() -> None:
     bot = BoeBot(empty_world())
     bot.tone(0.0, 4, 2_000_000.0, 3000, 0)
     drive(bot, 850, 650, loops=3)
-    bot.finish(100_000.0)
+    bot.settle(100_000.0)
     assert bot.tones == [(0.0, 2.0, 3000, 0)]
     # one row per left-servo pulse, plus the final one
     assert len(bot.samples) == 4

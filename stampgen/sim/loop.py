@@ -102,10 +102,12 @@ def run_image(
             elif machine.time_us - rest_since >= rest_s * 1e6:
                 reason = "rest"
                 break
+    end_us = float(machine.time_us)
     if reason in ("end", "stop", "input"):
         # the program is done but the robot is not: the wheels run out their last pulse's
         # drive time and the lag (20 τ leaves 2e-9 of the speed)
-        bot.finish(machine.time_us + params.hold_ms * 1000.0 + 20 * params.tau_s * 1e6)
+        end_us += params.hold_ms * 1000.0 + 20 * params.tau_s * 1e6
+    bot.settle(end_us)
     wall = time.perf_counter() - t0
     t = np.array([s.t_s for s in bot.samples])
     x = np.array([s.x for s in bot.samples])

@@ -250,6 +250,11 @@ class BoeBot(Device):
         return None
 
     def finish(self, t_us: float) -> None:
+        """The machine paused or stopped: catch up with its clock (it may run again)."""
+        self.advance(t_us)
+
+    def settle(self, t_us: float) -> None:
+        """End of the run: move on to `t_us` and add the last trace row there."""
         self.advance(t_us)
         self._record(t_us)
 

@@ -1,0 +1,179 @@
+"""`stampgen simulate` and `stampgen sweep` through the command line (click's CliRunner)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import sys
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from stampgen.cli import main
+from stampgen.errors import StampgenError
+
+CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
+FORWARD = str(CORPUS / "boebot_forward.json")  # RBB's 122-loop forward run (a corpus image)
+
+
+def run(*args: str) -> tuple[int, str, str]:
+    result = CliRunner().invoke(main, list(args))
+    return result.exit_code, result.stdout, result.stderr
+
+
+def test_simulate_an_image_json(tmp_path: Path) -> None:
+    world = tmp_path / "line.toml"
+    world.write_text("[start]\nx = 0\ny = 0\n[target]\nx = 50\ny = 0\ntolerance_cm = 2\n")
+    code, out, err = run("simulate", FORWARD, "--world", str(world), "--json")
+    assert code == 0, err
+    summary = json.loads(out)
+    # 3 s at full speed: ~50 cm, so the 50 cm target is reached (within 2 cm) by dead time alone
+    assert summary["reached"] is True and summary["final_error_cm"] < 2.0
+    assert summary["ended"] == "end" and summary["collisions"] == 0
+    assert summary["min_clearance_cm"] is None  # nothing in this world to keep clear of
+    assert {"time_s", "path_length_cm", "virtual_s", "wall_s", "loop_period_ms"} <= set(summary)
+    assert summary["k1"] is None  # a bare image: the gains are unknown, no host model overlay
+
+
+def test_simulate_text_trace_and_plot(tmp_path: Path) -> None:
+    trace, plot = tmp_path / "run.csv", tmp_path / "out" / "run.png"
+    code, out, err = run(
+        "simulate", FORWARD, "--world", "square", "--trace", str(trace), "--plot", str(plot)
+    )
+    assert code == 0, err
+    assert out.startswith("square: did NOT reach the target (100, 50)")
+    rows = list(csv.DictReader(io.StringIO(trace.read_text())))
+    assert list(rows[0]) == [
+        "t_s",
+        "x_cm",
+        "y_cm",
+        "theta_deg",
+        "pulse_left",
+        "pulse_right",
+        "in9_ir_left",
+        "in0_ir_right",
+    ]
+    assert len(rows) == 123  # one per loop (122), and the robot at rest after the END
+    assert {r["pulse_left"] for r in rows[1:-1]} == {"850"}
+    assert float(rows[-1]["x_cm"]) == pytest.approx(50.2, abs=0.5)
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_simulate_builds_firmware_with_k1_k2() -> None:
+    code, out, err = run("simulate", "--k1", "1", "--k2", "10", "--world", "square", "--json")
+    assert code == 0, err
+    s = json.loads(out)
+    assert (s["k1"], s["k2"]) == (1.0, 10.0) and s["firmware"].startswith("path_following")
+    assert s["host_max_deviation_cm"] < 5.0  # the host model was run for the same gains
+    assert s["final_error_cm"] < 10.0 and s["ended"] == "end"  # it drove there and stopped
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "needle"),
+    [
+        (["simulate"], 2, "give FIRMWARE, or both --k1 and --k2"),
+        (["simulate", FORWARD, "--k1", "1"], 2, "not both"),
+        (["simulate", "--k1", "1"], 2, "both --k1 and --k2"),
+        (["simulate", FORWARD, "--world", "mars"], 1, "mars: no such world file"),
+        (["simulate", FORWARD, "--max-time", "0"], 2, "--max-time must be a positive"),
+        (["simulate", FORWARD, "--tau-ms", "-5"], 2, "--tau-ms must be in [0, 1000]"),
+        (["simulate", "--k1", "-1", "--k2", "10"], 2, "--k1"),
+        (["sweep", "--k1", "1:2", "--k2", "1"], 2, "--k1 '1:2': expected A:B:N"),
+        (["sweep", "--k1", "1", "--k2", "1", "--period-ms", "0.1"], 2, "--period-ms must be"),
+        (["sweep", "--k1", "1", "--k2", "1", "--world", "nope"], 1, "not a bundled world"),
+    ],
+)
+def test_bad_input(args: list[str], code: int, needle: str) -> None:
+    got, out, err = run(*args)
+    assert got == code
+    assert needle in err and err.startswith("stampgen: error: ")
+    assert "Traceback" not in err and out == ""
+
+
+def test_bad_world_file_names_the_key(tmp_path: Path) -> None:
+    world = tmp_path / "w.toml"
+    world.write_text(
+        '[start]\nx = 0\ny = 0\n[target]\nx = 5\ny = 0\n[[obstacles]]\ntype = "circle"\n'
+    )
+    code, _, err = run("simulate", FORWARD, "--world", str(world))
+    assert code == 1
+    assert (
+        err.strip()
+        == f"stampgen: error: {world}: obstacles[0]: a circle needs center = [x, y] and radius"
+    )
+
+
+def test_sweep_text_json_csv(tmp_path: Path) -> None:
+    out_csv = tmp_path / "grid.csv"
+    code, out, err = run(
+        "sweep",
+        "--k1",
+        "0:2:3",
+        "--k2",
+        "5:10:2",
+        "--world",
+        "square",
+        "--max-time",
+        "30",
+        "--period-ms",
+        "46",
+        "--csv",
+        str(out_csv),
+    )
+    assert code == 0, err
+    # k1 = 0 never moves (v = k1 d cos α): 4 of the 6 pairs succeed
+    assert "6 (k1, k2) pairs" in out and "4 reach the target" in out
+    rows = list(csv.DictReader(io.StringIO(out_csv.read_text())))
+    assert len(rows) == 6 and {r["reached"] for r in rows if r["k1"] == "0.0"} == {"0"}
+    code, out, _ = run(
+        "sweep",
+        "--k1",
+        "0:2:3",
+        "--k2",
+        "5:10:2",
+        "--max-time",
+        "30",
+        "--period-ms",
+        "46",
+        "--json",
+        "--top",
+        "2",
+    )
+    doc = json.loads(out)
+    assert doc["pairs"] == 6 and doc["succeeded"] == 4 and len(doc["best"]) == 2
+    assert doc["best"][0]["time_s"] <= doc["best"][1]["time_s"]
+
+
+def test_sweep_plot(tmp_path: Path) -> None:
+    png = tmp_path / "sweep.png"
+    code, _, err = run(
+        "sweep",
+        "--k1",
+        "0.5:5:4",
+        "--k2",
+        "0:10:3",
+        "--period-ms",
+        "46",
+        "--max-time",
+        "20",
+        "--plot",
+        str(png),
+    )
+    assert code == 0, err
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_missing_matplotlib_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    from stampgen.sim.plot import pyplot
+
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    with pytest.raises(StampgenError, match=r"pip install 'stampgen\[plot\]'"):
+        pyplot()
+
+
+def test_help_texts_have_examples() -> None:
+    for cmd in ("simulate", "sweep"):
+        code, out, _ = run(cmd, "--help")
+        assert code == 0 and "Examples:" in out and "--world" in out
