@@ -71,6 +71,8 @@ def flash(
             f"(download {result.download_seconds:.2f} s); every packet acknowledged",
             err=True,
         )
+        if not result.signed_off:
+            _note("the sign-off byte 0x00 was not echoed; the program may not have started")
         if monitor:
             _note("DEBUG output follows (Ctrl-] quits)")
             run_monitor(link, raw=raw, duration=duration, echo=not no_echo, stdin=_stdin())
