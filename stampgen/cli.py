@@ -361,7 +361,7 @@ def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str |
                    "T_exe. See `stampgen build --help-calibration`.")
 @click.option("--telemetry", type=click.IntRange(0, 255), default=0, show_default=True,
               metavar="N", help="Send one telemetry line over DEBUG every N loops (0 = off).")
-@click.option("--stop-radius", type=float, default=2.0, show_default=True, metavar="CM",
+@click.option("--stop-radius", type=float, default=1.0, show_default=True, metavar="CM",
               help="Stop within this distance of the last goal.")
 @click.option("--distance", type=float, default=100.0, show_default=True, metavar="CM",
               help="Run length of the straight_run utility.")
@@ -372,12 +372,16 @@ def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str |
               help="Folder for NAME.bs2 and NAME.json (created if missing).")
 @click.option("--json", "as_json", is_flag=True,
               help="Print the build record (JSON) on stdout instead of the summary.")
+@click.option("--timing", type=click.Choice(["vm", "model"]), default="vm",
+              show_default=True,
+              help="Where T_exe of eq. (3) comes from: measured by running the program on the "
+                   "virtual BS2 (starting from the statement model), or the model alone.")
 @click.option("--help-calibration", is_flag=True, help="Show the calibration file format.")
 @expected_errors
 def build_cmd(k1: float, k2: float, fr: float, d: float, target: tuple[float, float] | None,
               waypoints: str | None, template: str, calibration: str | None, telemetry: int,
               stop_radius: float, distance: float, name: str | None, output: str,
-              as_json: bool, help_calibration: bool) -> None:
+              as_json: bool, timing: str, help_calibration: bool) -> None:
     """Design the controller and render PBASIC firmware for the Boe-Bot's BASIC Stamp 2.
 
     Computes the fixed-point gains, the speed -> pulse tables and the eq. (3) loop period for
@@ -392,6 +396,7 @@ def build_cmd(k1: float, k2: float, fr: float, d: float, target: tuple[float, fl
       stampgen build --template obstacle_avoidance --fr 100 --d 5 --telemetry 10
       stampgen build --waypoints square.txt --calibration mybot.toml -o out/
       stampgen build --template straight_run --distance 51 --json
+      stampgen build --telemetry 10 --timing model       T_exe from the statement model only
     """
     from stampgen.design import cli as design_cli
 
@@ -401,7 +406,7 @@ def build_cmd(k1: float, k2: float, fr: float, d: float, target: tuple[float, fl
     design_cli.build_command(k1=k1, k2=k2, fr=fr, d=d, target=target, waypoints=waypoints,
                              template=template, calibration=calibration, telemetry=telemetry,
                              stop_radius=stop_radius, distance=distance, name=name,
-                             output=output, as_json=as_json, echo=click.echo,
+                             output=output, as_json=as_json, timing=timing, echo=click.echo,
                              echo_err=lambda s: click.echo(s, err=True))
 
 
@@ -453,7 +458,7 @@ def _world_help() -> str:
               help="With --k1/--k2: eq. (5) d.")
 @click.option("--telemetry", type=click.IntRange(0, 255), default=0, show_default=True,
               metavar="N", help="With --k1/--k2: a telemetry line every N loops.")
-@click.option("--stop-radius", type=float, default=2.0, show_default=True, metavar="CM",
+@click.option("--stop-radius", type=float, default=1.0, show_default=True, metavar="CM",
               help="With --k1/--k2: the firmware's stop radius.")
 @click.option("--calibration", type=click.Path(dir_okay=False), metavar="FILE",
               help="The robot model (servo curves, wheels) for the build and the simulation.")
@@ -511,7 +516,7 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
               help="Robot seconds per pair.")
 @click.option("--period-ms", type=float, default=None, metavar="MS",
               help="Control period of the host model. Default: the firmware's, from a build.")
-@click.option("--stop-radius", type=float, default=2.0, show_default=True, metavar="CM",
+@click.option("--stop-radius", type=float, default=1.0, show_default=True, metavar="CM",
               help="The firmware's stop radius.")
 @click.option("--calibration", type=click.Path(dir_okay=False), metavar="FILE",
               help="The robot model (wheel base, top speed).")

@@ -18,6 +18,7 @@ from stampgen.design.render import list_templates
 from stampgen.errors import StampgenError, UsageError
 from stampgen.pbasic import tokenize
 
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 TEMPLATES = ["ir_test", "obstacle_avoidance", "path_following", "servo_centering",
              "straight_run"]
 
@@ -57,8 +58,8 @@ def test_build_is_deterministic_and_headers_list_every_parameter() -> None:
     header = a.source.split("' ---- I/O", 1)[0]
     for needle in ("k1                     2.5 1/s", "k2                     7 1/s",
                    "f_r                    80 cm", "d                      10 cm",
-                   "goals (cm)             (100, 50)", "telemetry              every 4",
-                   "wheel base L           10.6 cm", "stop radius            2 cm",
+                   "goals (cm)             (100, 50)", "telemetry              every 4 cycles",
+                   "wheel base L           10.6 cm", "stop radius            1 cm",
                    "--fr 80 --d 10", "pass A", "pass B", "pass T1", "pass T2"):
         assert needle in header, needle
 
@@ -273,3 +274,23 @@ def test_cli_help_texts() -> None:
         assert result.exit_code == 0 and "Example" in result.output
     result = runner.invoke(main, ["build", "--help-calibration"])
     assert result.exit_code == 0 and "[servo.left]" in result.output
+
+
+def test_timing_measured_on_the_virtual_bs2_agrees_with_the_model() -> None:
+    from stampgen.design.vmtiming import measure_passes
+
+    # RBB's loop on the virtual BS2 (after its 2 s start beep): 24.6 ms between pulses
+    # - 3.0 ms of pulses - PAUSE 20 = 1.6 ms
+    forward = (SHARED / "corpus" / "boebot_forward.bs2").read_text()
+    got = measure_passes(tokenize(forward).eeprom, ["loop"], {"loop": 20}, seconds=4.0)
+    assert got is not None and got["loop"] == pytest.approx(1.6, abs=0.05)
+    vm = build(BuildOptions(timing="vm")).record["timing"]
+    model = build(BuildOptions(timing="model")).record["timing"]
+    assert vm["model"].startswith("virtual BS2") and model["model"].startswith("statement")
+    for name in ("A", "B"):  # two fits of the same published numbers: within 5 %
+        assert vm["passes"][name]["t_exe_ms"] == pytest.approx(
+            model["passes"][name]["t_exe_ms"], rel=0.05)
+    # a program that ends at once (goal inside the stop radius) cannot be measured: model kept
+    near = build(BuildOptions(targets=((0.5, 0.0),)))
+    assert near.record["timing"]["model"].startswith("statement")
+    assert any("kept the statement model" in w for w in near.record["warnings"])

@@ -20,7 +20,7 @@ def calibration_help() -> str:
 def build_command(*, k1: float, k2: float, fr: float, d: float,
                   target: tuple[float, float] | None, waypoints: str | None, template: str,
                   calibration: str | None, telemetry: int, stop_radius: float, distance: float,
-                  name: str | None, output: str, as_json: bool,
+                  name: str | None, output: str, as_json: bool, timing: str = "vm",
                   echo: Callable[[str], None], echo_err: Callable[[str], None]) -> None:
     """Build one program and write it; every failure is a StampgenError (one line, no file)."""
     if target is not None and waypoints is not None:
@@ -34,7 +34,7 @@ def build_command(*, k1: float, k2: float, fr: float, d: float,
                         targets=tuple((float(x), float(y)) for x, y in goals),
                         waypoints_file=waypoints, robot=robot, calibration_file=calibration,
                         telemetry=telemetry, stop_radius_cm=stop_radius, distance_cm=distance,
-                        name=name)
+                        name=name, timing=timing)
     result = build(opts)
     bs2_path, json_path = write_build(result, output)
     for warning in result.record["warnings"]:

@@ -63,10 +63,13 @@ class BuildOptions:
     robot: Robot = field(default_factory=lambda: DEFAULT_ROBOT)
     calibration_file: str | None = None
     telemetry: int = 0
-    stop_radius_cm: float = 2.0
+    stop_radius_cm: float = 1.0
     waypoint_radius_cm: float = 5.0
     distance_cm: float = 100.0
     name: str | None = None
+    #: where each pass's T_exe comes from: "vm" (measured on the virtual BS2, the statement
+    #: model's figures as the starting point) or "model" (the statement model alone)
+    timing: str = "vm"
 
 
 @dataclass(frozen=True)
@@ -107,6 +110,8 @@ def validate(opts: BuildOptions) -> None:
                 raise UsageError(
                     f"{where}: {axis} = {v:g} cm is outside what 16-bit fixed point holds "
                     f"at 1/{POS_PER_CM} cm (allowed -{COORD_LIMIT_CM:g}..{COORD_LIMIT_CM:g} cm)")
+    if opts.timing not in ("model", "vm"):
+        raise UsageError(f"--timing {opts.timing!r}: choose 'model' or 'vm'")
     if opts.name is not None and not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", opts.name):
         raise UsageError(f"--name {opts.name!r}: use letters, digits, '_', '-' and '.'")
 
@@ -156,7 +161,9 @@ def load_waypoints(path: str | Path) -> tuple[tuple[float, float], ...]:
 
 # ---- the numbers ------------------------------------------------------------------------------
 
-def _gains(opts: BuildOptions, period_ms: float) -> dict[str, FixedGain | None]:
+def _gains(opts: BuildOptions, period_ms: float,
+           dr_unit: float) -> dict[str, FixedGain | None]:
+    """The firmware's multipliers; `dr_unit` is the cm/s of one unit of the *Speed tables."""
     r = opts.robot
     half_l = r.wheelbase_cm / 2
     per_k1_v = 1.0 / POS_PER_CM / SPEED_UNIT
@@ -169,10 +176,11 @@ def _gains(opts: BuildOptions, period_ms: float) -> dict[str, FixedGain | None]:
         "Ka", "k2 L/2, levels per brad", opts.k2 * per_k2, param="--k2", per_param=per_k2)
     kb = fixed_multiplier("Kb", "k1 L/2, levels per SIN*COS", opts.k1 * per_k1_w,
                           param="--k1", per_param=per_k1_w)
-    kth = fixed_multiplier("Kth", "heading change per level", SPEED_UNIT * t / r.wheelbase_cm
-                           * 256 / (2 * math.pi) * 256, param="wheel base / period")
-    kxy = fixed_multiplier("Kxy", "travel per level*127", SPEED_UNIT * t * POS_PER_CM * 256
-                           / (2 * 127), param="loop period")
+    kth = fixed_multiplier("Kth", "heading change per pass per speed unit", dr_unit * t
+                           / r.wheelbase_cm * 256 / (2 * math.pi) * 256,
+                           param="wheel base / period")
+    kxy = fixed_multiplier("Kxy", "travel per pass per speed unit * 127", dr_unit * t
+                           * POS_PER_CM * 256 / (2 * 127), param="loop period")
     w_peak = 128 * (ka.represented if ka else 0.0) + 127 * 127 * kb.represented
     if w_peak > V_CAP:
         limit = (V_CAP - 127 * 127 * kb.represented) / 128 / per_k2
@@ -197,7 +205,8 @@ def _parameters(opts: BuildOptions, info_kind: str, extra: list[tuple[str, str]]
         rows += [("goals (cm)", goals), ("stop radius", f"{opts.stop_radius_cm:g} cm")]
         if len(opts.targets) > 1:
             rows.append(("waypoint radius", f"{opts.waypoint_radius_cm:g} cm"))
-        rows.append(("telemetry", f"every {opts.telemetry} loops" if opts.telemetry else "off"))
+        rows.append(("telemetry", f"every {opts.telemetry} cycles (A + B)" if opts.telemetry
+                     else "off"))
     rows += [
         ("robot", r.source if opts.calibration_file is None else Path(r.source).name),
         ("wheel diameter", f"{r.wheel_diameter_cm:g} cm"),
@@ -225,10 +234,12 @@ def _command(opts: BuildOptions, kind: str) -> str:
             parts.append(f"--waypoints {Path(opts.waypoints_file).name}")
         else:
             parts.append("--target {:g} {:g}".format(*opts.targets[0]))
-        if opts.stop_radius_cm != 2.0:
+        if opts.stop_radius_cm != 1.0:
             parts.append(f"--stop-radius {opts.stop_radius_cm:g}")
         if opts.telemetry:
             parts.append(f"--telemetry {opts.telemetry}")
+        if opts.timing != "vm":
+            parts.append(f"--timing {opts.timing}")
     if kind == "utility" and opts.template == "straight_run":
         parts.append(f"--distance {opts.distance_cm:g}")
     if opts.calibration_file:
@@ -242,13 +253,19 @@ def _navigation(opts: BuildOptions, period_ms: float, pauses: dict[str, int],
                 exes: dict[str, float]) -> tuple[dict[str, Any], dict[str, Any]]:
     """(template context `nav`, record fragment) for a loop period of `period_ms`."""
     r = opts.robot
-    g = _gains(opts, period_ms)
     vmax = int(math.floor(r.v_max_cm_s / SPEED_UNIT + 1e-9))
     if not 4 <= vmax <= 255:
         raise StampgenError(f"{r.source}: top wheel speed {r.v_max_cm_s:.2f} cm/s gives {vmax} "
                             f"speed levels of {SPEED_UNIT} cm/s; 4..255 are supported")
     left = tables.speed_table(r, "left", SPEED_UNIT, vmax)
     right = tables.speed_table(r, "right", SPEED_UNIT, vmax)
+    # dead reckoning integrates what each sent width really does (the servo model), in units
+    # that make the fastest wheel speed fit a signed byte
+    peak = max(float(np.max(np.abs(left.model_speed))), float(np.max(np.abs(right.model_speed))))
+    dr_unit = peak / 127
+    left_dr = [int(round(v / dr_unit)) for v in left.model_speed]
+    right_dr = [int(round(v / dr_unit)) for v in right.model_speed]
+    g = _gains(opts, period_ms, dr_unit)
     kv = g["kv"]
     assert kv is not None
     dist_cap = min(65535, int(V_CAP / kv.represented))
@@ -270,6 +287,8 @@ def _navigation(opts: BuildOptions, period_ms: float, pauses: dict[str, int],
         "last_wp": len(waypoints) - 1, "waypoints": waypoints,
         "pulse_base": tables.PULSE_BASE,
         "left_table": left.data_bytes(), "right_table": right.data_bytes(),
+        "left_speed": [v & 0xFF for v in left_dr], "right_speed": [v & 0xFF for v in right_dr],
+        "dr_unit": dr_unit,
         "center_left": int(left.widths[vmax]), "center_right": int(right.widths[vmax]),
         "gains": [x for x in g.values() if x is not None],
         "kv": g["kv"], "ka": g["ka"], "kb": g["kb"], "kth": g["kth"], "kxy": g["kxy"],
@@ -290,6 +309,8 @@ def _navigation(opts: BuildOptions, period_ms: float, pauses: dict[str, int],
             "speed_level_cm_s": SPEED_UNIT,
             "left_pulse": left.widths.tolist(), "right_pulse": right.widths.tolist(),
             "left_max_error_cm_s": left.max_error, "right_max_error_cm_s": right.max_error,
+            "dead_reckoning_unit_cm_s": dr_unit, "left_speed_units": left_dr,
+            "right_speed_units": right_dr,
         },
         "limits": {"dist_cap_units": dist_cap, "v_cap_levels": V_CAP},
     }
@@ -430,23 +451,33 @@ def build(opts: BuildOptions) -> Build:
         names = ["A", "B", "T1", "T2"] if opts.telemetry else ["A", "B"]
         exes = {n: 10.0 for n in names}
         pauses = {n: 10 for n in names}
-        for _ in range(6):  # render, time each pass, choose the pauses, until nothing changes
+        measured: dict[str, float] | None = None
+        for _ in range(8):  # render, time each pass, choose the pauses, until nothing changes
             periods = {n: _period(straight, exes[n], pauses[n]) for n in names}
             period = (periods["A"] + periods["B"]) / 2  # what dead reckoning integrates
             nav, nav_rec = _navigation(opts, period, pauses, exes)
+            how = "virtual BS2" if measured else ("measured" if r.t_exe_ms is not None
+                                                   else "statement model")
             ctx = dict(base, parameters=_parameters(opts, info.kind, _timing_rows(
-                exes, pauses, periods, r.t_exe_ms is not None)), nav=nav)
+                exes, pauses, periods, how)), nav=nav)
             source = render(opts.template, ctx)
-            passes = timing.loop_passes(source)
-            if len(passes) != len(names):  # pragma: no cover - a template bug
-                raise StampgenError(f"template {opts.template}: {len(passes)} passes, "
-                                    f"expected {len(names)}")
-            new_exes = {n: t.exe_ms for n, t in zip(names, passes, strict=True)}
-            if r.t_exe_ms is not None:  # measured T_exe of the heavier pass A
-                scale = r.t_exe_ms / new_exes["A"]
-                new_exes = {n: v * scale for n, v in new_exes.items()}
+            if measured is None:
+                passes = timing.loop_passes(source)
+                if len(passes) != len(names):  # pragma: no cover - a template bug
+                    raise StampgenError(f"template {opts.template}: {len(passes)} passes, "
+                                        f"expected {len(names)}")
+                new_exes = {n: round(t.exe_ms, 3) for n, t in zip(names, passes, strict=True)}
+                if r.t_exe_ms is not None:  # measured T_exe of the heavier pass A
+                    scale = r.t_exe_ms / new_exes["A"]
+                    new_exes = {n: round(v * scale, 3) for n, v in new_exes.items()}
+            else:
+                new_exes = measured
             new_pauses = {n: _pause_for(new_exes[n], straight) for n in names}
             if (new_exes, new_pauses) == (exes, pauses):
+                if opts.timing == "vm" and measured is None:
+                    measured = _measure_on_vm(source, names, opts.telemetry, pauses, warnings)
+                    if measured is not None:
+                        continue
                 break
             exes, pauses = new_exes, new_pauses
         else:  # pragma: no cover - the model converges in two or three passes
@@ -468,7 +499,8 @@ def build(opts: BuildOptions) -> Build:
             record["parameters"].update({"f_r_cm": opts.fr, "d_cm": opts.d})
         record.update(nav_rec)
         record["timing"] = {
-            "model": "measured (calibration)" if r.t_exe_ms is not None else
+            "model": "virtual BS2 (build --timing vm)" if measured else
+            "measured (calibration)" if r.t_exe_ms is not None else
             "statement model (spec/semantics.md 6.2)",
             "target_pass_ms": TARGET_PERIOD_MS, "pulses_ms": straight * timing.PULSE_UNIT_MS,
             "passes": {n: {"t_exe_ms": exes[n], "pause_ms": pauses[n], "period_ms": periods[n]}
@@ -489,11 +521,30 @@ def build(opts: BuildOptions) -> Build:
 
 
 def _timing_rows(exes: dict[str, float], pauses: dict[str, int], periods: dict[str, float],
-                 measured: bool) -> list[tuple[str, str]]:
-    how = "measured" if measured else "statement model"
+                 how: str) -> list[tuple[str, str]]:
     rows = [(f"pass {n}", f"3.00 + T_exe {exes[n]:.2f} + PAUSE {pauses[n]} = {periods[n]:.2f} ms")
             for n in exes]
-    return [("eq. (3) per pass", f"l_r + l_l + T_exe + T ({how})"), *rows]
+    return [("eq. (3) per pass", f"l_r + l_l + T_exe + T (T_exe: {how})"), *rows]
+
+
+def _measure_on_vm(source: str, names: list[str], telemetry: int, pauses: dict[str, int],
+                   warnings: list[str]) -> dict[str, float] | None:
+    """T_exe of each pass on the virtual BS2, or None (with a warning) if it cannot be seen."""
+    sequence = ["A", "B"] * max(telemetry, 1) + (["T1", "T2"] if telemetry else [])
+    try:
+        from stampgen.design.vmtiming import measure_passes
+        from stampgen.pbasic import tokenize  # type: ignore[attr-defined]
+
+        got = measure_passes(tokenize(source).eeprom, sequence, pauses)
+    except (ImportError, StampgenError) as exc:  # a broken tokenizer or VM: say so, go on
+        warnings.append(f"--timing vm: the virtual BS2 could not run the program ({exc}); "
+                        "kept the statement model")
+        return None
+    if got is None:
+        warnings.append("--timing vm: the program ended before every pass ran; "
+                        "kept the statement model")
+        return None
+    return {n: round(got[n], 3) for n in names}
 
 
 def _robot_record(r: Robot) -> dict[str, Any]:
