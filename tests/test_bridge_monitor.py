@@ -186,3 +186,14 @@ def test_open_errors_name_the_fix(exc: Exception, platform: str, error: type, ne
 def test_macos_tty_port_advice() -> None:
     assert "use /dev/cu.usbserial-A1" in (port_advice("/dev/tty.usbserial-A1", "darwin") or "")
     assert port_advice("/dev/ttyUSB0", "linux") is None
+
+
+def test_rfc2217_address_parsing() -> None:
+    from stampgen.bridge.servers import parse_host_port
+
+    assert parse_host_port("4000") == ("127.0.0.1", 4000)  # loopback unless a host is given
+    assert parse_host_port("0.0.0.0:4001") == ("0.0.0.0", 4001)
+    assert parse_host_port(":0") == ("127.0.0.1", 0)
+    with pytest.raises(errors.BridgeError, match=r"expected \[HOST:\]PORT") as exc:
+        parse_host_port("localhost:http")
+    assert exc.value.exit_code == 2
