@@ -458,7 +458,7 @@ def _world_help() -> str:
               help="With --k1/--k2: eq. (5) d.")
 @click.option("--telemetry", type=click.IntRange(0, 255), default=0, show_default=True,
               metavar="N", help="With --k1/--k2: a telemetry line every N loops.")
-@click.option("--stop-radius", type=float, default=1.0, show_default=True, metavar="CM",
+@click.option("--stop-radius", type=float, default=2.0, show_default=True, metavar="CM",
               help="With --k1/--k2: the firmware's stop radius.")
 @click.option("--calibration", type=click.Path(dir_okay=False), metavar="FILE",
               help="The robot model (servo curves, wheels) for the build and the simulation.")
@@ -516,7 +516,7 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
               help="Robot seconds per pair.")
 @click.option("--period-ms", type=float, default=None, metavar="MS",
               help="Control period of the host model. Default: the firmware's, from a build.")
-@click.option("--stop-radius", type=float, default=1.0, show_default=True, metavar="CM",
+@click.option("--stop-radius", type=float, default=2.0, show_default=True, metavar="CM",
               help="The firmware's stop radius.")
 @click.option("--calibration", type=click.Path(dir_okay=False), metavar="FILE",
               help="The robot model (wheel base, top speed).")
