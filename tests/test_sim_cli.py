@@ -146,6 +146,18 @@ def test_sweep_text_json_csv(tmp_path: Path) -> None:
     assert doc["best"][0]["time_s"] <= doc["best"][1]["time_s"]
 
 
+def test_sweep_verify_runs_the_best_pair_in_the_emulator() -> None:
+    code, out, err = run(
+        "sweep", "--k1", "1:2:2", "--k2", "10", "--max-time", "30", "--verify", "1", "--json"
+    )
+    assert code == 0, err
+    doc = json.loads(out)
+    (check,) = doc["verified"]
+    assert (check["k1"], check["k2"]) == (doc["best"][0]["k1"], doc["best"][0]["k2"])
+    assert {"host_time_s", "reached", "final_error_cm", "collisions"} <= set(check)
+    assert check["final_error_cm"] < 10.0  # the built firmware drove to the target
+
+
 def test_sweep_plot(tmp_path: Path) -> None:
     png = tmp_path / "sweep.png"
     code, _, err = run(
