@@ -38,7 +38,8 @@ def evaluate(expr: Expr) -> int:
 
     def take(width: int) -> int:
         nonlocal pos
-        if width == 0:
+        if width == 0 or pos + width > n:
+            pos = n if width else pos
             return 0
         pos += width
         return (bits >> (n - pos)) & ((1 << width) - 1)
