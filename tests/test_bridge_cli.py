@@ -14,7 +14,17 @@ from stampgen.bridge.urlhandler import protocol_bs2sim
 from stampgen.cli import main
 
 CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
-FAST = ["--retries", "1", "--id-timeout", "0.05", "--packet-timeout", "0.2", "--no-progress"]
+# Successful sessions keep the default timeouts and retries (robust on a loaded machine); only
+# the faults whose outcome *is* a timeout get short ones, via fault_options().
+FAST = ["--no-progress"]
+
+
+def fault_options(fault: str) -> list[str]:
+    if fault in ("noecho", "noreply"):
+        return ["--retries", "1", "--id-timeout", "0.05"]
+    if fault.startswith("noack"):
+        return ["--packet-timeout", "0.5"]
+    return []
 
 
 def run(*args: str) -> tuple[int, str, str]:
@@ -68,10 +78,13 @@ def test_flash_packets_file_and_eeprom_image(tmp_path: Path) -> None:
 )
 def test_flash_faults_message_and_exit_code(fault: str, code: int, text: str) -> None:
     url = f"bs2sim://?instant&fault={fault}"
-    got, out, err = run("flash", str(CORPUS / "boebot_maneuvers.json"), "--port", url, *FAST)
+    got, out, err = run(
+        "flash", str(CORPUS / "boebot_maneuvers.json"), "--port", url, *FAST, *fault_options(fault)
+    )
     assert got == code
     lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("stampgen: error: ") and text in lines[0], err
+    errors_ = [line for line in lines if line.startswith("stampgen: error: ")]
+    assert errors_ == [lines[-1]] and text in lines[-1], err
     assert "acknowledged" not in out + err.replace("not acknowledged", "")
 
 

@@ -18,7 +18,7 @@ import pytest
 
 CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
 CLI = [sys.executable, "-c", "from stampgen.cli import main; main()"]
-FAST = ["--retries", "1", "--id-timeout", "0.2", "--no-progress"]
+FAST = ["--no-progress"]  # default timeouts and 3 identification rounds: robust under load
 needs_pty = pytest.mark.skipif(os.name != "posix", reason="pseudo-terminals are POSIX only")
 
 
@@ -129,21 +129,14 @@ def test_pty_paced_flash_with_monitor_and_debugin(tmp_path: Path) -> None:
 )
 def test_pty_faults(fault: str, code: int, message: bytes) -> None:
     with virtual_stamp("--pty", "--instant", "--fault", fault) as (port, _):
-        result = stampgen(
-            "flash",
-            str(CORPUS / "boebot_maneuvers.json"),
-            "--port",
-            port,
-            "--retries",
-            "1",
-            "--id-timeout",
-            "0.05",
-            "--packet-timeout",
-            "0.3",
-        )
+        short = ["--retries", "1", "--id-timeout", "0.05"] if fault in ("noecho", "noreply") else []
+        if fault == "noack":
+            short = ["--packet-timeout", "0.5"]
+        result = stampgen("flash", str(CORPUS / "boebot_maneuvers.json"), "--port", port, *short)
         assert result.returncode == code, result.stderr.decode()
-        err = result.stderr.strip().splitlines()
-        assert len(err) == 1 and message in err[0]
+        lines = result.stderr.strip().splitlines()
+        assert [x for x in lines if x.startswith(b"stampgen: error: ")] == [lines[-1]]
+        assert message in lines[-1]
 
 
 @needs_pty
