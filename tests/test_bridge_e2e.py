@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import queue
+import select
 import subprocess
 import sys
 import threading
@@ -203,3 +204,34 @@ def test_rfc2217_port_closing_mid_download() -> None:
     with virtual_stamp("--rfc2217", "0", "--instant", "--fault", "close@2") as (url, _):
         result = stampgen("flash", str(CORPUS / "boebot_maneuvers.json"), "--port", url, *FAST)
         assert result.returncode == 13 and b"vanished while in use" in result.stderr
+
+
+@needs_pty
+def test_monitor_on_a_terminal_renders_ansi_and_quits_on_ctrl_bracket() -> None:
+    """stdin and stdout on a pseudo-terminal, as for a user: keys raw, Ctrl-] quits."""
+    pytest.importorskip("stampgen.vm.machine")
+    import pty
+    import time
+
+    master, slave = pty.openpty()
+    url = f"bs2sim://?instant&image={CORPUS / 'debug_20.json'}"
+    proc = subprocess.Popen(
+        [*CLI, "monitor", "--port", url], stdin=slave, stdout=slave, stderr=subprocess.PIPE
+    )
+    os.close(slave)
+    try:
+        seen = b""
+        deadline = time.monotonic() + 15
+        while b"bA = 0" not in seen and time.monotonic() < deadline:
+            ready, _, _ = select.select([master], [], [], 0.2)
+            if ready:
+                seen += os.read(master, 1024)
+        # CR is rendered as CR LF (the terminal's own output processing may add another CR).
+        assert b"Value: 0\r" in seen and b"\nbA = 0" in seen, seen
+        os.write(master, b"\x1d")  # Ctrl-]
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+        os.close(master)
