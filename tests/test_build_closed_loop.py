@@ -1,0 +1,74 @@
+"""The built firmware, tokenized and run on the virtual BS2 driving the simulated Boe-Bot,
+does what the float reference model says: it reaches the goal (also one behind it, driving
+backwards thanks to the four-quadrant ATN) and follows the host model's path closely."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from stampgen.design.plan import BuildOptions, build
+from stampgen.design.reference import simulate
+from stampgen.design.robot import DEFAULT_ROBOT
+from stampgen.pbasic import tokenize
+from stampgen.sim.loop import run_image
+from stampgen.sim.telemetry import TelemetryParser
+from stampgen.sim.world import load_world
+
+
+def _run(k1: float, k2: float, goal: tuple[float, float], telemetry: int = 0):  # type: ignore[no-untyped-def]
+    world = replace(load_world("square"), waypoints=(goal,), bounds=None)
+    b = build(BuildOptions(k1=k1, k2=k2, targets=(goal,), telemetry=telemetry))
+    return b, run_image(tokenize(b.source).eeprom, world, max_time_s=40)
+
+
+@pytest.mark.parametrize(
+    ("k1", "k2", "goal", "max_dev_cm"),
+    [
+        (1, 10, (100, 50), 3.0),  # the paper's main case
+        (10, 0, (100, 50), 3.0),  # k2 = 0: alpha held, saturation makes it arrive anyway
+        (1, 10, (-60, 0), 8.0),  # straight behind: reverses (a 2-quadrant atan drives away)
+        (2, 5, (30, 80), 3.0),
+    ],
+)
+def test_firmware_reaches_the_goal_along_the_reference_path(k1: float, k2: float,
+                                                          goal: tuple[float, float],
+                                                          max_dev_cm: float) -> None:
+    b, r = _run(k1, k2, goal)
+    assert r.reason == "end"  # the firmware stopped itself within its stop radius
+    assert r.summary.final_error_cm < 3.0 and r.summary.collisions == 0
+    period = b.record["timing"]["control_period_ms"] / 1000
+    ref = simulate(k1, k2, goals=[goal], duration=30, dt=period,
+                   v_max=DEFAULT_ROBOT.v_max_cm_s, stop_radius=1.0)
+    assert ref.stopped[0]
+    t, x, y, _ = r.arrays()
+    sim = np.stack([x, y], axis=1)
+    host = np.stack([ref.x[:, 0], ref.y[:, 0]], axis=1)
+    gaps = np.min(np.linalg.norm(sim[:, None, :] - host[None, :, :], axis=2), axis=1)
+    assert gaps.max() < max_dev_cm
+
+
+def test_goal_behind_is_approached_never_driven_away_from() -> None:
+    # robot.md 2.2: alpha = 180 deg gives v = k1 d cos(alpha) < 0 (it backs up while k2 turns
+    # it round); with a two-quadrant atan alpha would be 0 and it would drive off along +x
+    _, r = _run(1, 10, (-60, 0))
+    t, x, y, _ = r.arrays()
+    moving = t > 2.5  # after the start beep
+    d = np.hypot(x[moving] + 60, y[moving])
+    assert d.max() <= 60.5 and x[moving].max() < 1.0
+    assert x[moving][5] < 0  # its first motion is backwards, towards the goal
+
+
+def test_telemetry_reports_the_dead_reckoned_pose() -> None:
+    _, r = _run(1, 10, (100, 50), telemetry=5)
+    rows = list(TelemetryParser(pos_per_cm=32).feed(r.debug, t_s=0.0))
+    assert len(rows) > 10 and TelemetryParser(pos_per_cm=32).skipped == 0
+    last = rows[-1]  # the line sent on arrival: within the stop radius of the goal
+    assert np.hypot(last["x_cm"] - 100, last["y_cm"] - 50) <= 1.0
+    assert (last["pulse_left"], last["pulse_right"]) == (750, 750)
+    t, x, y, _ = r.arrays()
+    assert np.hypot(last["x_cm"] - x[-1], last["y_cm"] - y[-1]) < 3.0  # estimate vs truth
+    assert all(650 <= row["pulse_left"] <= 850 and 650 <= row["pulse_right"] <= 850
+               for row in rows)
