@@ -60,6 +60,7 @@ from stampgen.pbasic.opcodes import (
     OPCODE_NAMES,
     OPERATOR_NAMES,
     SIZE_NAMES,
+    WAIT_MARK,
 )
 
 EEPROM_SIZE = 2048
@@ -396,8 +397,90 @@ def decode_at(stream: Stream, addr: int) -> Instr:
     if op not in KNOWN_OPCODES:
         raise DecodeError(addr, f"opcode {op:#04x} is not a BS2 instruction")
     fields, end = _decode_fields(stream, op, pos, addr)
+    _check_stack(addr, tuple(pushes), op, fields)
     nitems = len(pushes) + _count_items(fields)
     return Instr(addr, tuple(pushes), op, fields, end, nitems, end - addr)
+
+
+# ---- stack discipline: what the tokenizer always produces (tokens.md §2.1, §4) ---------------
+
+#: values on the stack when each opcode runs, as the tokenizer lays them out (tokens.md §4.1)
+_ARITY: dict[int, tuple[int, ...]] = {
+    OP_END: (0,), OP_STOP: (0,), OP_RETURN: (0,), OP_GOTO: (0,), OP_GOSUB: (0,), OP_DONE: (0,),
+    OP_IF: (1,), OP_NEXT: (2,), OP_BRANCH: (1,), OP_LOOKUP: (1,), OP_LOOKDOWN: (1,),
+    OP_RANDOM: (1,), OP_READ: (1,), OP_WRITE: (2,), OP_PAUSE: (1,), OP_NAP: (1,),
+    OP_SLEEP: (1,), OP_HIGH: (1,), OP_LOW: (1,), OP_TOGGLE: (1,), OP_INPUT: (1,),
+    OP_OUTPUT: (1,), OP_REVERSE: (1,), OP_PULSOUT: (2,), OP_PULSIN: (2,), OP_RCTIME: (2,),
+    OP_COUNT: (2,), OP_FREQOUT1: (3,), OP_FREQOUT2: (4,), OP_DTMFOUT: (3,), OP_XOUT: (2,),
+    OP_PWM: (3,), OP_SHIFTOUT: (3,), OP_SHIFTIN: (3,), OP_BUTTON: (6,),
+    OP_SEROUT_NOFLOW: (2, 3), OP_SEROUT_FLOW: (3, 5),
+    OP_SERIN_NOFLOW: (3, 4, 5), OP_SERIN_FLOW: (4, 5, 6),
+}
+
+
+def _depth(addr: int, items: tuple[Item, ...], depth: int = 0) -> int:
+    """Stack depth after running items from `depth`; DecodeError if one finds too few values."""
+    for it in items:
+        need = {"const": 0, "unary": 1, "binary": 2}.get(it.kind)
+        if need is None:  # variable items
+            need = (1 if it.indexed else 0) + (1 if it.kind == "write" else 0)
+        if depth < need:
+            raise DecodeError(addr, f"item {it.text()} finds {depth} values on the stack")
+        depth -= need
+        depth += 0 if it.kind == "write" else 1
+    return depth
+
+
+def _values(addr: int, items: tuple[Item, ...], allowed: tuple[int, ...], what: str) -> None:
+    n = _depth(addr, items)
+    if n not in allowed:
+        raise DecodeError(addr, f"{what} leaves {n} values, not {' or '.join(map(str, allowed))}")
+
+
+def _store_ref(addr: int, wr: tuple[Item, ...]) -> None:
+    if _depth(addr, wr, 1) != 0:
+        raise DecodeError(addr, "a variable to store into has extra items")
+
+
+def _check_stack(addr: int, pushes: tuple[Item, ...], op: int, fields: tuple) -> None:
+    """Refuse an instruction whose items do not fit its stack layout (a corrupt stream).
+
+    The real interpreter would run such bits and misbehave; the tokenizer never writes them.
+    """
+    n = _depth(addr, pushes)
+    if n not in _ARITY[op]:
+        raise DecodeError(addr, f"{OPCODE_NAMES[op]} finds {n} values on the stack")
+    if op == OP_NEXT:
+        _values(addr, fields[0], (2,), "the counter and step of NEXT")
+        _store_ref(addr, fields[1])
+    elif op in (OP_LOOKUP, OP_LOOKDOWN, OP_DTMFOUT):
+        lst = fields[0] if op == OP_LOOKUP else fields[1] if op == OP_LOOKDOWN else fields[0]
+        for e in lst:
+            _values(addr, e, (1,), "a list item")
+        if op != OP_DTMFOUT:
+            _store_ref(addr, fields[-1])
+    elif op in (OP_READ, OP_RANDOM, OP_PULSIN, OP_RCTIME, OP_COUNT, OP_BUTTON):
+        _store_ref(addr, fields[1] if op == OP_READ else fields[0])
+    elif op in (OP_XOUT, OP_SHIFTOUT):
+        for e in fields[0]:
+            _values(addr, e, (2,), "a list item")
+    elif op == OP_SHIFTIN:
+        for e, wr in fields[0]:
+            _values(addr, e, (2,), "a SHIFTIN item")
+            _store_ref(addr, wr)
+    elif op in (OP_SEROUT_NOFLOW, OP_SEROUT_FLOW):
+        for e in fields[0]:
+            _values(addr, e, (1, 2, 3), "an output item")
+    elif op in (OP_SERIN_NOFLOW, OP_SERIN_FLOW):
+        for e, wr in fields[0]:
+            if e is not None:
+                vals = _static_values(e)
+                if len(vals) < 2 or (vals[-2] == WAIT_MARK and len(vals) != (vals[-1] or 0) + 2):
+                    raise DecodeError(addr, "an input item has the wrong number of values")
+                if vals[-2] is None:
+                    raise DecodeError(addr, "an input item's kind is not a constant")
+            if wr is not None:
+                _store_ref(addr, wr)
 
 
 def header(stream: Stream) -> tuple[int, list[int]]:
