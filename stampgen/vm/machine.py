@@ -251,7 +251,11 @@ class Machine:
     # ---- running ---------------------------------------------------------------------------
 
     def run(self, until_us: float | None = None) -> StopReason:
-        """Execute until END/STOP, until virtual time `until_us`, or until input is missing."""
+        """Execute until END/STOP, until virtual time `until_us`, or until input is missing.
+
+        With `until_us=None` there is no time limit: a program that loops for ever never
+        returns, so give a limit unless the program is known to end or wait for input.
+        """
         if self.stop_reason in (StopReason.END, StopReason.STOP, StopReason.CRASH):
             return self.stop_reason
         limit = math.inf if until_us is None else until_us
