@@ -452,6 +452,7 @@ def build(opts: BuildOptions) -> Build:
         exes = {n: 10.0 for n in names}
         pauses = {n: 10 for n in names}
         measured: dict[str, float] | None = None
+        predicted: dict[str, float] | None = None  # the statement model's, for the record
         for _ in range(8):  # render, time each pass, choose the pauses, until nothing changes
             periods = {n: _period(straight, exes[n], pauses[n]) for n in names}
             period = (periods["A"] + periods["B"]) / 2  # what dead reckoning integrates
@@ -475,6 +476,7 @@ def build(opts: BuildOptions) -> Build:
             new_pauses = {n: _pause_for(new_exes[n], straight) for n in names}
             if (new_exes, new_pauses) == (exes, pauses):
                 if opts.timing == "vm" and measured is None:
+                    predicted = dict(periods)
                     measured = _measure_on_vm(source, names, opts.telemetry, pauses, warnings)
                     if measured is not None:
                         continue
@@ -509,6 +511,15 @@ def build(opts: BuildOptions) -> Build:
             "control_period_ms": cycle,
             "telemetry_bytes": 19 if opts.telemetry else 0,
         }
+        if measured and predicted:  # issue 6: predicted and emulated side by side, within 2 %
+            cycle_pred = predicted["A"] + predicted["B"]
+            agree = abs(cycle_pred - cycle) <= 0.02 * cycle
+            record["timing"]["predicted_vs_emulated"] = {
+                "predicted_control_period_ms": cycle_pred, "emulated_control_period_ms": cycle,
+                "predicted_passes_ms": predicted, "agree_within_2_percent": agree}
+            if not agree:
+                warnings.append(f"the statement model's control period {cycle_pred:.2f} ms is "
+                                f"more than 2 % off the virtual BS2's {cycle:.2f} ms")
     else:
         source, util_rec = _utility(opts, base)
         record["parameters"] = util_rec.pop("parameters")
