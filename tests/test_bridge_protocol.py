@@ -150,3 +150,13 @@ def test_multi_slot_model_gets_slot_byte_without_reply() -> None:
 def test_sign_off_is_one_zero_byte() -> None:
     link = ScriptedLink([(b"\x00", b"\x00")])
     assert protocol.sign_off(link) is True and bytes(link.written) == b"\x00"
+
+
+def test_reply_in_the_models_family_but_not_the_table_is_unknown_firmware() -> None:
+    # BS2sx replies 'X'..'[' for v1.0-1.3; ']' (0x5D) = 'X' + 5 would be an unknown v1.5.
+    script = [(b"B", b"B"), (b"e", b"e"), (b"X", b"X]")]
+    script += [(m.id_bytes[:1], m.id_bytes[:1]) for m in protocol.MODELS[3:]]
+    with pytest.raises(errors.UnknownFirmware) as exc:
+        protocol.identify(ScriptedLink(script), attempts=1)
+    assert exc.value.exit_code == 24
+    assert "'X' (0x58) with ']' (0x5D): a BS2sx" in exc.value.message

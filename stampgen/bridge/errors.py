@@ -67,7 +67,7 @@ class WrongModel(BridgeError):
 
 
 class UnknownFirmware(BridgeError):
-    """A BS2 answered the challenge but its version byte is not a BCD version number."""
+    """The Stamp answered, but with a version or reply code not in the table (unknown firmware)."""
 
     exit_code = 24
 

@@ -199,7 +199,10 @@ def probe(link: Link, model: Model, timeout: float) -> Probe:
         else:
             decoded = model.replies.get(reply[0])
             if decoded is None:
-                return Probe(model, ProbeStatus.MISMATCH, byte, reply[0])
+                status = ProbeStatus.MISMATCH
+                if _same_family(byte, reply[0]):
+                    status = ProbeStatus.UNKNOWN_FIRMWARE  # e.g. a BS2sx v1.5 would answer ']'
+                return Probe(model, status, byte, reply[0])
             variant, version = decoded
             return Probe(
                 model,
@@ -270,14 +273,27 @@ class BridgeFailure:
     error: errors.BridgeError
 
 
+def _same_family(query: int, reply: int) -> bool:
+    """Reply = ID char + minor version, upper or lower case (protocol.md 3.2): a reply a little
+    above the query char (or its lowercase twin) is this model with a version we do not know."""
+    return 0 <= reply - query < 16 or 0 <= reply - (query | 0x20) < 16
+
+
 def diagnose(probes: Sequence[Probe]) -> BridgeFailure:
     """Turn one round of failed probes into the single most specific error (protocol.md 5)."""
     for p in probes:
-        if p.status is ProbeStatus.UNKNOWN_FIRMWARE:
+        if p.status is ProbeStatus.UNKNOWN_FIRMWARE and p.model.slots == 0:
             return BridgeFailure(
                 errors.UnknownFirmware(
                     f"a BS2 answered the challenge but its version byte 0x{p.reply:02X} is not a "
                     "version number (unknown firmware)"
+                )
+            )
+        if p.status is ProbeStatus.UNKNOWN_FIRMWARE:
+            return BridgeFailure(
+                errors.UnknownFirmware(
+                    f"the Stamp answered {printable(p.sent)} with {printable(p.reply or 0)}: "
+                    f"a {p.model.name} whose reply code is not in the table (unknown firmware)"
                 )
             )
     odd = [p for p in probes if p.status in (ProbeStatus.MISMATCH, ProbeStatus.NOISE)]
