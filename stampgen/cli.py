@@ -263,7 +263,7 @@ def emulate_cmd(program: str, max_time: float, input_text: str | None, input_fil
     \b
     Examples:
       stampgen emulate firmware/main.bs2 --max-time 2
-      stampgen emulate prog.bs2 --input '42\r' --stats
+      stampgen emulate prog.bs2 --input '42\\r' --stats
       stampgen emulate image.bin --trace pins.csv
     """
     from stampgen.vm import cli as vm_cli
