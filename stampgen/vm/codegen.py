@@ -43,7 +43,6 @@ SERIN_OPS = (oc.OP_SERIN_NOFLOW, oc.OP_SERIN_FLOW)
 
 _PYCMP = {oc.GE: ">=", oc.LE: "<=", oc.EQ: "==", oc.NE: "!=", oc.GT: ">", oc.LT: "<"}
 _MASKS = (1, 15, 255, 0xFFFF)
-_UNITS = (256, 64, 32, 16)  # addressable units of each size in the 32-byte RAM
 _T_WORD = re.compile(r"\bt\b")
 _TIMED = re.compile(r"t(, _\w+)* \+?= ")  # a line that advances the clock by a run-time duration
 
