@@ -59,13 +59,22 @@ def memory_map(program: Program) -> str:
         f"PBASIC {program.language / 100:.1f}): "
         "P program, D data, d reserved data, . unused; * block is downloaded",
     ]
+    folded = 0
     for row in range(0, 2048, 64):
+        if not any(program.flags[row : row + 64]):
+            folded += 1
+            continue
+        if folded:
+            lines.append(f"  ({folded * 64} unused bytes)")
+            folded = 0
         cells = []
         for block in range(row, row + 64, 16):
             flags = program.flags[block : block + 16]
             mark = "*" if flags[0] & 0x80 else " "
             cells.append(mark + "".join(symbol.get(f & 3, ".") for f in flags))
         lines.append(f"  ${row:03X} " + " ".join(cells))
+    if folded:
+        lines.append(f"  ({folded * 64} unused bytes)")
     program_bytes = sum(1 for f in program.flags if f & 3 == FLAG_PROGRAM)
     data = sum(1 for f in program.flags if f & 3 == FLAG_DATA)
     reserved = sum(1 for f in program.flags if f & 3 == FLAG_UNDEFINED_DATA)
@@ -77,11 +86,16 @@ def memory_map(program: Program) -> str:
     bits, nibs, bytes_, words = program.var_counts
     used_bits = bits + 4 * nibs + 8 * bytes_ + 16 * words
     lines.append(
-        f"RAM: {words} words, {bytes_} bytes, {nibs} nibs, {bits} bits = {used_bits} bits "
+        f"RAM: {_plural(words, 'word')}, {_plural(bytes_, 'byte')}, {_plural(nibs, 'nib')}, "
+        f"{_plural(bits, 'bit')} = {used_bits} bits "
         f"({used_bits / 8:g} of {USER_RAM_BYTES} bytes; {USER_RAM_BYTES * 8 - used_bits} bits free)"
         f"   DEBUG: {'yes' if program.debug else 'no'}"
     )
     return "\n".join(lines)
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"
 
 
 def run_tokenize(
