@@ -458,8 +458,8 @@ def _world_help() -> str:
               help="With --k1/--k2: eq. (5) d.")
 @click.option("--telemetry", type=click.IntRange(0, 255), default=0, show_default=True,
               metavar="N", help="With --k1/--k2: a telemetry line every N loops.")
-@click.option("--stop-radius", type=float, default=2.0, show_default=True, metavar="CM",
-              help="With --k1/--k2: the firmware's stop radius.")
+@click.option("--stop-radius", type=float, default=None, metavar="CM",
+              help="With --k1/--k2: the firmware's stop radius. Default: build's.")
 @click.option("--calibration", type=click.Path(dir_okay=False), metavar="FILE",
               help="The robot model (servo curves, wheels) for the build and the simulation.")
 @click.option("--noise", is_flag=True,
@@ -475,7 +475,8 @@ def _world_help() -> str:
 @expected_errors
 def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str | None,
                  plot: str | None, as_json: bool, k1: float | None, k2: float | None,
-                 template: str | None, fr: float, d: float, telemetry: int, stop_radius: float,
+                 template: str | None, fr: float, d: float, telemetry: int,
+                 stop_radius: float | None,
                  calibration: str | None, noise: bool, seed: int, trim_left: float,
                  trim_right: float, tau_ms: float | None) -> None:
     """Drive a simulated Boe-Bot with the exact firmware image on the virtual BS2.
@@ -516,8 +517,8 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
               help="Robot seconds per pair.")
 @click.option("--period-ms", type=float, default=None, metavar="MS",
               help="Control period of the host model. Default: the firmware's, from a build.")
-@click.option("--stop-radius", type=float, default=2.0, show_default=True, metavar="CM",
-              help="The firmware's stop radius.")
+@click.option("--stop-radius", type=float, default=None, metavar="CM",
+              help="The firmware's stop radius. Default: build's.")
 @click.option("--calibration", type=click.Path(dir_okay=False), metavar="FILE",
               help="The robot model (wheel base, top speed).")
 @click.option("--top", type=click.IntRange(1, 1000), default=10, show_default=True,
@@ -531,7 +532,7 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
               help="Build the best N pairs' firmware and re-run them on the virtual BS2.")
 @expected_errors
 def sweep_cmd(k1_spec: str, k2_spec: str, world: str, max_time: float, period_ms: float | None,
-              stop_radius: float, calibration: str | None, top: int, as_json: bool,
+              stop_radius: float | None, calibration: str | None, top: int, as_json: bool,
               csv_path: str | None, plot: str | None, verify: int) -> None:
     """Run the host float model over a whole (k1, k2) grid at once.
 

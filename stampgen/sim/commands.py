@@ -125,7 +125,7 @@ def build_firmware(
     fr: float = 100.0,
     d: float = 5.0,
     telemetry: int = 0,
-    stop_radius: float = 2.0,
+    stop_radius: float | None = None,
     robot: Robot = DEFAULT_ROBOT,
     calibration: str | None = None,
 ) -> Firmware:
@@ -144,7 +144,7 @@ def build_firmware(
         robot=robot,
         calibration_file=calibration,
         telemetry=telemetry,
-        stop_radius_cm=stop_radius,
+        stop_radius_cm=BuildOptions.stop_radius_cm if stop_radius is None else stop_radius,
     )
     result = build(opts)
     image = tokenize(result.source).eeprom
@@ -376,7 +376,7 @@ def sweep_command(
     *,
     max_time: float,
     period_ms: float | None,
-    stop_radius: float,
+    stop_radius: float | None,
     robot: Robot,
     calibration: str | None = None,
     top: int = 10,
@@ -389,6 +389,10 @@ def sweep_command(
     """Sweep the grid on the host model, report the fastest pairs, optionally verify them."""
     world = load_world(world_spec)
     k1s, k2s = parse_range(k1_spec, "--k1"), parse_range(k2_spec, "--k2")
+    if stop_radius is None:
+        from stampgen.design.plan import BuildOptions
+
+        stop_radius = BuildOptions.stop_radius_cm
     if period_ms is None:
         period_ms = firmware_period_ms(world, robot, calibration, stop_radius)
     if not (math.isfinite(period_ms) and 1.0 <= period_ms <= 1000.0):
