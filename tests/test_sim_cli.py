@@ -189,3 +189,11 @@ def test_help_texts_have_examples() -> None:
     for cmd in ("simulate", "sweep"):
         code, out, _ = run(cmd, "--help")
         assert code == 0 and "Examples:" in out and "--world" in out
+
+
+def test_figures_command_writes_three_pngs(tmp_path: Path) -> None:
+    from stampgen.sim.figures import main as figures_main
+
+    assert figures_main([str(tmp_path / "docs")]) == 0
+    for n in (6, 7, 8):
+        assert (tmp_path / "docs" / f"figure{n}.png").read_bytes()[:4] == b"\x89PNG"
