@@ -69,11 +69,12 @@ def test_line_endings(ending: str) -> None:
 
 
 def test_huge_sources() -> None:
-    # over 64 KB: too many statements for the EEPROM (127), a huge comment, huge nesting
+    # over 64 KB: 7000 lines of 6 elements overflow the 10240-element list (107, tokens.md
+    # §6.5), a huge comment, huge nesting
     body = "x VAR Byte\n" + "x = x + 1\n" * 7000
     with pytest.raises(PBasicError) as info:
         tokenize(HEAD25 + body)
-    assert info.value.code == 127
+    assert info.value.code == 107
     _check(HEAD25 + "' " + "z" * 70000 + "\nEND\n")
     _check(HEAD25 + "x VAR Byte\nx = " + "(" * 40000 + "1" + ")" * 40000 + "\n")
     _check(HEAD25 + "IF 1 THEN\n" * 20000)

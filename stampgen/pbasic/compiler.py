@@ -85,6 +85,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
         self.last = elements[0]
         self.lang250 = lang250
         self.symbols = symbols
+        self.builtin_len = len(symbols)
         self.stack_idx = 0
         self.paren_count = 0
         self.op_stack: list[int] = []
@@ -265,6 +266,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
             if sym is not None and sym[0] == sy.LABEL:
                 raise self.fail(117)
             if e.kind == SYMBOL and sym is None:
+                self.check_symbol_room()
                 self.symbols[str(e.value)] = (sy.LABEL, self.bits.length)
                 if self.lang250:
                     nxt = self.peek()

@@ -120,6 +120,9 @@ class ConditionalMixin:
     def get_end(self) -> bool:  # pragma: no cover
         raise NotImplementedError
 
+    def check_symbol_room(self) -> None:  # pragma: no cover
+        raise NotImplementedError
+
     def _machine(self, out: Expr, cond: bool, pin_const: bool,
                  split: Split | None = None) -> None:  # pragma: no cover
         raise NotImplementedError
@@ -222,6 +225,8 @@ class ConditionalMixin:
                     raise self.fail(123)
                 if not (sym_el.kind == SYMBOL and (sym is None or sym[0] == sy.DEFINE)):
                     raise self.fail(196)
+                if sym is None:
+                    self.check_symbol_room()
                 value = 0xFFFF
                 if self.peek().kind != END:
                     eq = self.get()

@@ -26,6 +26,7 @@ class DeclarationMixin:
 
     elements: list[Element]
     cancelled: bytearray
+    builtin_len: int
     next_end: list[int]
     pos: int
     end: int
@@ -78,7 +79,14 @@ class DeclarationMixin:
         e = self.get()
         if not (e.kind == SYMBOL and e.value not in self.symbols):
             raise self.fail(123)
+        self.check_symbol_room()
         return e
+
+    def check_symbol_room(self) -> None:
+        """Error 128 when Parallax's 1024-name symbol table (built-ins included) is full."""
+        user = len(self.symbols) - self.builtin_len
+        if user + sy.BUILTIN_COUNT[self.lang250] >= sy.SYMBOL_TABLE_SIZE:
+            raise self.fail(128)
 
     def expect_right(self) -> None:
         e = self.get()

@@ -35,6 +35,8 @@ class Element:
         return f"<{kind} {self.value!r}@{self.start}>"
 
 
+MAX_ELEMENTS = 10240  # Parallax's element list (error 107 "Too many elements")
+
 # two-character operators; blanks between the two characters are allowed (tokens.md §5)
 _PAIRS = {
     "<=": "<=", "=<": "<=", ">=": ">=", "=>": ">=", "<>": "<>", "><": "<>",
@@ -100,12 +102,16 @@ class _Lexer:
         return self.norm[k] if k < self.n else "\x03"
 
     def enter(self, kind: int, value: object) -> None:
+        if len(self.out) == MAX_ELEMENTS:
+            raise self.error(107)
         self.out.append(Element(kind, value, self.start, self.i - self.start))
         self.end_entered = False
 
     def enter_end(self, value: int) -> None:
         if self.end_entered:
             return
+        if len(self.out) == MAX_ELEMENTS:
+            raise self.error(107)
         self.out.append(Element(END, value, self.start, self.i - self.start))
         self.end_entered = True
 

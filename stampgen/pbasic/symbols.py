@@ -72,7 +72,8 @@ def _formatters() -> dict[str, Symbol]:
     """DEC/HEX/BIN with their I (indicated), S (signed) prefixes and digit counts, and the rest."""
     table: dict[str, Symbol] = {}
     for base, name, most in ((10, "DEC", 5), (16, "HEX", 4), (2, "BIN", 16)):
-        for prefix in ("", "S", "I", "IS"):
+        # Parallax has no IDEC / ISDEC: the I (indicated, "$" or "%") prefix is for HEX and BIN
+        for prefix in ("", "S") if base == 10 else ("", "S", "I", "IS"):
             signed = "S" in prefix
             indicated = "I" in prefix
             table[prefix + name] = (FORMATTER, ("NUM", oc.formatter_word(base, None, signed,
@@ -130,6 +131,12 @@ def _build(lang250: bool) -> dict[str, Symbol]:
 
 
 _BUILTINS = {False: _build(False), True: _build(True)}
+
+
+# Parallax's symbol table holds 1024 names, its own built-ins included (error 128 when full):
+# 363 common ones, plus 33 more for PBASIC 2.5 on a BS2.
+SYMBOL_TABLE_SIZE = 1024
+BUILTIN_COUNT = {False: 363, True: 396}
 
 
 def builtin_symbols(lang250: bool) -> dict[str, Symbol]:
