@@ -81,8 +81,8 @@ class MemLink:
         if self.modem_lines:
             self.stamp.set_dtr(False, self.now)
             self._sleep(t.settle_s)
-            self.stamp.set_dtr(True, self.now)
             self.stamp.set_break(True, self.now)
+            self.stamp.set_dtr(True, self.now)
             self._sleep(t.atn_pulse_s)
             self.stamp.set_dtr(False, self.now)
             self._sleep(t.break_hold_s)

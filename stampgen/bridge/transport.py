@@ -144,7 +144,10 @@ class SerialLink:
         self._trace("reset: DTR pulse inside BREAK, then flush")
         self._lines(dtr=False)
         time.sleep(t.settle_s)
-        self._lines(dtr=True, brk=True)
+        # BREAK before DTR: whichever edge a Stamp (or a virtual one) samples SIN on, the line
+        # is already in break (Parallax-IDE's order: setBreak, then the DTR pulse).
+        self._lines(brk=True)
+        self._lines(dtr=True)
         time.sleep(t.atn_pulse_s)
         self._lines(dtr=False)
         time.sleep(t.break_hold_s)
