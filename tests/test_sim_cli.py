@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -197,3 +198,40 @@ def test_figures_command_writes_three_pngs(tmp_path: Path) -> None:
     assert figures_main([str(tmp_path / "docs")]) == 0
     for n in (6, 7, 8):
         assert (tmp_path / "docs" / f"figure{n}.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_trace_carries_the_firmwares_telemetry_estimate(tmp_path: Path) -> None:
+    """Built with --telemetry 5: the trace shows the firmware's dead-reckoned pose beside the
+    simulated truth, in world axes (the world below starts at (20, 10) facing +y)."""
+    world = tmp_path / "w.toml"
+    world.write_text("[start]\nx = 20\ny = 10\ntheta_deg = 90\n[target]\nx = 0\ny = 90\n")
+    trace, png = tmp_path / "t.csv", tmp_path / "t.png"
+    code, out, err = run(
+        "simulate",
+        "--k1",
+        "1",
+        "--k2",
+        "10",
+        "--telemetry",
+        "5",
+        "--world",
+        str(world),
+        "--trace",
+        str(trace),
+        "--plot",
+        str(png),
+        "--json",
+    )
+    assert code == 0, err
+    rows = [r for r in csv.DictReader(io.StringIO(trace.read_text())) if r["est_x_cm"]]
+    assert len(rows) > 50
+    # the estimate tracks the truth to within a few cm all the way (dead reckoning is good
+    # on a clean floor), and ends near the target that the firmware believes it reached
+    worst = max(
+        math.hypot(float(r["est_x_cm"]) - float(r["x_cm"]), float(r["est_y_cm"]) - float(r["y_cm"]))
+        for r in rows
+    )
+    assert worst < 3.0
+    last = rows[-1]
+    assert math.hypot(float(last["est_x_cm"]) - 0.0, float(last["est_y_cm"]) - 90.0) < 1.5
+    assert json.loads(out)["final_error_cm"] < 3.0

@@ -263,8 +263,11 @@ def summary_text(out: dict[str, Any], world: World) -> str:
 
 
 def trace_csv(result: SimResult, pos_per_cm: float | None) -> str:
-    """Robot truth per left-servo pulse, with the firmware's own telemetry estimate beside it."""
-    parser, tlm = result.serial.telemetry(pos_per_cm=pos_per_cm)
+    """Robot truth per left-servo pulse, with the firmware's own telemetry estimate beside it.
+
+    The estimate is the last telemetry line completed by then (est_t_s), in world axes.
+    """
+    _, tlm = result.serial.telemetry(pos_per_cm=pos_per_cm)
     tlm_t = [r["t_s"] for r in tlm]
     rows = []
     for s in result.samples:
@@ -281,9 +284,11 @@ def trace_csv(result: SimResult, pos_per_cm: float | None) -> str:
         k = bisect.bisect_right(tlm_t, s.t_s) - 1
         if k >= 0:
             est = tlm[k]
-            if pos_per_cm:
-                row["est_x_cm"], row["est_y_cm"] = est["x_cm"], est["y_cm"]
-            row["est_heading_deg"] = est["heading_deg"]
+            if pos_per_cm:  # the firmware counts from its start pose: back to world axes
+                ex, ey = result.world.from_robot_frame((est["x_cm"], est["y_cm"]))
+                row["est_x_cm"], row["est_y_cm"] = round(ex, 3), round(ey, 3)
+            start_deg = math.degrees(result.world.start.theta)
+            row["est_heading_deg"] = round((est["heading_deg"] + start_deg) % 360.0, 3)
             row["est_t_s"] = est["t_s"]
         rows.append(row)
     cols = [
@@ -348,6 +353,12 @@ def plot_run(
     tracks = [Track("emulated firmware (virtual BS2)", x, y, "-", "tab:blue")]
     if host is not None:
         tracks.append(Track("host float model", host[1], host[2], "--", "tab:orange"))
+    if firmware.pos_per_cm:
+        _, tlm = result.serial.telemetry(pos_per_cm=firmware.pos_per_cm)
+        if tlm:  # the firmware's own dead-reckoned pose, in the world frame
+            est = [world.from_robot_frame((r["x_cm"], r["y_cm"])) for r in tlm]
+            ex, ey = (np.array(v) for v in zip(*est, strict=True))
+            tracks.append(Track("firmware's estimate (telemetry)", ex, ey, ":", "tab:green"))
     marks = [(s.x, s.y) for s in result.samples if s.ir_left == 0 or s.ir_right == 0]
     gains = f"k1={firmware.k1:g}, k2={firmware.k2:g}" if firmware.k1 is not None else firmware.label
     s = result.summary
