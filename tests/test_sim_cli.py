@@ -235,3 +235,20 @@ def test_trace_carries_the_firmwares_telemetry_estimate(tmp_path: Path) -> None:
     last = rows[-1]
     assert math.hypot(float(last["est_x_cm"]) - 0.0, float(last["est_y_cm"]) - 90.0) < 1.5
     assert json.loads(out)["final_error_cm"] < 3.0
+
+
+def test_simulate_a_built_program_reads_its_record(tmp_path: Path) -> None:
+    """`stampgen build` writes NAME.bs2 and NAME.json; simulate takes the gains from the JSON
+    and warns when the firmware's target is not the world's."""
+    code, _, err = run(
+        "build", "--k1", "1", "--k2", "10", "--target", "100", "50", "-o", str(tmp_path)
+    )
+    assert code == 0, err
+    bs2 = str(tmp_path / "path_following.bs2")
+    code, out, err = run("simulate", bs2, "--world", "square", "--json")
+    assert code == 0 and "warning" not in err
+    s = json.loads(out)
+    assert (s["k1"], s["k2"]) == (1.0, 10.0) and "host_max_deviation_cm" in s
+    code, out, err = run("simulate", bs2, "--world", "waypoints_box", "--json")
+    assert code == 0
+    assert "warning: the firmware drives to (100, 50) cm from its start" in err
