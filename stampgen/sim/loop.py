@@ -165,9 +165,9 @@ def measure_loop_period(
     with T_exe as the virtual BS2's timing model makes it.
     """
     machine = Machine(image)
+    clock = _PulseClock()
     machine.attach(BoeBot(world, robot))
-    clock = machine.attach(_PulseClock())
-    assert isinstance(clock, _PulseClock)
+    machine.attach(clock)
     machine.run(until_us=(skip_s + measure_s) * 1e6)
     starts = [t for t in clock.starts if t >= skip_s * 1e6]
     gaps = [(b - a) / 1000.0 for a, b in zip(starts, starts[1:], strict=False)]

@@ -185,10 +185,10 @@ def parse_world(data: bytes, origin: str, *, json_format: bool) -> World:
             doc = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise WorldError(f"{origin}: invalid TOML: {exc}") from None
-    return _World(origin).build(doc)
+    return _Validator(origin).build(doc)
 
 
-class _World:
+class _Validator:
     """Validator: turns a parsed document into a World, naming the key of every problem."""
 
     def __init__(self, origin: str) -> None:
