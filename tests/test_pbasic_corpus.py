@@ -64,3 +64,15 @@ def test_vector_sources_compile(vector: Path) -> None:
     program = tokenize(source)
     assert len(program.eeprom) == 2048
     assert program.packets and program.packets[-1][0] == 0xFF  # program ends in block 127
+
+
+OK_CASES = [c for c in CASES if json.loads(c.read_text())["ok"]]
+
+
+@pytest.mark.parametrize("case", OK_CASES, ids=[c.stem for c in OK_CASES])
+def test_corpus_program_with_crlf(case: Path) -> None:
+    """CR and LF both end a line and ends in a row fold (tokens.md §5): CRLF, same image."""
+    expected = json.loads(case.read_text())
+    program = tokenize(_source(case).replace("\n", "\r\n"))
+    assert program.eeprom.hex() == expected["eeprom"]
+    assert program.packet_bytes.hex() == expected["packet_bytes"]
