@@ -47,6 +47,9 @@ def robot_params(
     seed: int | None, noise: bool, trim_left: float, trim_right: float, tau_ms: float | None
 ) -> RobotParams:
     """The simulated robot's own imperfections (all off unless asked for)."""
+    for option, trim in (("--trim-left", trim_left), ("--trim-right", trim_right)):
+        if not (math.isfinite(trim) and -50 <= trim <= 50):
+            raise UsageError(f"{option} must be in [-50, 50] PULSOUT units, got {trim:g}")
     p = RobotParams(trim_left=trim_left, trim_right=trim_right, seed=seed)
     if noise:
         # robot.md §4.2/§4.3: ~5 % wheel gain spread, a few % IR misses, ~1 % false detections,
