@@ -472,13 +472,15 @@ def _world_help() -> str:
               help="Move the simulated right servo's stop point (PULSOUT units).")
 @click.option("--tau-ms", type=float, default=None, metavar="MS",
               help="Wheel speed lag time constant (default 60 ms).")
+@click.option("--help-world", is_flag=True, help="Show the world file format and the bundled "
+              "worlds.")
 @expected_errors
 def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str | None,
                  plot: str | None, as_json: bool, k1: float | None, k2: float | None,
                  template: str | None, fr: float, d: float, telemetry: int,
                  stop_radius: float | None,
                  calibration: str | None, noise: bool, seed: int, trim_left: float,
-                 trim_right: float, tau_ms: float | None) -> None:
+                 trim_right: float, tau_ms: float | None, help_world: bool) -> None:
     """Drive a simulated Boe-Bot with the exact firmware image on the virtual BS2.
 
     The image runs on the virtual BASIC Stamp with its pins wired to a simulated robot (servos
@@ -494,9 +496,13 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
       stampgen simulate firmware/path_following.bs2 --world square --json
       stampgen simulate --k1 1 --k2 10 --world square_obstacle --trace run.csv
       stampgen simulate --k1 10 --k2 0 --noise --seed 3 --trim-left 5
+      stampgen simulate --help-world                  the world file format
     """
     from stampgen.sim import commands
 
+    if help_world:
+        click.echo(commands.world_help())
+        return
     robot = commands.robot_model(calibration)
     params = commands.robot_params(seed, noise, trim_left, trim_right, tau_ms)
     fw = commands.resolve_firmware(firmware, k1, k2, world, template=template, fr=fr, d=d,

@@ -191,6 +191,8 @@ def test_help_texts_have_examples() -> None:
     for cmd in ("simulate", "sweep"):
         code, out, _ = run(cmd, "--help")
         assert code == 0 and "Examples:" in out and "--world" in out
+    code, out, _ = run("simulate", "--help-world")
+    assert code == 0 and "[[obstacles]]" in out and "square_obstacle" in out
 
 
 def test_figures_command_writes_three_pngs(tmp_path: Path) -> None:

@@ -38,6 +38,16 @@ class Firmware:
     record: dict[str, Any] | None = None
 
 
+def world_help() -> str:
+    """The world file format (from the world module's documentation) and the bundled worlds."""
+    from stampgen.sim import world as world_mod
+
+    doc = world_mod.__doc__ or ""
+    text = doc[doc.index("A world is") :].rstrip()
+    names = ", ".join(world_mod.bundled_worlds())
+    return f"{text}\n\nBundled worlds (use the name as --world): {names}\n"
+
+
 def robot_model(calibration: str | None) -> Robot:
     """The Boe-Bot the firmware was designed for: the calibration file's, or the defaults."""
     return load_calibration(calibration) if calibration else DEFAULT_ROBOT
