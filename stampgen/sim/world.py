@@ -302,6 +302,10 @@ class _Validator:
         for i, shape in enumerate(obstacles):
             if distance_to_shape(start.x, start.y, shape) <= 0.0:
                 raise self.fail(f"obstacles[{i}]", "covers the start position")
+            for j, (x, y) in enumerate(waypoints):
+                if distance_to_shape(x, y, shape) <= 0.0:
+                    what = "the target" if len(waypoints) == 1 else f"waypoints[{j}]"
+                    raise self.fail(f"obstacles[{i}]", f"covers {what} ({x:g}, {y:g})")
         return World(
             name=name,
             start=start,
