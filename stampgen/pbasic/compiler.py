@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 from stampgen.pbasic import opcodes as oc
 from stampgen.pbasic import symbols as sy
-from stampgen.pbasic.bitstream import MAX_PROGRAM_BITS, BitStream
+from stampgen.pbasic.bitstream import BitStream
 from stampgen.pbasic.conditional import ConditionalMixin
 from stampgen.pbasic.declarations import DeclarationMixin
 from stampgen.pbasic.errors import PBasicError
@@ -154,15 +154,18 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
     def op(self, code: int) -> None:
         """``0`` + 6-bit opcode."""
         self.bits.write(code, 7)
+        self._check_room()
 
     def push(self, expr: Expr) -> None:
         """``1 X(e)``: push an expression in the main stream."""
         self.bits.write(1, 1)
         self.bits.write(expr.bits, expr.n)
+        self._check_room()
 
     def raw(self, expr: Expr) -> None:
         """``X(e)`` with no leading bit."""
         self.bits.write(expr.bits, expr.n)
+        self._check_room()
 
     def bit(self, b: int) -> None:
         self.bits.write(b, 1)
@@ -247,11 +250,11 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
             self.bits = BitStream()
 
     def _check_room(self) -> None:
-        """EEPROM full (127), or the program ran into DATA (124), as bits are entered."""
+        """The program ran into DATA (124) or past the EEPROM (127), as bits are entered."""
         length = self.bits.length
-        if length > MAX_PROGRAM_BITS:
-            raise self.fail(127)
         low = 2047 - (length - 1) // 8 if length else 2048
+        if low < 0:
+            raise self.fail(127)
         if low < self._low_byte:
             for b in range(low, self._low_byte):
                 if self.flags[b] & 3 in (1, 2):
