@@ -104,6 +104,10 @@ def test_json_world_and_waypoints(tmp_path: Path) -> None:
             "covers the start position",
         ),
         (
+            '[[obstacles]]\ntype = "rectangle"\nmin = [90, 40]\nmax = [110, 60]\n',
+            "obstacles[0]: covers the target (100, 50)",
+        ),
+        (
             '[[obstacles]]\ntype = "circle"\ncenter = ["a", 1]\nradius = 5\n',
             "center[0]: must be a number",
         ),
