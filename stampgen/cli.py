@@ -349,6 +349,9 @@ def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str |
               help="Eq. (5) virtual goal distance f_r (obstacle_avoidance).")
 @click.option("--d", "d", type=float, default=5.0, show_default=True, metavar="CM",
               help="Eq. (5) obstacle distance d (obstacle_avoidance).")
+@click.option("--hold", type=int, default=4, show_default=True, metavar="CYCLES",
+              help="obstacle_avoidance: keep steering away for this many control cycles "
+                   "(~46 ms each) after the IR last saw something, 1..15.")
 @click.option("--target", type=(float, float), default=None, metavar="X Y",
               help="Goal in cm from the start pose (x ahead, y left). Default: 100 50.")
 @click.option("--waypoints", type=click.Path(dir_okay=False), metavar="FILE",
@@ -378,7 +381,8 @@ def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str |
                    "virtual BS2 (starting from the statement model), or the model alone.")
 @click.option("--help-calibration", is_flag=True, help="Show the calibration file format.")
 @expected_errors
-def build_cmd(k1: float, k2: float, fr: float, d: float, target: tuple[float, float] | None,
+def build_cmd(k1: float, k2: float, fr: float, d: float, hold: int,
+              target: tuple[float, float] | None,
               waypoints: str | None, template: str, calibration: str | None, telemetry: int,
               stop_radius: float, distance: float, name: str | None, output: str,
               as_json: bool, timing: str, help_calibration: bool) -> None:
@@ -403,7 +407,8 @@ def build_cmd(k1: float, k2: float, fr: float, d: float, target: tuple[float, fl
     if help_calibration:
         click.echo(design_cli.calibration_help())
         return
-    design_cli.build_command(k1=k1, k2=k2, fr=fr, d=d, target=target, waypoints=waypoints,
+    design_cli.build_command(k1=k1, k2=k2, fr=fr, d=d, hold=hold, target=target,
+                             waypoints=waypoints,
                              template=template, calibration=calibration, telemetry=telemetry,
                              stop_radius=stop_radius, distance=distance, name=name,
                              output=output, as_json=as_json, timing=timing, echo=click.echo,

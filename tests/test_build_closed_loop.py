@@ -72,3 +72,30 @@ def test_telemetry_reports_the_dead_reckoned_pose() -> None:
     assert np.hypot(last["x_cm"] - x[-1], last["y_cm"] - y[-1]) < 3.0  # estimate vs truth
     assert all(650 <= row["pulse_left"] <= 850 and 650 <= row["pulse_right"] <= 850
                for row in rows)
+
+
+@pytest.mark.parametrize(("k1", "k2"), [(1, 10), (10, 0), (1, 3)])
+def test_obstacle_avoidance_goes_round_the_can(k1: float, k2: float) -> None:
+    # the paper's figure 8 set-up: a can on the straight line from the start to the target
+    world = load_world("square_obstacle")
+    b = build(BuildOptions(template="obstacle_avoidance", k1=k1, k2=k2,
+                           targets=tuple(world.waypoints)))
+    r = run_image(tokenize(b.source).eeprom, world, max_time_s=60)
+    assert r.reason == "end" and r.summary.collisions == 0
+    assert r.summary.min_clearance_cm is not None and r.summary.min_clearance_cm > 0
+    assert r.summary.final_error_cm < 6.0  # dead reckoning through the swerves
+
+
+def test_every_path_through_a_pass_takes_as_long() -> None:
+    # the pads (PAUSE SatPad / AvoidPad) even out the branches: pass A measured on the VM
+    # with nothing in front (goal seeking) and with an obstacle always seen (avoiding)
+    from stampgen.design.vmtiming import measure_passes
+
+    b = build(BuildOptions(template="obstacle_avoidance"))
+    pauses = {n: p["pause_ms"] for n, p in b.record["timing"]["passes"].items()}
+    image = tokenize(b.source).eeprom
+    free = measure_passes(image, ["A", "B"], pauses, ir_level=1)
+    seen = measure_passes(image, ["A", "B"], pauses, ir_level=0)
+    assert free is not None and seen is not None
+    assert abs(free["A"] - seen["A"]) < 0.6  # PAUSE comes in whole ms
+    assert abs(free["B"] - seen["B"]) < 1.0

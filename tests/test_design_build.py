@@ -294,3 +294,11 @@ def test_timing_measured_on_the_virtual_bs2_agrees_with_the_model() -> None:
     near = build(BuildOptions(targets=((0.5, 0.0),)))
     assert near.record["timing"]["model"].startswith("statement")
     assert any("kept the statement model" in w for w in near.record["warnings"])
+
+
+def test_avoidance_hold_is_validated_and_rendered() -> None:
+    with pytest.raises(UsageError, match=r"--hold = 0: must be 1..15 cycles"):
+        build(BuildOptions(template="obstacle_avoidance", hold_cycles=0))
+    b = build(BuildOptions(template="obstacle_avoidance", hold_cycles=9, timing="model"))
+    assert "HoldCycles   CON 9" in b.source and "--hold 9" in b.source
+    assert b.record["parameters"]["hold_cycles"] == 9

@@ -17,7 +17,7 @@ def calibration_help() -> str:
     return doc[start:].rstrip() + "\n"
 
 
-def build_command(*, k1: float, k2: float, fr: float, d: float,
+def build_command(*, k1: float, k2: float, fr: float, d: float, hold: int = 4,
                   target: tuple[float, float] | None, waypoints: str | None, template: str,
                   calibration: str | None, telemetry: int, stop_radius: float, distance: float,
                   name: str | None, output: str, as_json: bool, timing: str = "vm",
@@ -34,7 +34,7 @@ def build_command(*, k1: float, k2: float, fr: float, d: float,
                         targets=tuple((float(x), float(y)) for x, y in goals),
                         waypoints_file=waypoints, robot=robot, calibration_file=calibration,
                         telemetry=telemetry, stop_radius_cm=stop_radius, distance_cm=distance,
-                        name=name, timing=timing)
+                        name=name, timing=timing, hold_cycles=hold)
     result = build(opts)
     bs2_path, json_path = write_build(result, output)
     for warning in result.record["warnings"]:

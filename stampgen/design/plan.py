@@ -70,6 +70,9 @@ class BuildOptions:
     #: where each pass's T_exe comes from: "vm" (measured on the virtual BS2, the statement
     #: model's figures as the starting point) or "model" (the statement model alone)
     timing: str = "vm"
+    #: obstacle_avoidance: cycles (A + B, ~46 ms each) to keep steering away after the IR
+    #: last saw something, so the robot does not turn straight back into the obstacle
+    hold_cycles: int = 4
 
 
 @dataclass(frozen=True)
@@ -110,6 +113,8 @@ def validate(opts: BuildOptions) -> None:
                 raise UsageError(
                     f"{where}: {axis} = {v:g} cm is outside what 16-bit fixed point holds "
                     f"at 1/{POS_PER_CM} cm (allowed -{COORD_LIMIT_CM:g}..{COORD_LIMIT_CM:g} cm)")
+    if not 1 <= opts.hold_cycles <= 15:
+        raise UsageError(f"--hold = {opts.hold_cycles}: must be 1..15 cycles")
     if opts.timing not in ("model", "vm"):
         raise UsageError(f"--timing {opts.timing!r}: choose 'model' or 'vm'")
     if opts.name is not None and not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", opts.name):
@@ -200,7 +205,8 @@ def _parameters(opts: BuildOptions, info_kind: str, extra: list[tuple[str, str]]
     if info_kind == "navigation":
         rows += [("k1", f"{opts.k1:g} 1/s"), ("k2", f"{opts.k2:g} 1/s")]
         if opts.template == "obstacle_avoidance":
-            rows += [("f_r", f"{opts.fr:g} cm"), ("d", f"{opts.d:g} cm")]
+            rows += [("f_r", f"{opts.fr:g} cm"), ("d", f"{opts.d:g} cm"),
+                     ("avoidance hold", f"{opts.hold_cycles} cycles after a sighting")]
         goals = "  ".join(f"({x:g}, {y:g})" for x, y in opts.targets)
         rows += [("goals (cm)", goals), ("stop radius", f"{opts.stop_radius_cm:g} cm")]
         if len(opts.targets) > 1:
@@ -230,6 +236,8 @@ def _command(opts: BuildOptions, kind: str) -> str:
         parts += [f"--k1 {opts.k1:g}", f"--k2 {opts.k2:g}"]
         if opts.template == "obstacle_avoidance":
             parts += [f"--fr {opts.fr:g}", f"--d {opts.d:g}"]
+            if opts.hold_cycles != 4:
+                parts.append(f"--hold {opts.hold_cycles}")
         if opts.waypoints_file:
             parts.append(f"--waypoints {Path(opts.waypoints_file).name}")
         else:
@@ -249,8 +257,26 @@ def _command(opts: BuildOptions, kind: str) -> str:
     return " ".join(parts)
 
 
+#: PAUSE pads that make both ways through an IF take as long (dead reckoning assumes every
+#: pass of a kind lasts the same): constant name -> the IF line it evens out
+PADS = {"SatPad": "IF tmp > VMax THEN", "AvoidPad": "IF avoid > 0 THEN",
+        "SeenPad": "IF irL = 0 OR irR = 0 THEN"}
+
+
+def _pads(source: str, pads: dict[str, int]) -> dict[str, int]:
+    """Each pad = the slower branch's time - the faster one's (the pad's own wait excluded)."""
+    out = dict(pads)
+    for name, header in PADS.items():
+        if f"PAUSE {name}" not in source:
+            continue
+        times = [t.exe_ms for t in timing.branch_times(source, header)]
+        out[name] = max(0, int(round(max(times) - min(times))))
+    return out
+
+
 def _navigation(opts: BuildOptions, period_ms: float, pauses: dict[str, int],
-                exes: dict[str, float]) -> tuple[dict[str, Any], dict[str, Any]]:
+                exes: dict[str, float],
+                pads: dict[str, int] | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
     """(template context `nav`, record fragment) for a loop period of `period_ms`."""
     r = opts.robot
     vmax = int(math.floor(r.v_max_cm_s / SPEED_UNIT + 1e-9))
@@ -295,7 +321,8 @@ def _navigation(opts: BuildOptions, period_ms: float, pauses: dict[str, int],
         "pauses": pauses, "period_ms": period_ms, "target_ms": TARGET_PERIOD_MS,
         "telemetry": opts.telemetry, "goal_indent": 6,
         "d_r_cm": d_r, "beta": beta, "beta_deg": math.degrees(beta_rad),
-        "back_away": 128 - beta, "dr_pos": dr_pos,
+        "back_away": 128 - beta, "dr_pos": dr_pos, "hold": opts.hold_cycles,
+        "pads": pads or {name: 0 for name in PADS},
     }
     v_av, w_av = control.avoidance(opts.fr, opts.d, opts.k1, opts.k2)
     rec = {
@@ -453,10 +480,12 @@ def build(opts: BuildOptions) -> Build:
         pauses = {n: 10 for n in names}
         measured: dict[str, float] | None = None
         predicted: dict[str, float] | None = None  # the statement model's, for the record
+        avoiding = opts.template == "obstacle_avoidance"
+        pads = {name: 0 for name in PADS}  # ms of PAUSE evening out the branches of a pass
         for _ in range(8):  # render, time each pass, choose the pauses, until nothing changes
             periods = {n: _period(straight, exes[n], pauses[n]) for n in names}
             period = (periods["A"] + periods["B"]) / 2  # what dead reckoning integrates
-            nav, nav_rec = _navigation(opts, period, pauses, exes)
+            nav, nav_rec = _navigation(opts, period, pauses, exes, pads)
             how = "virtual BS2" if measured else ("measured" if r.t_exe_ms is not None
                                                    else "statement model")
             ctx = dict(base, parameters=_parameters(opts, info.kind, _timing_rows(
@@ -474,14 +503,24 @@ def build(opts: BuildOptions) -> Build:
             else:
                 new_exes = measured
             new_pauses = {n: _pause_for(new_exes[n], straight) for n in names}
-            if (new_exes, new_pauses) == (exes, pauses):
-                if opts.timing == "vm" and measured is None:
-                    predicted = dict(periods)
-                    measured = _measure_on_vm(source, names, opts.telemetry, pauses, warnings)
-                    if measured is not None:
+            new_pads = _pads(source, pads) if measured is None else pads
+            if (new_exes, new_pauses, new_pads) != (exes, pauses, pads):
+                exes, pauses, pads = new_exes, new_pauses, new_pads
+                continue
+            if avoiding and measured is not None:  # AvoidPad from the VM: avoiding vs seeking
+                seen = _measure_on_vm(source, names, opts.telemetry, pauses, warnings,
+                                      ir_level=0)
+                if seen is not None:
+                    new_pad = max(0, pads["AvoidPad"] + int(round(measured["A"] - seen["A"])))
+                    if new_pad != pads["AvoidPad"]:
+                        pads = dict(pads, AvoidPad=new_pad)
                         continue
-                break
-            exes, pauses = new_exes, new_pauses
+            if opts.timing == "vm" and measured is None:
+                predicted = dict(periods)
+                measured = _measure_on_vm(source, names, opts.telemetry, pauses, warnings)
+                if measured is not None:
+                    continue
+            break
         else:  # pragma: no cover - the model converges in two or three passes
             raise StampgenError("timing model did not converge")
         p_loop = max(periods.values())
@@ -498,7 +537,8 @@ def build(opts: BuildOptions) -> Build:
                                 "waypoint_radius_cm": opts.waypoint_radius_cm,
                                 "telemetry_every": opts.telemetry}
         if opts.template == "obstacle_avoidance":
-            record["parameters"].update({"f_r_cm": opts.fr, "d_cm": opts.d})
+            record["parameters"].update({"f_r_cm": opts.fr, "d_cm": opts.d,
+                                         "hold_cycles": opts.hold_cycles})
         record.update(nav_rec)
         record["timing"] = {
             "model": "virtual BS2 (build --timing vm)" if measured else
@@ -508,7 +548,7 @@ def build(opts: BuildOptions) -> Build:
             "passes": {n: {"t_exe_ms": exes[n], "pause_ms": pauses[n], "period_ms": periods[n]}
                        for n in names},
             "t_exe_ms": exes["A"], "period_ms": period, "pulses_per_s": 1000 / period,
-            "control_period_ms": cycle,
+            "control_period_ms": cycle, "pads_ms": pads,
             "telemetry_bytes": 19 if opts.telemetry else 0,
         }
         if measured and predicted:  # issue 6: predicted and emulated side by side, within 2 %
@@ -539,14 +579,14 @@ def _timing_rows(exes: dict[str, float], pauses: dict[str, int], periods: dict[s
 
 
 def _measure_on_vm(source: str, names: list[str], telemetry: int, pauses: dict[str, int],
-                   warnings: list[str]) -> dict[str, float] | None:
+                   warnings: list[str], ir_level: int = 1) -> dict[str, float] | None:
     """T_exe of each pass on the virtual BS2, or None (with a warning) if it cannot be seen."""
     sequence = ["A", "B"] * max(telemetry, 1) + (["T1", "T2"] if telemetry else [])
     try:
         from stampgen.design.vmtiming import measure_passes
         from stampgen.pbasic import tokenize  # type: ignore[attr-defined]
 
-        got = measure_passes(tokenize(source).eeprom, sequence, pauses)
+        got = measure_passes(tokenize(source).eeprom, sequence, pauses, ir_level=ir_level)
     except (ImportError, StampgenError) as exc:  # a broken tokenizer or VM: say so, go on
         warnings.append(f"--timing vm: the virtual BS2 could not run the program ({exc}); "
                         "kept the statement model")

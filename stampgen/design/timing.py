@@ -441,3 +441,35 @@ def loop_passes(source: str, label: str | None = "Main") -> list[PathTime]:
         jump = PathTime(exe_ms=_COSTS["ELSE"][0]) if k < len(branches) - 1 else PathTime()
         passes.append(pre + tests + branch + jump + post)
     return passes
+
+
+def branch_times(source: str, header: str) -> list[PathTime]:
+    """Slowest path through each branch of the IF block whose line reads `header`.
+
+    Used to pad a short branch with a PAUSE so that every path through a pass takes the same
+    time (dead reckoning assumes a fixed pass period).
+    """
+    lines = source.splitlines()
+    texts = [_strip_comment(raw) for raw in lines]
+    try:
+        start = texts.index(header)
+    except ValueError:
+        raise ValueError(f"no line {header!r} in the program") from None
+    subs = subroutines(source)
+    depth, branches = 0, [[]]  # type: tuple[int, list[list[str]]]
+    for i in range(start, len(texts)):
+        t = texts[i]
+        head = t.split()[0].upper() if t else ""
+        if head == "IF" and re.fullmatch(r"(?i)IF\s+.+\s+THEN", t):
+            depth += 1
+            if depth == 1:
+                continue
+        elif head == "ENDIF":
+            depth -= 1
+            if depth == 0:
+                return [_slowest(time_statements("\n".join(b), subs)) for b in branches]
+        elif depth == 1 and head in ("ELSE", "ELSEIF"):
+            branches.append([])
+            continue
+        branches[-1].append(lines[i])
+    raise ValueError(f"{header!r}: IF without ENDIF")

@@ -18,10 +18,11 @@ IR_RECEIVERS = (9, 0)  # read 1 = nothing seen
 
 
 def measure_passes(image: bytes, sequence: list[str], pauses: dict[str, int],
-                   seconds: float = 4.0) -> dict[str, float] | None:
+                   seconds: float = 4.0, ir_level: int = 1) -> dict[str, float] | None:
     """Median T_exe (ms) of each pass name, None if some pass never ran (program ended).
 
     `sequence` is the order the passes repeat in, starting with the loop's first pass.
+    `ir_level` is what the IR receivers read: 1 = nothing in front, 0 = an obstacle always.
     """
     try:
         from stampgen.vm.devices import Device
@@ -30,7 +31,7 @@ def measure_passes(image: bytes, sequence: list[str], pauses: dict[str, int],
         raise StampgenError(f"--timing vm: the virtual BS2 is not available ({exc})") from None
 
     class Bench(Device):
-        """Remembers the servo pulses; the IR receivers read 1 (nothing in front)."""
+        """Remembers the servo pulses; the IR receivers read `ir_level`."""
 
         def __init__(self) -> None:
             self.starts: list[float] = []
@@ -43,7 +44,7 @@ def measure_passes(image: bytes, sequence: list[str], pauses: dict[str, int],
                 self.widths[pin].append(width_us)
 
         def sample(self, t_us: float, pin: int) -> int | None:
-            return 1 if pin in IR_RECEIVERS else None
+            return ir_level if pin in IR_RECEIVERS else None
 
     bench = Bench()
     machine = Machine(image)
