@@ -18,7 +18,16 @@ from stampgen.pbasic.conditional import ConditionalMixin
 from stampgen.pbasic.declarations import DeclarationMixin
 from stampgen.pbasic.errors import PBasicError
 from stampgen.pbasic.expr import COMPARISONS, Expr, ExpressionMixin, Split, const_item
-from stampgen.pbasic.lexer import END, END_HARD, OPERATOR, PUNCT, SYMBOL, Element, _char_value
+from stampgen.pbasic.lexer import (
+    DIRECTIVE,
+    END,
+    END_HARD,
+    OPERATOR,
+    PUNCT,
+    SYMBOL,
+    Element,
+    _char_value,
+)
 
 MAX_NESTING = 16
 MAX_EXITS = 16
@@ -219,7 +228,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
     # ---- the program ---------------------------------------------------------------------------
     def compile(self) -> None:
         """All passes after the editor directives (tokens.md §6.1)."""
-        if self.lang250:
+        if self.lang250 and any(e.kind == DIRECTIVE for e in self.elements):
             self.compile_conditionals()
         self.compile_constants("PIN", False)
         self.compile_constants("CON", False)
@@ -230,13 +239,12 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
         self.compile_variables(False)
         self.compile_variables(True)
         gosubs = 0
-        self.pos = 0
-        while self.more():
-            e = self.get()
-            if self.keyword(e) == "GOSUB":
+        for k in range(self.end):
+            e = self.elements[k]
+            if e.kind == SYMBOL and e.value == "GOSUB" and not self.cancelled[k]:
                 gosubs += 1
                 if gosubs > MAX_GOSUBS:
-                    raise self.fail(145)
+                    raise PBasicError(145, e.start, e.length)
         self.bits.address(14 * (gosubs + 1))
         self.bits.write(0, 14 * gosubs)
         self.pos = 0
