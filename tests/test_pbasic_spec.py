@@ -182,3 +182,31 @@ def test_eeprom_full() -> None:
     with pytest.raises(PBasicError) as info:
         tokenize(HEAD + "W1 = W2 + W3 * W4\n" * 420)
     assert info.value.code == 127
+
+
+@pytest.mark.parametrize(
+    ("directives", "same_as"),
+    [  # §7.3: sections not chosen are removed before any other pass; directives emit nothing
+        ("#IF 0 #THEN\nHIGH 1\n#ELSE\nLOW 1\n#ENDIF\n", "LOW 1\n"),
+        ("#DEFINE Fast\n#IF Fast #THEN\nHIGH 2\n#ENDIF\n", "HIGH 2\n"),  # plain #DEFINE = 65535
+        ("#DEFINE N = 3\n#IF N = 3 AND $PBASIC = 250 #THEN\nHIGH 3\n#ENDIF\n", "HIGH 3\n"),
+        ("#IF Undefined #THEN\nHIGH 4\n#ELSE\nLOW 4\n#ENDIF\n", "LOW 4\n"),  # undefined = 0
+        ("#SELECT $STAMP\n#CASE BS2\nHIGH 5\n#CASE #ELSE\nLOW 5\n#ENDSELECT\n", "HIGH 5\n"),
+    ],
+)
+def test_conditional_compilation(directives: str, same_as: str) -> None:
+    assert tokenize(HEAD + directives).eeprom == tokenize(HEAD + same_as).eeprom
+
+
+def test_conditional_compilation_errors() -> None:
+    with pytest.raises(PBasicError) as info:
+        tokenize(HEAD + '#ERROR "Wrong board"\n')
+    assert (info.value.code, info.value.message) == (199, "Wrong board")
+    # §7.3: SQR-type operators and MIN MAX ... are not allowed in directives (189)
+    for expr in ("SQR 4", "1 MIN 2"):
+        with pytest.raises(PBasicError) as info:
+            tokenize(HEAD + f"#IF {expr} #THEN\n#ENDIF\nEND\n")
+        assert info.value.code == 189, expr
+    with pytest.raises(PBasicError) as info:
+        tokenize("' {$STAMP BS2}\n#IF 1 #THEN\n#ENDIF\n")  # 2.0: '#' is not a character
+    assert info.value.code == 103
