@@ -1,10 +1,11 @@
 """How well a run went: the summary `simulate` prints and `sweep` ranks by.
 
 The fields are the ones the issue names: `reached` (ended within the world's tolerance of the
-target), `time_s` (first time within that tolerance, None if never), `final_error_cm`,
-`min_clearance_cm` (closest approach of the robot's body to an obstacle or wall, None in an
-empty world) and `collisions` (how many times the body came into contact with an obstacle or
-left the bounds; each contact counts once however long it lasts).
+target), `time_s` (first time within that tolerance, None if never, counted from the first
+trace row: for the firmware that is its first servo pulse, after the start-up beep),
+`final_error_cm`, `min_clearance_cm` (closest approach of the robot's body to an obstacle or
+wall, None in an empty world) and `collisions` (how many times the body came into contact with
+an obstacle or left the bounds; each contact counts once however long it lasts).
 """
 
 from __future__ import annotations
@@ -83,7 +84,7 @@ def summarize(
             break
         first += int(near[0])
     inside = np.nonzero(dist[first:] <= world.tolerance_cm)[0]
-    time_s = float(t[first + inside[0]]) if inside.size else None
+    time_s = float(t[first + inside[0]] - t[0]) if inside.size else None
     gap = body_clearance(world, xs, ys, body_radius)
     has_obstacles = bool(world.obstacles) or (world.bounds is not None and world.bounds.walls)
     touching = gap < 0.0
