@@ -172,7 +172,6 @@ class BoeBot(Device):
         self.ir_last = [1, 1]
         self.samples: list[Sample] = []
         self.tones: list[tuple[float, float, int, int]] = []
-        self.events = 0
         self._rng = random.Random(p.seed)
         self._gain = [1.0, 1.0]
         if p.speed_spread > 0:
@@ -196,7 +195,6 @@ class BoeBot(Device):
     def pulse(self, t_us: float, pin: int, width_us: float) -> None:
         if pin != LEFT_SERVO and pin != RIGHT_SERVO:
             return
-        self.events += 1
         self.advance(t_us)
         side = 0 if pin == LEFT_SERVO else 1
         width = width_us / 2.0
@@ -217,7 +215,6 @@ class BoeBot(Device):
             self._pending.sort()
 
     def tone(self, t_us: float, pin: int, duration_us: float, freq1: int, freq2: int) -> None:
-        self.events += 1
         if pin == PIEZO:
             self.tones.append((t_us / 1e6, duration_us / 1e6, freq1, freq2))
             return
