@@ -32,6 +32,14 @@ from stampgen.vm.machine import Machine, StopReason
 _CHUNK_US = 500_000.0
 
 
+def sample_arrays(
+    samples: list[Sample],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(t, x, y, theta) columns of trace rows."""
+    cols = np.array([(s.t_s, s.x, s.y, s.theta) for s in samples], dtype=float).reshape(-1, 4)
+    return cols[:, 0], cols[:, 1], cols[:, 2], cols[:, 3]
+
+
 @dataclass
 class SimResult:
     """Everything one closed-loop run produced."""
@@ -50,11 +58,7 @@ class SimResult:
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(t, x, y, theta) of the trace rows as numpy arrays."""
-        t = np.array([s.t_s for s in self.samples])
-        x = np.array([s.x for s in self.samples])
-        y = np.array([s.y for s in self.samples])
-        th = np.array([s.theta for s in self.samples])
-        return t, x, y, th
+        return sample_arrays(self.samples)
 
     @property
     def speedup(self) -> float:
@@ -109,9 +113,7 @@ def run_image(
         end_us += params.hold_ms * 1000.0 + 20 * params.tau_s * 1e6
     bot.settle(end_us)
     wall = time.perf_counter() - t0
-    t = np.array([s.t_s for s in bot.samples])
-    x = np.array([s.x for s in bot.samples])
-    y = np.array([s.y for s in bot.samples])
+    t, x, y, _ = sample_arrays(bot.samples)
     summary = summarize(world, t, x, y, params.body_radius_cm)
     return SimResult(
         world=world,
