@@ -83,11 +83,11 @@ def test_obstacle_avoidance_goes_round_the_can(k1: float, k2: float) -> None:
     r = run_image(tokenize(b.source).eeprom, world, max_time_s=60)
     assert r.reason == "end" and r.summary.collisions == 0
     assert r.summary.min_clearance_cm is not None and r.summary.min_clearance_cm > 0
-    assert r.summary.final_error_cm < 6.0  # dead reckoning through the swerves
+    assert r.summary.reached and r.summary.final_error_cm < 3.0  # dead reckoning held up
 
 
 def test_every_path_through_a_pass_takes_as_long() -> None:
-    # the pads (PAUSE SatPad / AvoidPad) even out the branches: pass A measured on the VM
+    # the AvoidPad PAUSE evens out pass A's branches: measured on the VM
     # with nothing in front (goal seeking) and with an obstacle always seen (avoiding)
     from stampgen.design.vmtiming import measure_passes
 

@@ -259,8 +259,7 @@ def _command(opts: BuildOptions, kind: str) -> str:
 
 #: PAUSE pads that make both ways through an IF take as long (dead reckoning assumes every
 #: pass of a kind lasts the same): constant name -> the IF line it evens out
-PADS = {"SatPad": "IF tmp > VMax THEN", "AvoidPad": "IF avoid > 0 THEN",
-        "SeenPad": "IF irL = 0 OR irR = 0 THEN"}
+PADS = {"AvoidPad": "IF avoid > 0 THEN", "SeenPad": "IF irL = 0 OR irR = 0 THEN"}
 
 
 def _pads(source: str, pads: dict[str, int]) -> dict[str, int]:
@@ -321,7 +320,7 @@ def _navigation(opts: BuildOptions, period_ms: float, pauses: dict[str, int],
         "pauses": pauses, "period_ms": period_ms, "target_ms": TARGET_PERIOD_MS,
         "telemetry": opts.telemetry, "goal_indent": 6,
         "d_r_cm": d_r, "beta": beta, "beta_deg": math.degrees(beta_rad),
-        "back_away": 128 - beta, "dr_pos": dr_pos, "hold": opts.hold_cycles,
+        "dr_pos": dr_pos, "hold": opts.hold_cycles,
         "pads": pads or {name: 0 for name in PADS},
     }
     v_av, w_av = control.avoidance(opts.fr, opts.d, opts.k1, opts.k2)
