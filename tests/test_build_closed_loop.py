@@ -99,3 +99,32 @@ def test_every_path_through_a_pass_takes_as_long() -> None:
     assert free is not None and seen is not None
     assert abs(free["A"] - seen["A"]) < 0.6  # PAUSE comes in whole ms
     assert abs(free["B"] - seen["B"]) < 1.0
+
+
+def test_straight_run_utility_drives_the_eq3_distance_and_turns_once() -> None:
+    # eq. (3): 51 cm at the table's top speed 16.5 cm/s with 24.6 ms loops = 126 pulses; the
+    # simulated robot (same servo model) must end the run 51 cm out, then spin ~360 degrees
+    b = build(BuildOptions(template="straight_run", distance_cm=51))
+    world = replace(load_world("square"), bounds=None)
+    r = run_image(tokenize(b.source).eeprom, world, max_time_s=20, stop_at_rest=False)
+    assert r.reason == "end"
+    t, x, y, th = r.arrays()
+    turning = int(np.argmax(np.abs(th) > 0.01))  # first sample of the spin
+    assert x[turning] == pytest.approx(51, abs=1.0) and abs(y[turning]) < 1.0
+    assert np.degrees(th[-1]) == pytest.approx(360, abs=8)  # 82 whole pulses, servo lag
+
+
+def test_telemetry_lines_follow_the_documented_format() -> None:
+    from stampgen.design import telemetry
+
+    _, r = _run(1, 10, (100, 50), telemetry=3)
+    lines = [ln for ln in r.debug.split(b"\r") if ln]
+    assert lines and all(len(ln) + 1 == telemetry.LINE_BYTES for ln in lines)
+    first = telemetry.decode(lines[0])
+    assert first["x"] >= 0 and 650 <= first["pulse_left"] <= 850
+    # hand-made line: x = -1 (FFFF) = -1/32 cm, y = 0x0320 = 800 = 25 cm, 64 brads = 90 deg
+    row = telemetry.decode(b"TFFFF032040" + b"2EE" + b"29C" + b"2\r")
+    assert (row["x_cm"], row["y_cm"], row["heading_deg"]) == (-1 / 32, 25.0, 90.0)
+    assert (row["pulse_left"], row["pulse_right"], row["ir"]) == (750, 668, 2)
+    with pytest.raises(ValueError):
+        telemetry.decode(b"hello")
