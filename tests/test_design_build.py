@@ -302,3 +302,22 @@ def test_avoidance_hold_is_validated_and_rendered() -> None:
     b = build(BuildOptions(template="obstacle_avoidance", hold_cycles=9, timing="model"))
     assert "HoldCycles   CON 9" in b.source and "--hold 9" in b.source
     assert b.record["parameters"]["hold_cycles"] == 9
+
+
+def test_a_measured_t_exe_from_the_calibration_file_wins(tmp_path: Path) -> None:
+    cal = tmp_path / "bot.toml"
+    cal.write_text("[timing]\nt_exe_ms = 19.0\n")
+    from stampgen.design.robot import load_calibration
+
+    rec = build(BuildOptions(robot=load_calibration(cal))).record["timing"]
+    assert rec["model"] == "measured (calibration)"
+    assert rec["passes"]["A"]["t_exe_ms"] == pytest.approx(19.0, abs=0.01)
+    assert rec["passes"]["A"]["pause_ms"] == 1  # 23 - 3.0 - 19.0
+
+
+def test_sixteen_waypoints_with_avoidance_and_telemetry_fit() -> None:
+    goals = tuple((10.0 * i, (-1) ** i * 20.0) for i in range(16))
+    b = build(BuildOptions(template="obstacle_avoidance", targets=goals, telemetry=5,
+                           timing="model"))
+    assert b.record["usage"]["ram_bytes"] == 26 and b.record["usage"]["eeprom_bytes"] < 2048
+    assert "LastWp       CON 15" in b.source

@@ -514,8 +514,8 @@ def build(opts: BuildOptions) -> Build:
                     if new_pad != pads["AvoidPad"]:
                         pads = dict(pads, AvoidPad=new_pad)
                         continue
-            if opts.timing == "vm" and measured is None:
-                predicted = dict(periods)
+            if opts.timing == "vm" and measured is None and r.t_exe_ms is None:
+                predicted = dict(periods)  # (a T_exe measured on the robot wins over the VM)
                 measured = _measure_on_vm(source, names, opts.telemetry, pauses, warnings)
                 if measured is not None:
                     continue
