@@ -1,6 +1,14 @@
-"""Controller design for the Boe-Bot: robot model, control laws, reference model, fixed point,
-timing (eq. 3), lookup tables, template rendering and `stampgen build`.
+"""Controller design for the Boe-Bot and `stampgen build`.
 
-Pure numpy functions live in robot.py, control.py, reference.py; everything the firmware needs
-is computed in plan.py and rendered by render.py.
+* robot.py      - the Boe-Bot model (wheels, servo curves) and calibration files
+* control.py    - eq. (4)/(5), wheel speeds and saturation, vectorised (numpy)
+* reference.py  - the host float closed loop, many (k1, k2, start) runs at once
+* fixedpoint.py - */ 8.8, ** 0.16 and brads, with their quantization errors
+* timing.py     - eq. (3) and the per-statement execution-time model (T_exe)
+* vmtiming.py   - T_exe measured by running a built program on the virtual BS2
+* tables.py     - speed -> PULSOUT width, distance -> pulses, angle -> pulses
+* telemetry.py  - the firmware's DEBUG telemetry line, documented, with a decoder
+* render.py     - finding and rendering the Jinja2 templates (templates/*.bs2.j2)
+* plan.py       - the build pipeline: numbers -> PBASIC -> tokenized, checked, recorded
+* cli.py        - what `stampgen build` does once click has parsed the options
 """
