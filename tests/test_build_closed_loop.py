@@ -128,3 +128,22 @@ def test_telemetry_lines_follow_the_documented_format() -> None:
     assert (row["pulse_left"], row["pulse_right"], row["ir"]) == (750, 668, 2)
     with pytest.raises(ValueError):
         telemetry.decode(b"hello")
+
+
+def test_a_calibration_file_corrects_for_off_centre_servos() -> None:
+    # a robot whose servos stand still at 756 (left) and 746 (right) instead of 750: firmware
+    # for the nominal robot veers off; firmware built with those centres reaches the target
+    from stampgen.design.robot import robot_from_mapping
+    from stampgen.sim.robot import RobotParams
+
+    world = load_world("square")
+    params = RobotParams(trim_left=6, trim_right=-4)
+    measured = robot_from_mapping({"servo": {"left": {"center": 756},
+                                             "right": {"center": 746}}}, source="bot.toml")
+    errors = []
+    for robot in (DEFAULT_ROBOT, measured):
+        b = build(BuildOptions(robot=robot, targets=tuple(world.waypoints)))
+        r = run_image(tokenize(b.source).eeprom, world, max_time_s=60, params=params,
+                      robot=DEFAULT_ROBOT)
+        errors.append(r.summary.final_error_cm)
+    assert errors[0] > 10 and errors[1] < 3
