@@ -78,6 +78,7 @@ def test_paper_gains_in_the_firmware() -> None:
     b0 = build(BuildOptions(k1=10, k2=0))
     assert "Ka" not in {g["name"] for g in b0.record["gains"]}
     assert "w = 0" in b0.source
+    assert any(w.startswith("k2 = 0: the bearing never decays") for w in b0.record["warnings"])
     for g in b.record["gains"] + b0.record["gains"]:
         assert g["rel_error"] <= 0.01
 

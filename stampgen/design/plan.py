@@ -527,6 +527,10 @@ def build(opts: BuildOptions) -> Build:
             warnings.append(f"a servo loop pass takes {p_loop:.1f} ms, more than the servos' "
                             "~25 ms pulse timeout: they slow down between pulses")
         cycle = periods["A"] + periods["B"]
+        if opts.k2 == 0:
+            warnings.append("k2 = 0: the bearing never decays (robot.md 2.2): the robot keeps "
+                            "its initial bearing and spirals in; a goal at 90 degrees to the "
+                            "side is never reached")
         for gain_name, k in (("k1", opts.k1), ("k2", opts.k2)):
             if k * cycle / 1000 >= 1:
                 warnings.append(f"{gain_name} * control period = {k * cycle / 1000:.2f} >= 1: "
