@@ -363,7 +363,8 @@ def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str |
               help="Your robot's measured numbers (TOML or JSON): wheels, servo curves, "
                    "T_exe. See `stampgen build --help-calibration`.")
 @click.option("--telemetry", type=click.IntRange(0, 255), default=0, show_default=True,
-              metavar="N", help="Send one telemetry line over DEBUG every N loops (0 = off).")
+              metavar="N", help="Send one telemetry line over DEBUG every N control cycles "
+                                "(~46 ms each; 0 = off). Format: stampgen/design/telemetry.py.")
 @click.option("--stop-radius", type=float, default=1.0, show_default=True, metavar="CM",
               help="Stop within this distance of the last goal.")
 @click.option("--distance", type=float, default=100.0, show_default=True, metavar="CM",
