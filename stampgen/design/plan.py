@@ -6,6 +6,15 @@ model and pick the PAUSE that gives the target period (re-render until the numbe
 tokenize it (when stampgen.pbasic is available) and check RAM and EEPROM -> the record.
 Nothing here writes files; `write_build` does, atomically, after everything has succeeded.
 
+The record (NAME.json, and `build --json`): `parameters` (what was asked), `units` (the
+firmware's fixed-point units), `gains` (each multiplier: real value, BS2 operator and constant,
+shift, represented value, absolute and relative error), `waypoints` (cm, units, rounding
+error), `tables` (pulse widths per speed level for each wheel, their speed error, the dead-
+reckoning speed units), `limits`, `avoidance` (eq. 5: d_r, beta in degrees and brads, its
+error), `timing` (per pass: T_exe, PAUSE, period; the control period; where T_exe came from;
+the statement model's prediction next to the virtual BS2's), `robot` (the model used),
+`usage` (RAM and EEPROM from the tokenizer, with the BS2's limits) and `warnings`.
+
 Fixed-point design of the navigation templates (see templates/_navigate.bs2.j2):
 
 * position in 1/32 cm (signed words; coordinates within +-500 cm keep every difference inside
