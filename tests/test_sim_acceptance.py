@@ -82,15 +82,13 @@ def test_figure7_k2_zero_keeps_the_bearing_and_spirals_in() -> None:
     assert straight.summary.path_length_cm < s.path_length_cm - 8.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="firmware: in obstacle_avoidance the IR branch of pass A skips the goal computation "
-    "and runs ~5 ms shorter (19.4 vs 24.5 ms) than the pass time its dead reckoning assumes, so "
-    "the heading estimate drifts up to 18 degrees while avoiding; the robot grazes the can and "
-    "stops ~19 cm off (templates/obstacle_avoidance.bs2.j2, design engineer)",
-)
 def test_figure8_goes_around_the_obstacle() -> None:
-    """Obstacle avoidance (eq. 5, f_r = 100 cm, d = 5 cm): reaches the target, never touches."""
+    """Obstacle avoidance (eq. 5, f_r = 100 cm, d = 5 cm): reaches the target, never touches.
+
+    This needs dead reckoning that stays right through the swerves: every branch of a pass
+    must take the time the firmware's constants assume (a first version whose IR branch ran
+    5 ms short drifted 18° off and grazed the can; the simulator's telemetry track showed it).
+    """
     world = load_world("square_obstacle")
     result, _ = closed_loop(1.0, 10.0, world)
     s = result.summary
