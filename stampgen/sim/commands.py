@@ -375,9 +375,10 @@ def plot_run(
     marks = [(s.x, s.y) for s in result.samples if s.ir_left == 0 or s.ir_right == 0]
     gains = f"k1={firmware.k1:g}, k2={firmware.k2:g}" if firmware.k1 is not None else firmware.label
     s = result.summary
+    when = "-" if s.time_s is None else f"{s.time_s:.2f} s"
     note = (
-        f"reached: {s.reached}  time {s.time_s if s.time_s is None else round(s.time_s, 2)} s  "
-        f"final error {s.final_error_cm:.1f} cm  collisions {s.collisions}"
+        f"reached: {s.reached}  time {when}  final error {s.final_error_cm:.1f} cm  "
+        f"collisions {s.collisions}"
     )
     plot_tracks(
         path,
