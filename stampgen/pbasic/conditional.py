@@ -1,15 +1,26 @@
 """Conditional compilation (PBASIC 2.5, tokens.md §7.3): #DEFINE, #IF/#ELSE/#ENDIF,
 #SELECT/#CASE/#ENDSELECT and #ERROR.
 
-This pass runs right after the lexer and cancels the elements of the sections not chosen (and of
-the directives themselves), so every later pass sees only the code that is compiled. Directive
-expressions use the normal expression engine in its "conditional-compile" mode and are then
-evaluated here, with comparisons giving 65535 for true.
+The pass runs right after the lexer, before any declaration, and *drops* elements: the sections
+that are not chosen and the directive lines themselves. Every later pass then sees only the
+code that is compiled, as if the directives had never been there.
+
+Model: every #IF or #SELECT opens a :class:`_Frame`. A frame knows whether the section being
+read now is kept, and where that section began. At a section boundary (#ELSE, #ENDIF, #CASE,
+#ENDSELECT) a skipped section is dropped from its beginning through the boundary's line; a kept
+one loses only the directive line. A #SELECT keeps at most one #CASE body: everything from the
+#SELECT to the end of the chosen #CASE line, and from the next #CASE to the #ENDSELECT, goes.
+
+Directive expressions are compiled by the normal expression engine in its conditional-compile
+mode (fewer operators, #DEFINE'd names allowed, undefined names read 0), then evaluated here on
+a small stack, comparisons giving 65535 for true.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from enum import Enum
 
 from stampgen.pbasic import opcodes as oc
 from stampgen.pbasic import symbols as sy
@@ -18,78 +29,99 @@ from stampgen.pbasic.expr import Expr, Split
 from stampgen.pbasic.lexer import CONST, DIRECTIVE, END, OPERATOR, PUNCT, SYMBOL, Element
 
 MAX_CC_NESTING = 16
-_IF_MAIN, _IF_ELSE, _SELECT = 0, 1, 2
+# the operators a #SELECT selector may use between its operands (it is checked, not compiled)
+_SELECTOR_OPERATORS = frozenset(("<<", ">>", "&", "|", "^", "+", "-", "*", "/"))
+_SELECTOR_LEADING = _SELECTOR_OPERATORS | {"//", "*/", "**"}
+_CONSTANT_KINDS = (sy.CON, sy.PIN, sy.DEFINE, sy.DOLLAR, sy.MODULE)
+
+
+class _Mode(Enum):
+    KEEP = "keep"  # the section being read is compiled
+    SKIP = "skip"  # it is dropped (and a later #ELSE / #CASE may still be chosen)
+    DONE = "done"  # #SELECT only: a #CASE was chosen already, drop every later one
 
 
 @dataclass
-class _CCBlock:
-    kind: int
-    element: int  # index of the #IF / #SELECT element
-    cancel: int = 0  # 0 keep, 1 cancel, 2 cancel the rest (a #CASE was already taken)
-    skip: int = 0  # start of the section being kept or cancelled
-    expr_pos: int = 0  # #SELECT: start of its expression
-    second: int = 0  # #SELECT: start of the second section to cancel
+class _Frame:
+    """One open #IF or #SELECT."""
+
+    is_select: bool
+    opener: int  # element index of the #IF / #SELECT (errors 191/192 point at it)
+    mode: _Mode
+    section: int = 0  # #IF: first element of the section being read
+    in_else: bool = False  # #IF: past its #ELSE
+    selector: int = 0  # #SELECT: element index of its expression, re-read at every #CASE
+    chosen_end: int = 0  # #SELECT: last element of the chosen #CASE line
+    rest: int | None = None  # #SELECT: the first #CASE after the chosen body
+
+
+_BINARY: dict[int, Callable[[int, int], int]] = {
+    oc.ADD: lambda a, b: a + b,
+    oc.SUB: lambda a, b: a - b,
+    oc.MUL: lambda a, b: a * b,
+    oc.DIV: lambda a, b: a // b if b else 0,  # Parallax's evaluator has no guard; never seen
+    oc.SHL: lambda a, b: a << b,
+    oc.SHR: lambda a, b: a >> b,
+    oc.AND: lambda a, b: a & b,
+    oc.OR: lambda a, b: a | b,
+    oc.XOR: lambda a, b: a ^ b,
+    oc.GE: lambda a, b: -(a >= b),
+    oc.LE: lambda a, b: -(a <= b),
+    oc.EQ: lambda a, b: -(a == b),
+    oc.NE: lambda a, b: -(a != b),
+    oc.GT: lambda a, b: -(a > b),
+    oc.LT: lambda a, b: -(a < b),
+}
+
+
+def _zero(a: int, b: int) -> int:
+    return 0
 
 
 def evaluate(expr: Expr) -> int:
-    """Run compiled expression items on a stack, as the tokenizer does for directives."""
-    bits, n = expr.bits, expr.n
+    """The value of a compiled directive expression (only constants and operators occur)."""
+    text = format(expr.bits, f"0{expr.n}b") if expr.n else ""
+    stack: list[int] = []
     pos = 0
 
     def take(width: int) -> int:
         nonlocal pos
-        if width == 0 or pos + width > n:
-            pos = n if width else pos
-            return 0
+        field = text[pos : pos + width]
         pos += width
-        return (bits >> (n - pos)) & ((1 << width) - 1)
+        return int(field, 2) if len(field) == width and width else 0
 
-    stack: list[int] = []
-    while pos < n:
+    while pos < len(text):
         code = take(6)
-        if code & 0x20:
+        if code & oc.ITEM_CONST:
             top = code & 0xF
-            if take(1) == 0:
+            if take(1) == 0:  # 0 or a power of two in one payload bit
                 stack.append(1 << top)
             else:
                 stack.append((1 << top) + take(top) if top else 0)
-        elif code in (oc.NEG, oc.NOT) and stack:
-            stack[-1] = (-stack[-1] if code == oc.NEG else stack[-1] ^ 0xFFFF) & 0xFFFF
-        elif len(stack) >= 2:
-            b = stack.pop()
-            a = stack.pop()
-            stack.append(_binary(code, a, b))
-        if pos < n:
-            take(1)  # the "continue" bit between items
+        elif code in (oc.NEG, oc.NOT):
+            if stack:
+                stack[-1] = -stack[-1] if code == oc.NEG else ~stack[-1]
+                stack[-1] &= 0xFFFF
+        elif len(stack) >= 2:  # the engine lets no other operator through in a directive
+            right = stack.pop()
+            stack[-1] = _BINARY.get(code, _zero)(stack[-1], right) & 0xFFFF
+        pos += 1  # the 1 that joins this item to the next
     return stack[0] if stack else 0
 
 
-def _binary(code: int, a: int, b: int) -> int:
-    if code == oc.ADD:
-        return (a + b) & 0xFFFF
-    if code == oc.SUB:
-        return (a - b) & 0xFFFF
-    if code == oc.MUL:
-        return (a * b) & 0xFFFF
-    if code == oc.DIV:
-        return (a // b) & 0xFFFF if b else 0
-    if code == oc.SHL:
-        return (a << b) & 0xFFFF
-    if code == oc.SHR:
-        return (a >> b) & 0xFFFF
-    if code == oc.AND:
-        return a & b
-    if code == oc.OR:
-        return a | b
-    if code == oc.XOR:
-        return a ^ b
-    truth = {oc.GE: a >= b, oc.LE: a <= b, oc.EQ: a == b, oc.NE: a != b, oc.GT: a > b,
-             oc.LT: a < b}.get(code, False)
-    return 0xFFFF if truth else 0
+def declared_names(elements: list[Element], symbols: dict[str, sy.Symbol]) -> set[str]:
+    """Names a DATA/VAR/CON/PIN line will declare: a directive may not use or #DEFINE them."""
+    keywords = ("DATA", "VAR", "CON", "PIN")
+    return {
+        str(e.value)
+        for e, nxt in zip(elements, elements[1:], strict=False)
+        if e.kind == SYMBOL and e.value not in symbols and nxt.kind == SYMBOL
+        and nxt.value in keywords
+    }
 
 
 class ConditionalMixin:
-    """CompileCCDirectives; mixed into the compiler (shares cursor, symbols, expression engine)."""
+    """The conditional-compile pass; mixed into the compiler (cursor, symbols, expressions)."""
 
     elements: list[Element]
     cancelled: bytearray
@@ -127,19 +159,65 @@ class ConditionalMixin:
                  split: Split | None = None) -> None:  # pragma: no cover
         raise NotImplementedError
 
-    # ---- helpers ---------------------------------------------------------------------------------
-    def _void(self, first: int, last: int) -> None:
-        """Cancel first..last, and the end after it when an end (or nothing) comes before."""
-        self.cancel(first, last)
-        nxt = last + 1
-        if nxt < self.end and self.elements[nxt].kind == END:
-            k = first - 1
-            while k > -1 and self.cancelled[k]:
-                k -= 1
-            if k == -1 or self.elements[k].kind == END:
-                self.cancel(nxt, nxt)
+    # ---- the pass -------------------------------------------------------------------------------
+    def compile_conditionals(self) -> None:
+        """Handle every directive in source order, dropping the code that is left out."""
+        self.undef_declared = declared_names(self.elements[: self.end], self.symbols)
+        self._frames: list[_Frame] = []
+        handlers: dict[str, Callable[[int], None]] = {
+            "#IF": self._cc_if, "#ELSE": self._cc_else, "#ENDIF": self._cc_endif,
+            "#DEFINE": self._cc_define, "#ERROR": self._cc_error, "#SELECT": self._cc_select,
+            "#CASE": self._cc_case, "#ENDSELECT": self._cc_endselect,
+        }
+        self.pos = 0
+        while self.more():
+            e = self.get()
+            handler = handlers.get(str(e.value)) if e.kind == DIRECTIVE else None
+            if handler is not None:  # a stray #THEN is simply passed over
+                handler(self.pos - 1)
+        if self._frames:
+            top = self._frames[-1]
+            e = self.elements[top.opener]
+            raise PBasicError(192 if top.is_select else 191, e.start, e.length)
 
-    def _cc_expression(self, split: Split | None = None) -> Expr:
+    # ---- helpers --------------------------------------------------------------------------------
+    def _drop(self, first: int, last: int) -> None:
+        """Drop elements first..last; also the end right after them when the dropped text began
+        a line, so no empty statement (two ends in a row) is left behind."""
+        self.cancel(first, last)
+        after = last + 1
+        if after < self.end and self.elements[after].kind == END:
+            k = first - 1
+            while k >= 0 and self.cancelled[k]:
+                k -= 1
+            if k < 0 or self.elements[k].kind == END:
+                self.cancel(after, after)
+
+    def _open(self, is_select: bool) -> int:
+        """How many frames of this kind are open (error 197/218 at the 17th)."""
+        count = sum(1 for f in self._frames if f.is_select == is_select)
+        if count == MAX_CC_NESTING:
+            raise self.fail(218 if is_select else 197)
+        return count
+
+    def _top(self, is_select: bool, none_code: int) -> _Frame:
+        """The innermost frame, which must be of the given kind.
+
+        *none_code* when no frame of that kind is open at all; 222/223 when the innermost one is
+        of the other kind (Parallax asks for the closer it expects).
+        """
+        if not any(f.is_select == is_select for f in self._frames):
+            raise self.fail(none_code)
+        top = self._frames[-1]
+        if top.is_select != is_select:
+            raise self.fail(223 if top.is_select else 222)
+        return top
+
+    def _skipping(self) -> bool:
+        """#DEFINE and #ERROR are ignored inside a section being dropped (innermost frame)."""
+        return bool(self._frames) and self._frames[-1].mode is not _Mode.KEEP
+
+    def _directive_expression(self, split: Split | None = None) -> Expr:
         self.stack_idx = 0
         self.op_stack = []
         out = Expr()
@@ -150,224 +228,175 @@ class ConditionalMixin:
             self.cc_mode = False
         return out
 
-    def _is_directive(self, e: Element, name: str) -> bool:
-        return e.kind == DIRECTIVE and e.value == name
+    def _skip_line(self) -> None:
+        while self.more() and self.get().kind != END:
+            pass
 
-    def _skip_rest_of_line(self) -> None:
-        while self.more():
-            if self.get().kind == END:
-                return
+    # ---- #IF / #ELSE / #ENDIF -------------------------------------------------------------------
+    def _cc_if(self, here: int) -> None:
+        self._open(is_select=False)
+        value = evaluate(self._directive_expression())
+        then = self.get()
+        if not (then.kind == DIRECTIVE and then.value == "#THEN"):
+            raise self.fail(190)
+        self._drop(here, self.pos - 1)
+        mode = _Mode.KEEP if value else _Mode.SKIP
+        self._frames.append(_Frame(False, here, mode, section=self.pos))
 
-    # ---- the pass --------------------------------------------------------------------------------
-    def compile_conditionals(self) -> None:
-        """Process every #directive in order, cancelling the code that is left out."""
-        self.undef_declared = set()
-        els = self.elements
-        for k in range(self.end - 1):
-            nxt = els[k + 1]
-            if (els[k].kind == SYMBOL and els[k].value not in self.symbols
-                    and nxt.kind == SYMBOL and nxt.value in ("DATA", "VAR", "CON", "PIN")):
-                self.undef_declared.add(str(els[k].value))
-        stack: list[_CCBlock] = []
-        counts = [0, 0]  # open #IFs, open #SELECTs
-        self.pos = 0
-        while self.more():
-            e = self.get()
-            if e.kind != DIRECTIVE or e.value == "#THEN":
-                continue
-            name = e.value
-            here = self.pos - 1
-            cancelling = bool(stack) and stack[-1].cancel != 0
-            if name == "#IF":
-                if counts[0] == MAX_CC_NESTING:
-                    raise self.fail(197)
-                block = _CCBlock(_IF_MAIN, here)
-                value = evaluate(self._cc_expression())
-                if not self._is_directive(self.get(), "#THEN"):
-                    raise self.fail(190)
-                self._void(block.element, self.pos - 1)
-                block.cancel = 0 if value else 1
-                block.skip = self.pos
-                stack.append(block)
-                counts[0] += 1
-            elif name == "#ELSE":
-                if counts[0] == 0:
-                    raise self.fail(193)
-                top = stack[-1]
-                if top.kind == _SELECT:
-                    raise self.fail(223)
-                if top.kind != _IF_MAIN:
-                    raise self.fail(200)
-                top.kind = _IF_ELSE
-                if top.cancel == 0:
-                    top.skip = here
-                self._void(top.skip, self.pos - 1)
-                top.cancel ^= 1
-                top.skip = self.pos
-            elif name == "#ENDIF":
-                if counts[0] == 0:
-                    raise self.fail(194)
-                top = stack[-1]
-                if top.kind == _SELECT:
-                    raise self.fail(223)
-                if top.cancel == 0:
-                    top.skip = here
-                self._void(top.skip, self.pos - 1)
-                stack.pop()
-                counts[0] -= 1
-            elif name == "#DEFINE":
-                if cancelling:
-                    self._skip_rest_of_line()
-                    continue
-                sym_el = self.get()
-                sym = self.symbols.get(sym_el.value) if sym_el.kind == SYMBOL else None  # type: ignore[arg-type]
-                if sym_el.kind == SYMBOL and sym is None and sym_el.value in self.undef_declared:
-                    raise self.fail(123)
-                if not (sym_el.kind == SYMBOL and (sym is None or sym[0] == sy.DEFINE)):
-                    raise self.fail(196)
-                if sym is None:
-                    self.check_symbol_room()
-                value = 0xFFFF
-                if self.peek().kind != END:
-                    eq = self.get()
-                    if not (eq.kind == OPERATOR and eq.value == "="):
-                        raise self.fail(150)
-                    value = evaluate(self._cc_expression())
-                self.symbols[str(sym_el.value)] = (sy.DEFINE, value)
-                self.get_end()
-                self.cancel(here, self.pos - 1)
-            elif name == "#ERROR":
-                if cancelling:
-                    self._skip_rest_of_line()
-                    continue
-                self._user_error(e)
-            elif name == "#SELECT":
-                if counts[1] == MAX_CC_NESTING:
-                    raise self.fail(218)
-                stack.append(_CCBlock(_SELECT, here, cancel=1, expr_pos=self.pos))
-                counts[1] += 1
-                self._cc_resolve()
-                if self.get().kind != END:
-                    raise self.fail(129)
-                if not self._is_directive(self.get(), "#CASE"):
-                    raise self.fail(219)
-                self.pos -= 1
-            elif name == "#CASE":
-                if counts[1] == 0:
-                    raise self.fail(220)
-                top = stack[-1]
-                if top.kind != _SELECT:
-                    raise self.fail(222)
-                self._cc_case(top)
-            elif name == "#ENDSELECT":
-                if counts[1] == 0:
-                    raise self.fail(221)
-                top = stack[-1]
-                if top.kind != _SELECT:
-                    raise self.fail(222)
-                if top.cancel == 0:
-                    top.second = here
-                if top.second > 0:
-                    self._void(top.element, top.skip)
-                    self._void(top.second, self.pos - 1)
-                else:
-                    self._void(top.element, self.pos - 1)
-                stack.pop()
-                counts[1] -= 1
-        if stack:
-            top = stack[-1]
-            e = self.elements[top.element]
-            raise PBasicError(192 if top.kind == _SELECT else 191, e.start, e.length)
+    def _close_section(self, frame: _Frame, here: int) -> None:
+        """End the section being read at the directive *here* (through its last element)."""
+        first = here if frame.mode is _Mode.KEEP else frame.section
+        self._drop(first, self.pos - 1)
 
-    def _user_error(self, directive: Element) -> None:
+    def _cc_else(self, here: int) -> None:
+        frame = self._top(is_select=False, none_code=193)
+        if frame.in_else:
+            raise self.fail(200)
+        frame.in_else = True
+        self._close_section(frame, here)
+        frame.mode = _Mode.SKIP if frame.mode is _Mode.KEEP else _Mode.KEEP
+        frame.section = self.pos
+
+    def _cc_endif(self, here: int) -> None:
+        frame = self._top(is_select=False, none_code=194)
+        self._close_section(frame, here)
+        self._frames.pop()
+
+    # ---- #DEFINE / #ERROR -----------------------------------------------------------------------
+    def _cc_define(self, here: int) -> None:
+        """#DEFINE name {= expr}: a plain #DEFINE is 65535; redefining is allowed."""
+        if self._skipping():
+            self._skip_line()
+            return
+        name = self.get()
+        sym = self.symbols.get(str(name.value)) if name.kind == SYMBOL else None
+        if name.kind == SYMBOL and sym is None and name.value in self.undef_declared:
+            raise self.fail(123)
+        if not (name.kind == SYMBOL and (sym is None or sym[0] == sy.DEFINE)):
+            raise self.fail(196)
+        if sym is None:
+            self.check_symbol_room()
+        value = 0xFFFF
+        if self.peek().kind != END:
+            eq = self.get()
+            if not (eq.kind == OPERATOR and eq.value == "="):
+                raise self.fail(150)
+            value = evaluate(self._directive_expression())
+        self.symbols[str(name.value)] = (sy.DEFINE, value)
+        self.get_end()
+        self.cancel(here, self.pos - 1)
+
+    def _cc_error(self, here: int) -> None:
         """#ERROR "text": error 199 carrying the text, spanning the directive to the text."""
+        if self._skipping():
+            self._skip_line()
+            return
+        directive = self.elements[here]
         chars = []
         while self.more():
             e = self.get()
             if e.kind != CONST:
                 raise self.fail(198)
             chars.append(chr(int(e.value) & 0xFF))  # type: ignore[call-overload]
-            e = self.get()
-            if not (e.kind == END or (e.kind == PUNCT and e.value == ",")):
-                raise self.fail(130)
-            if e.kind == END:
+            sep = self.get()
+            if sep.kind == END:
                 break
+            if not (sep.kind == PUNCT and sep.value == ","):
+                raise self.fail(130)
         last = self.last
         raise PBasicError(199, directive.start, last.start + last.length - 1 - directive.start,
                           text="".join(chars))
 
-    def _cc_resolve(self) -> None:
-        """Validate a #SELECT expression the way Parallax does (constants and '-' only)."""
+    # ---- #SELECT / #CASE / #ENDSELECT -----------------------------------------------------------
+    def _cc_select(self, here: int) -> None:
+        self._open(is_select=True)
+        self._frames.append(_Frame(True, here, _Mode.SKIP, selector=self.pos))
+        self._check_selector()
+        if self.get().kind != END:
+            raise self.fail(129)
+        case = self.get()
+        if not (case.kind == DIRECTIVE and case.value == "#CASE"):
+            raise self.fail(219)
+        self.pos -= 1
+
+    def _check_selector(self) -> None:
+        """The selector is only checked here, as a constant expression (error 225), and compiled
+        against each #CASE value later."""
         while True:
             e = self.get()
-            if (e.kind == OPERATOR and e.value in ("+", "-", "*", "/", "&", "|", "^", "<<", ">>",
-                                                   "//", "*/", "**")):
+            if e.kind == OPERATOR and e.value in _SELECTOR_LEADING:
                 e = self.get()
-            sym = self.symbols.get(e.value) if e.kind == SYMBOL else None  # type: ignore[arg-type]
-            ok = e.kind == CONST or (sym is not None and sym[0] in (
-                sy.CON, sy.PIN, sy.DEFINE, sy.DOLLAR, sy.MODULE))
-            if not ok:
+            sym = self.symbols.get(str(e.value)) if e.kind == SYMBOL else None
+            if not (e.kind == CONST or (sym is not None and sym[0] in _CONSTANT_KINDS)):
                 if not (e.kind == SYMBOL and sym is None):
                     raise self.fail(225)
                 if e.value in self.undef_declared:
                     raise self.fail(195)
             nxt = self.peek()
-            if nxt.kind == OPERATOR and nxt.value in ("<<", ">>", "&", "|", "^", "+", "-", "*",
-                                                      "/"):
-                self.get()
-                continue
-            return
+            if not (nxt.kind == OPERATOR and nxt.value in _SELECTOR_OPERATORS):
+                return
+            self.get()
 
-    def _cc_case(self, top: _CCBlock) -> None:
-        if top.cancel == 0:
-            top.second = self.pos - 1
-            top.cancel = 2
-        e = self.get()
-        if e.kind == SYMBOL and e.value == "ELSE":
+    def _case_part(self, frame: _Frame) -> Expr:
+        """One comma-separated part of a #CASE: ``sel = v``, ``sel op v`` or ``lo TO hi``."""
+        start = self.pos
+        t = self.get()
+        while self.more() and not (t.kind == PUNCT and t.value == ","
+                                   or t.kind == SYMBOL and t.value == "TO" or t.kind == END):
+            t = self.get()
+        self.pos = frame.selector
+        if not (t.kind == SYMBOL and t.value == "TO"):
+            return self._directive_expression(Split(start, oc.EQ))
+        low = self._directive_expression(Split(start, oc.GE))
+        if not (self.get().kind == SYMBOL and self.last.value == "TO"):
+            raise self.fail(152)
+        high_start = self.pos
+        self.pos = frame.selector
+        high = self._directive_expression(Split(high_start, oc.LE))
+        return _joined(low, high, oc.AND)
+
+    def _cc_case(self, here: int) -> None:
+        frame = self._top(is_select=True, none_code=220)
+        if frame.mode is _Mode.KEEP:  # the body just read was chosen: drop all that follows
+            frame.rest = here
+            frame.mode = _Mode.DONE
+        first = self.get()
+        if first.kind == SYMBOL and first.value == "ELSE":
             raise self.fail(224)
-        case_else = self._is_directive(e, "#ELSE")
-        value = 0
-        if not case_else:
+        chosen = first.kind == DIRECTIVE and first.value == "#ELSE"
+        if not chosen:
             self.pos -= 1
-            previous: Expr | None = None
-            while True:
-                start = self.pos
-                t = self.get()
-                while self.more() and not (t.kind == PUNCT and t.value == ","
-                                           or t.kind == SYMBOL and t.value == "TO"
-                                           or t.kind == END):
-                    t = self.get()
-                self.pos = top.expr_pos
-                if t.kind == SYMBOL and t.value == "TO":
-                    low = self._cc_expression(Split(start, oc.GE))
-                    if not (self.get().kind == SYMBOL and self.last.value == "TO"):
-                        raise self.fail(152)
-                    second = self.pos
-                    self.pos = top.expr_pos
-                    high = self._cc_expression(Split(second, oc.LE))
-                    cond = Expr()
-                    cond.extend(low)
-                    cond.extend(high)
-                    cond.item(oc.AND)
-                else:
-                    cond = self._cc_expression(Split(start, oc.EQ))
-                if previous is not None:
-                    joined = Expr()
-                    joined.extend(previous)
-                    joined.extend(cond)
-                    joined.item(oc.OR)
-                    cond = joined
+            cond = self._case_part(frame)
+            sep = self.get()
+            while sep.kind == PUNCT and sep.value == ",":
+                cond = _joined(cond, self._case_part(frame), oc.OR)
                 sep = self.get()
-                if sep.kind == PUNCT and sep.value == ",":
-                    previous = cond
-                    continue
-                break
             if sep.kind != END:
                 raise self.fail(130)
             self.pos -= 1
-            value = evaluate(cond)
-        if top.cancel == 1 and (value != 0 or case_else):
+            chosen = evaluate(cond) != 0
+        if frame.mode is _Mode.SKIP and chosen:
             if self.more() and self.get().kind != END:
                 self.pos -= 1
-            top.skip = self.pos - 1
-            top.cancel = 0
+            frame.chosen_end = self.pos - 1
+            frame.mode = _Mode.KEEP
+
+    def _cc_endselect(self, here: int) -> None:
+        frame = self._top(is_select=True, none_code=221)
+        if frame.mode is _Mode.KEEP:
+            frame.rest = here
+        if frame.rest is None:  # no #CASE was chosen
+            self._drop(frame.opener, self.pos - 1)
+        else:
+            self._drop(frame.opener, frame.chosen_end)
+            self._drop(frame.rest, self.pos - 1)
+        self._frames.pop()
+
+
+def _joined(left: Expr, right: Expr, op: int) -> Expr:
+    """``left right op``: two compiled conditions combined by AND (a range) or OR (a list)."""
+    out = Expr()
+    out.extend(left)
+    out.extend(right)
+    out.item(op)
+    return out
