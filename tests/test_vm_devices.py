@@ -4,7 +4,7 @@ SHIFTOUT/SHIFTIN, DTMFOUT, PWM. The devices implement stampgen.vm.devices.Device
 from __future__ import annotations
 
 from stampgen.pbasic import tokenize
-from stampgen.vm import Device, Machine
+from stampgen.vm import Device, Machine, StopReason
 
 HEAD = "' {$STAMP BS2}\n' {$PBASIC 2.5}\nw VAR Word\nb VAR Byte\n"
 
@@ -175,3 +175,80 @@ def test_pwm_duration_and_pin_left_input() -> None:
     # 200 cycles of 256 slots x 4.5 µs = 0.23 s (EME-PWM)
     assert ev[3] == 200 * 1152 and ev[4] == 64
     assert not m.pins.is_output(7)
+
+
+class FlowPin(Device):
+    """A receiver's flow-control line: drives `pin` at "go" while `ready(t)`, else "stop"."""
+
+    def __init__(self, pin: int, ready, go: int = 1) -> None:
+        self.pin, self.ready, self.go = pin, ready, go
+
+    def sample(self, t_us: float, pin: int) -> int | None:
+        if pin != self.pin:
+            return None
+        return self.go if self.ready(t_us) else 1 - self.go
+
+
+def test_serout_with_flow_control_waits_for_go_before_each_byte() -> None:
+    # M18 p.317: inverted mode (16468), go = 1; the receiver is ready 2 ms out of every 100 ms,
+    # so each byte leaves at the start of a ready window (one per window at 1.04 ms a byte)
+    rec = Recorder()
+    ready = FlowPin(0, lambda t: t % 100_000 < 1_000)
+    m = machine('SEROUT 1\\0, 16468, ["HELLO!"]\nDEBUG "sent"', rec, ready)
+    ser = [e for e in rec.events if e[0] == "serial" and e[2] == 1]
+    assert bytes(e[3] for e in ser) == b"HELLO!"
+    assert all(e[1] % 100_000 < 1_000 for e in ser)
+    assert len({e[1] // 100_000 for e in ser}) == 6  # one byte per ready window
+    assert m.debug_output == b"sent"
+    assert not m.pins.is_output(0) and m.pins.is_output(1)
+
+
+def test_serout_flow_timeout_jumps_to_its_label() -> None:
+    rec = Recorder()
+    src = 'SEROUT 1\\0, 16468, 50, NoGo, ["A"]\nDEBUG "sent"\nEND\nNoGo: DEBUG "timeout"'
+    m = machine(src, rec, FlowPin(0, lambda t: False))
+    assert m.debug_output == b"timeout"
+    assert not [e for e in rec.events if e[0] == "serial" and e[2] == 1]
+    first_debug = next(e[1] for e in rec.events if e[0] == "serial" and e[2] == 16)
+    # fetch of the SEROUT (0.44 ms), the 50 ms timeout, fetch of the DEBUG (0.56 ms)
+    assert 51_000 <= first_debug < 51_200
+
+
+def test_serout_flow_wait_resumes_in_the_next_run_without_resending() -> None:
+    rec = Recorder()
+    m = Machine(tokenize(HEAD + 'SEROUT 1\\0, 16468, ["abc"]\nEND\n').eeprom)
+    m.attach(rec)
+    m.attach(FlowPin(0, lambda t: t < 1_000 or t >= 300_000))
+    assert m.run(until_us=200_000) is StopReason.INPUT  # waiting for the receiver
+    assert [e[3] for e in rec.events if e[0] == "serial"] == [ord("a")]
+    assert m.run(until_us=1e6) is StopReason.END
+    ser = [e for e in rec.events if e[0] == "serial"]
+    assert bytes(e[3] for e in ser) == b"abc"
+    assert ser[1][1] >= 300_000 and ser[2][1] - ser[1][1] == 1040
+    assert m.statements == 2  # the SEROUT counts once
+
+
+def test_serin_with_flow_control_holds_go_while_receiving() -> None:
+    rec = Recorder()
+    m = machine("SERIN 1\\0, 16468, [b]\nDEBUG b", rec, Sender(1, b"Q"))
+    flow = [(e[3], e[4]) for e in rec.events if e[0] == "level" and e[2] == 0]
+    assert flow == [(1, True), (0, True)]  # inverted: go = 1 during the SERIN, then stop = 0
+    assert m.debug_output == b"Q"
+
+
+def test_serin_7e1_parity_error_jumps_to_the_parity_label() -> None:
+    # 24660 = 9600 baud, 7E1, inverted (semantics.md §5.1); 'C' = %1000011 has three 1s, so its
+    # even-parity frame is $C3; a frame of $43 has odd parity
+    src = ('SERIN 1, 24660, BadParity, [b]\nDEBUG "ok ", b\nEND\n'
+           'BadParity: DEBUG "parity"')
+    assert machine(src, Sender(1, b"\xc3")).debug_output == b"ok C"
+    assert machine(src, Sender(1, b"\x43")).debug_output == b"parity"
+    # without a parity label the 7 data bits are taken as they are
+    assert machine("SERIN 1, 24660, [b]\nDEBUG b", Sender(1, b"\x43")).debug_output == b"C"
+
+
+def test_serout_7e1_sends_even_parity_frames() -> None:
+    rec = Recorder()
+    machine('SEROUT 3, 8276, ["CA"]', rec)  # 8276 = 9600 baud, 7E1, true
+    # 'C' (three 1s) gets parity bit 7 set; 'A' = %1000001 (two 1s) does not
+    assert [e[3] for e in rec.events if e[0] == "serial"] == [0xC3, 0x41]

@@ -146,3 +146,28 @@ def test_published_instruction_times_within_10_percent() -> None:
 
     assert abs(between("READ 0, x") - 550) <= 55
     assert abs(between("WRITE 0, 7") - 6000) <= 600
+
+
+def test_nap_and_sleep_end_each_watchdog_period_with_an_18_ms_output_glitch() -> None:
+    # M22 p.286: NAP n lasts 2^n x 18 ms and on wake "all pins are inputs for ~18 ms"; SLEEP
+    # is counted in 2.304 s watchdog periods (5 s -> 3 periods, M22 p.441), each with the glitch
+    _, log = run("HIGH 3\nLOW 4\nNAP 3\nSLEEP 5\nINPUT 3\nEND\n", until_s=20)
+    ev = [(e[1], e[3], e[4]) for e in log.of("level", 3)]
+    t_nap = ev[1][0] - (144_000 - 18_000)  # when NAP 3 (144 ms) began
+    glitches = ev[1:-1]
+    assert [(v, out) for _, v, out in glitches] == [(1, False), (1, True)] * 4
+    starts = [t for t, _, out in glitches if not out]
+    ends = [t for t, _, out in glitches if out]
+    assert [b - a for a, b in zip(starts, ends, strict=True)] == [18_000] * 4
+    # between glitches: the rest of a 2.304 s period; before the first, SLEEP's own fetch
+    # (stampgen.vm.timing: 200 µs + 40 µs for its one item)
+    gaps = [b - a for a, b in zip(ends, starts[1:], strict=False)]
+    assert gaps == [240 + 2_286_000, 2_286_000, 2_286_000]
+    assert ends[0] - t_nap == 144_000
+    assert [e[3:] for e in log.of("level", 4)][1:] == [(0, False), (0, True)] * 4
+    assert ev[-1][1:] == (1, False)  # the INPUT after the SLEEP
+
+
+def test_nap_glitch_skips_a_program_without_outputs() -> None:
+    _, log = run("NAP 0\nEND\n")
+    assert log.of("level", 0) == [] and len(log.events) == 0

@@ -40,9 +40,17 @@ chosen here and tested in tests/test_vm_unknowns.py:
 12. FOR ... STEP 0 loops for ever (the range rule); NEXT follows tokens.md §8 exactly.
 13. DEBUGIN / SERIN input is not echoed into debug_output (the Stamp's hardware echo on pin 16 is
     the serial bridge's business); a SERIN whose input runs out part-way leaves nothing changed
-    and waits. Pin numbers above 15 in HIGH/LOW/... use their low 4 bits.
-14. END, STOP, NAP and SLEEP do not model the watchdog's 18 ms output glitches; XOUT assumes
-    60 Hz mains (11 cycles per code); PWM lasts 1.152 ms per cycle (EME-PWM).
+    and waits. Pin numbers above 15 in HIGH/LOW/... use their low 4 bits. In 7E1 baud modes a
+    byte on the wire is its 8-bit frame (even parity in bit 7): SEROUT sends it so, SERIN jumps
+    to its parity label on odd parity (without one it keeps the 7 data bits). Flow control
+    (M18 p.317, "go" = 1 inverted, 0 true): SERIN holds fpin at go for the whole statement;
+    SEROUT checks fpin once per bit time before each byte, its timeout counts from the start of
+    the statement, and a wait that reaches the run's limit resumes with the next unsent byte.
+14. NAP and each 2.304 s period of SLEEP end with the watchdog's output glitch inside their
+    documented length: for the last 18 ms every output pin is an input, then it is restored
+    (level events both ways). END does not model its 2.3 s glitches: the machine halts and its
+    clock stops there. XOUT assumes 60 Hz mains (11 cycles per code); PWM lasts 1.152 ms per
+    cycle (EME-PWM).
 15. A program that WRITEs over its own code and then reaches bits that no longer parse "will most
     likely crash" (M22 p.461): the machine halts with StopReason.CRASH and `crash_message` names
     the bit address. An image that is undecodable from the start raises VMError instead.

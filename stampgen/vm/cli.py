@@ -111,8 +111,9 @@ def emulate_command(program: str, max_time: float, input_text: str | None,
         print(f"stampgen: note: stopped at the virtual time limit ({max_time:g} s); "
               "the program had not ended (use --max-time to run longer)", file=sys.stderr)
     elif reason is StopReason.INPUT:
-        print(f"stampgen: note: the program waits for more DEBUGIN/SERIN input at "
-              f"{m.time_us / 1e6:.6f} s (give it with --input or --input-file)", file=sys.stderr)
+        print(f"stampgen: note: the program waits for more DEBUGIN/SERIN input (or a SEROUT "
+              f"flow-control go) at {m.time_us / 1e6:.6f} s (give input with --input or "
+              "--input-file)", file=sys.stderr)
     if stats:
         line = {
             "statements": m.statements,

@@ -2,7 +2,8 @@
 
 A block starts at a bit address and runs straight-line instructions up to the first control
 transfer (GOTO, IF, NEXT, GOSUB, RETURN, BRANCH, BUTTON, END, STOP), a WRITE (which may change the
-program), or a SERIN (which may have to wait and is then retried from its start). The generated
+program), or a SERIN or flow-controlled SEROUT (which may have to wait and is then retried from
+its start). The generated
 function takes the virtual time `t` (µs) and returns `(next_address, t)`.
 
 Expressions become Python expressions over `r`, the 16-word RAM list (word 0 = INS, 1 = OUTS,
@@ -40,6 +41,9 @@ N_ADDRESSES = 16384  # real code addresses: 0 .. N_ADDRESSES - 1
 MAX_BLOCK = 48  # instructions per block, so that the time limit is checked often enough
 
 SERIN_OPS = (oc.OP_SERIN_NOFLOW, oc.OP_SERIN_FLOW)
+#: instructions that may have to wait (for input, or for a flow-control "go") and are then
+#: retried from their own address: each starts a block and leaves it through its helper
+WAITING_OPS = (*SERIN_OPS, oc.OP_SEROUT_FLOW)
 
 _PYCMP = {oc.GE: ">=", oc.LE: "<=", oc.EQ: "==", oc.NE: "!=", oc.GT: ">", oc.LT: "<"}
 _MASKS = (1, 15, 255, 0xFFFF)
@@ -278,7 +282,8 @@ class BlockCompiler:
         None: it falls through to the next instruction. Otherwise one of ('goto', addr),
         ('gosub', id, addr), ('return',), ('cond', python_condition, addr) (a jump taken when
         the condition holds, else fall through), ('dyn', python_address), ('halt', pc) or
-        ('serin', python_call). `lines` may hold ('exit_if', condition, addr) markers: leave the
+        ('serin', python_call) (SERIN / flow-controlled SEROUT: the helper returns the next
+        address and time). `lines` may hold ('exit_if', condition, addr) markers: leave the
         block for addr when the condition holds.
         """
         stack: list = []
@@ -398,9 +403,14 @@ class BlockCompiler:
             name = "NAP" if op == oc.OP_NAP else "SLEEP"
             lines.append(f"t = {name}(t, {args[-1]})")
             return None
-        if op in (oc.OP_SEROUT_NOFLOW, oc.OP_SEROUT_FLOW):
-            self.serout(ins, args, lines)
+        if op == oc.OP_SEROUT_NOFLOW:
+            data = self.serout_data(ins, lines)
+            pace = args[-3] if len(real_args) >= 3 else "0"
+            lines.append(f"t = SEROUT(t, {args[-1]}, {args[-2]}, {pace}, {data})")
             return None
+        if op == oc.OP_SEROUT_FLOW:
+            data = self.serout_data(ins, lines)
+            return ("serin", f"SEROUTF(t, {ins.addr}, ({', '.join(real_args)},), {data})")
         if op == oc.OP_SHIFTOUT:
             pairs = []
             for e in f[0]:
@@ -427,8 +437,8 @@ class BlockCompiler:
             return ("serin", f"SERIN(t, {ins.addr}, ({', '.join(real_args)},))")
         raise AssertionError(op)
 
-    def serout(self, ins: Instr, args: list[str], lines: list[str]) -> None:
-        """SEROUT / DEBUG: build the bytes of the output sequence, then send them."""
+    def serout_data(self, ins: Instr, lines: list[str]) -> str:
+        """Python expression of the bytes a SEROUT / DEBUG output sequence sends."""
         parts: list[str] = []  # Python expressions of bytes-like pieces
         lit = bytearray()
         for e in ins.fields[0]:
@@ -454,11 +464,7 @@ class BlockCompiler:
         data = " + ".join(parts) if parts else "b''"
         if len(parts) > 1 and not all(p.startswith("b") for p in parts):
             data = f"b''.join(({', '.join(parts)},))"
-        if ins.op == oc.OP_SEROUT_NOFLOW:
-            pace = args[-3] if len(args) >= 3 else "0"
-            lines.append(f"t = SEROUT(t, {args[-1]}, {args[-2]}, {pace}, {data})")
-        else:
-            lines.append(f"t = SEROUT(t, {args[-2]}, {args[-3]}, 0, {data})")
+        return data
 
     # ---- blocks ---------------------------------------------------------------------------
 
@@ -508,7 +514,7 @@ class BlockCompiler:
                     raise
                 exit_to(pos)  # the error is raised if execution gets there
                 break
-            if ins.op in SERIN_OPS and done > 0:
+            if ins.op in WAITING_OPS and done > 0:
                 exit_to(pos)  # a SERIN starts its own block so that it can be retried
                 break
             visited.add(pos)

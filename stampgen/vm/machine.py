@@ -41,6 +41,7 @@ from stampgen.vm.decode import (
 from stampgen.vm.devices import Device
 
 GOSUB_DEPTH = 4  # BS2: 4 nested GOSUBs (M22 p.209)
+_GLITCH_US = 18_000  # outputs float while the watchdog resets the chip (NAP, SLEEP)
 #: standard baud rates by their BS2 bit-period code (INT(1e6/baud) - 20, semantics.md §5.1)
 _STANDARD_BAUD = {3313: 300, 1646: 600, 813: 1200, 396: 2400, 188: 4800, 84: 9600, 32: 19200,
                   6: 38400}
@@ -93,6 +94,12 @@ def _program_low_of(image: bytes, start: int) -> int:
     return low
 
 
+def _with_parity(b: int) -> int:
+    """A 7E1 frame: the low 7 bits of b with an even-parity bit in bit 7."""
+    b &= 0x7F
+    return b | (b.bit_count() & 1) << 7
+
+
 class VMError(StampgenError):
     """The program cannot go on (an undecodable instruction was reached)."""
 
@@ -103,8 +110,16 @@ class StopReason(str, enum.Enum):
     END = "end"  # END instruction (or the final END the tokenizer appends)
     STOP = "stop"  # STOP instruction
     TIME = "time"  # the virtual time limit was reached
-    INPUT = "input"  # waiting for serial input that has not been fed (or never will be)
+    INPUT = "input"  # waiting for serial input (or a flow-control "go") that has not come yet
     CRASH = "crash"  # the program overwrote its own code with WRITE and ran into garbage
+
+
+class _ParityError(Exception):
+    """A 7E1 byte with odd parity reached a SERIN that has a parity label."""
+
+    def __init__(self, t: int) -> None:
+        super().__init__(t)
+        self.t = t
 
 
 class _Halt(Exception):
@@ -410,6 +425,7 @@ class Machine:
             "NAP": self._nap,
             "SLEEP": self._sleep,
             "SEROUT": self._serout,
+            "SEROUTF": self._serout_flow,
             "SHIFTOUT": self._shiftout,
             "SHIFTIN": self._shiftin,
             "BUTTON": self._button,
@@ -635,11 +651,28 @@ class Machine:
         return t
 
     def _nap(self, t: int, n: int) -> int:
-        return t + 18_000 * (1 << (n & 7))
+        """NAP n: (2^n) x 18 ms of low power, ended by a watchdog reset (M22 p.285-286)."""
+        return self._watchdog_sleep(t, 1, 18_000 << (n & 7))
 
     def _sleep(self, t: int, s: int) -> int:
-        """SLEEP: seconds rounded up to a multiple of 2.304 s (M22 p.441)."""
-        return t + -(-s * 1000 // 2304) * 2_304_000
+        """SLEEP: seconds rounded up to 2.304 s periods, one watchdog wake each (M22 p.441)."""
+        return self._watchdog_sleep(t, -(-s * 1000 // 2304), 2_304_000)
+
+    def _watchdog_sleep(self, t: int, naps: int, period_us: int) -> int:
+        """`naps` watchdog periods of low power. Each ends with the reset's output glitch: for
+        the last 18 ms of the period every output pin is an input, then the outputs come back
+        (M22 p.286: "all pins are inputs for ~18 ms, then restored")."""
+        w = self._words
+        for _ in range(naps):
+            t += period_us - _GLITCH_US
+            dirs = w[2]
+            if dirs:
+                w[2] = 0
+                self._sync(t)
+                w[2] = dirs
+                self._sync(t + _GLITCH_US)
+            t += _GLITCH_US
+        return t
 
     def _shiftout(self, t: int, dpin: int, cpin: int, mode: int,
                   items: Iterable[tuple[int, int]]) -> int:
@@ -733,25 +766,61 @@ class Machine:
     # ---- serial ---------------------------------------------------------------------------------
 
     def _serout(self, t: int, pin: int, mode: int, pace: int, data: bytes) -> int:
-        """SEROUT / DEBUG: bytes leave one by one, 10 bit periods each (+ pace ms between)."""
+        """SEROUT / DEBUG: bytes leave one by one, 10 bit periods each (+ pace ms between).
+
+        In 7E1 modes each byte goes out as its 8-bit frame: 7 data bits, even parity in bit 7.
+        """
         baud, period, seven, inverted = baud_of(mode)
-        byte_us = 10 * period
+        if seven:
+            data = bytes(_with_parity(b) for b in data)
         if pin >= 16:
             self._debug.extend(data)
             p = 16
         else:
             p = pin & 15
-            idle = 0 if inverted else 1
-            self._set_pin(t, p, 1, idle)
+            self._set_pin(t, p, 1, 0 if inverted else 1)  # the idle (stop-bit) level
+        step = 10 * period + pace * 1000
         devices = self.devices
-        pace_us = pace * 1000
         for b in data:
-            if seven:
-                b &= 0x7F
             for d in devices:
                 d.serial(t, p, b, baud)
-            t += byte_us + pace_us
+            t += step
         return t
+
+    def _serout_flow(self, t: int, addr: int, vals: tuple[int, ...],
+                     data: bytes) -> tuple[int, int]:
+        """SEROUT dpin\\fpin: each byte waits until the receiver holds fpin at "go" (M18 p.317:
+        1 in inverted modes, 0 in true modes); with a timeout, waiting longer than it (ms, from
+        the start of the statement) jumps to the timeout label. Returns (next address, t).
+
+        A wait that reaches the run's time limit leaves the run (StopReason.INPUT) and goes on
+        with the next unsent byte in the next run.
+        """
+        ins = self._instr(addr)
+        mode, dpin, fpin = vals[-3], vals[-2] & 15, vals[-1] & 15
+        _plabel, tlabel = serial_labels(ins)
+        baud, period, seven, inverted = baud_of(mode)
+        go = 1 if inverted else 0
+        if self._resuming == addr:  # a retry: keep the bytes sent and the deadline
+            sent, deadline = self._serout_sent, self._wait_deadline or math.inf
+        else:
+            sent = 0
+            deadline = t + vals[-4] * 1000 if tlabel is not None else math.inf
+        self._resuming = None
+        self._wait_deadline = None
+        self._set_pin(t, fpin, 0, None)
+        self._set_pin(t, dpin, 1, 0 if inverted else 1)
+        while sent < len(data):
+            while self._sample(t, fpin) != go:
+                t += period  # the line is watched once per bit time
+                if t >= deadline:
+                    return tlabel, t
+                if t >= self._limit:
+                    self._serout_sent = sent
+                    return self._wait(addr, deadline, t)
+            t = self._serout(t, dpin, mode, 0, data[sent:sent + 1])
+            sent += 1
+        return ins.end, t
 
     def _receive(self, t: int, pin: int, baud: int) -> int | None:
         """Next received byte for SERIN on `pin`, or None if none is there (yet).
@@ -773,26 +842,44 @@ class Machine:
             return data[pos]
         return None
 
+    def _instr(self, addr: int) -> Instr:
+        """The decoded instruction at `addr` (for the helpers that read their own fields)."""
+        ins = self._instr_cache.get(addr)
+        if ins is None:
+            ins = self._instr_cache[addr] = decode_at(self._stream, addr)
+        return ins
+
     def _serin(self, t: int, addr: int, vals: tuple[int, ...]) -> tuple[int, int]:
         """SERIN / DEBUGIN: run the input items; returns (next address, t).
 
         The whole statement is atomic: if the input runs out part-way, RAM and the input position
         are restored, and the statement is retried when more input comes (WAIT_PC), or it times out.
+        In 7E1 modes a received byte is its 8-bit frame: odd parity jumps to the parity label
+        at once (items stored before it stay stored); without one the 7 data bits are taken.
+        With a flow pin (SERIN rpin\\fpin), fpin is an output held at "go" (1 in inverted modes,
+        0 in true modes, M18 p.317) from the start of the statement to its end, "stop" otherwise.
         """
-        ins = self._instr_cache.get(addr)
-        if ins is None:
-            ins = self._instr_cache[addr] = decode_at(self._stream, addr)
+        ins = self._instr(addr)
         flow = ins.op == oc.OP_SERIN_FLOW
         npins = 3 if flow else 2
         mode, pin = vals[-npins], vals[-npins + 1]
         extra = vals[:-npins]
-        _plabel, tlabel = serial_labels(ins)
+        plabel, tlabel = serial_labels(ins)
         timeout_ms = extra[1] if tlabel is not None and len(extra) >= 2 else None
         if len(extra) == 3 and tlabel is not None:
             timeout_ms = extra[2]
-        baud, period, seven, _inv = baud_of(mode)
+        baud, period, seven, inverted = baud_of(mode)
         if pin < 16:
             self._set_pin(t, pin, 0, None)
+        fpin = vals[-1] & 15 if flow else None
+        if fpin is not None:
+            self._set_pin(t, fpin, 1, 1 if inverted else 0)  # go
+
+        def leave(target: int, t_end: float) -> tuple[int, int]:
+            if fpin is not None:
+                self._set_pin(t_end, fpin, 1, 0 if inverted else 1)  # stop
+            return target, t_end
+
         saved_words = list(self._words)
         buf = self._rx_buffer(pin)
         saved_pos = buf[1]
@@ -803,27 +890,33 @@ class Machine:
         self._resuming = None
         self._wait_deadline = None
         while True:
-            ok, t_done = self._serin_items(t, ins, pin, baud, period, seven)
+            try:
+                ok, t_done = self._serin_items(t, ins, pin, baud, period,
+                                               seven, plabel is not None)
+            except _ParityError as exc:
+                ok, t_done, target = True, exc.t, plabel
+            else:
+                target = ins.end
             if ok:
                 if pin < 16:  # drop the bytes consumed from a device
                     del buf[0][: buf[1]]
                     buf[1] = 0
-                return ins.end, t_done
+                return leave(target, t_done)
             # not enough input: undo and wait
             self._words[:] = saved_words
             buf[1] = saved_pos
             if pin >= 16:
                 if self._input_closed or self._limit == math.inf:
                     if timeout_ms is not None:
-                        return tlabel, max(t, deadline)
+                        return leave(tlabel, max(t, deadline))
                     return self._wait(addr, deadline, t)
                 if deadline <= self._limit:
-                    return tlabel, max(t, deadline)
+                    return leave(tlabel, max(t, deadline))
                 return self._wait(addr, deadline, max(t, self._limit))
             # a device pin: poll every ms in virtual time
             t += 1000
             if t >= deadline:
-                return tlabel, max(t - 1000, deadline)
+                return leave(tlabel, max(t - 1000, deadline))
             if t >= self._limit:
                 return self._wait(addr, deadline, t)
 
@@ -841,8 +934,11 @@ class Machine:
         return self._rx.setdefault(pin, [bytearray(), 0])
 
     def _serin_items(self, t: int, ins: Instr, pin: int, baud: int, period: int,
-                     seven: bool) -> tuple[bool, int]:
-        """Try to run every input item with the bytes available; (False, t) if they run out."""
+                     seven: bool, check_parity: bool) -> tuple[bool, int]:
+        """Try to run every input item with the bytes available; (False, t) if they run out.
+
+        Raises _ParityError when `check_parity` and a 7E1 frame has odd parity.
+        """
         byte_us = 10 * period
 
         def get() -> int | None:
@@ -851,7 +947,11 @@ class Machine:
             if b is None:
                 return None
             t += byte_us
-            return b & 0x7F if seven else b
+            if not seven:
+                return b
+            if check_parity and b.bit_count() & 1:
+                raise _ParityError(t)
+            return b & 0x7F
 
         for expr, wr in ins.fields[0]:
             if expr is None:  # plain byte
