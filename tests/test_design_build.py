@@ -322,3 +322,13 @@ def test_sixteen_waypoints_with_avoidance_and_telemetry_fit() -> None:
                            timing="model"))
     assert b.record["usage"]["ram_bytes"] == 26 and b.record["usage"]["eeprom_bytes"] < 2048
     assert "LastWp       CON 15" in b.source
+
+
+def test_avoidance_with_k2_zero_warns_about_the_wide_swerve() -> None:
+    # robot.md 2.3: k1 = 10, k2 = 0 gives v = 708 cm/s, w = 5.0 rad/s: radius 708 / 5 = 141 cm
+    warn = build(BuildOptions(template="obstacle_avoidance", k1=10, k2=0,
+                              timing="model")).record["warnings"]
+    assert any("swerves on a 141 cm radius" in w for w in warn)
+    # k1 = 1, k2 = 10: 70.8 / 8.35 = 8.5 cm, tight enough
+    ok = build(BuildOptions(template="obstacle_avoidance", timing="model")).record["warnings"]
+    assert not any("swerves" in w for w in ok)

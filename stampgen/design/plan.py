@@ -540,6 +540,13 @@ def build(opts: BuildOptions) -> Build:
             warnings.append("k2 = 0: the bearing never decays (robot.md 2.2): the robot keeps "
                             "its initial bearing and spirals in; a goal at 90 degrees to the "
                             "side is never reached")
+        if opts.template == "obstacle_avoidance":
+            v_av, w_av = control.avoidance(opts.fr, opts.d, opts.k1, opts.k2)
+            radius = abs(float(v_av / w_av)) if w_av else math.inf
+            if radius > 50:  # the IR sees ~25 cm ahead: a wider swerve cannot miss the object
+                warnings.append(f"eq. (5) swerves on a {radius:.0f} cm radius with these gains "
+                                "(v / w; k2 adds the turning): too wide to miss what the IR "
+                                "headlights see at ~25 cm")
         for gain_name, k in (("k1", opts.k1), ("k2", opts.k2)):
             if k * cycle / 1000 >= 1:
                 warnings.append(f"{gain_name} * control period = {k * cycle / 1000:.2f} >= 1: "
