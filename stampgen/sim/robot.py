@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -128,9 +129,11 @@ class RobotParams:
     heading_walk_deg: float = 0.0
 
 
-@dataclass
-class Sample:
-    """One trace row: the pose when the left servo got a pulse, and what the firmware sent/read."""
+class Sample(NamedTuple):
+    """One trace row: the pose when the left servo got a pulse, and what the firmware sent/read.
+
+    (A named tuple: one is made per servo loop, in the closed loop's hot path.)
+    """
 
     t_s: float
     x: float
@@ -364,11 +367,12 @@ class BoeBot(Device):
             x, y, th0 = self.x, self.y, self.theta
             exp, cos, sin = math.exp, math.cos, math.sin
             lag_w = dw * tau
+            inv_tau = 1.0 / tau
             for k in range(n):
                 s0 = k * step
                 for node, weight in rule:
                     s = s0 + node * step
-                    e = exp(-s / tau)
+                    e = exp(-s * inv_tau)
                     th = th0 + cw * s + lag_w * (1.0 - e)
                     ds = weight * step * (cv + dv * e)
                     x += ds * cos(th)
