@@ -325,10 +325,11 @@ def test_sixteen_waypoints_with_avoidance_and_telemetry_fit() -> None:
 
 
 def test_avoidance_with_k2_zero_warns_about_the_wide_swerve() -> None:
-    # robot.md 2.3: k1 = 10, k2 = 0 gives v = 708 cm/s, w = 5.0 rad/s: radius 708 / 5 = 141 cm
+    # robot.md 2.3: k1 = 10, k2 = 0: v / w = k1 d_r cos(beta) / (k1 sin(beta) cos(beta))
+    # = d_r / sin(beta) = 100.125 / 0.70666 = 141.7 cm, whatever k1
     warn = build(BuildOptions(template="obstacle_avoidance", k1=10, k2=0,
                               timing="model")).record["warnings"]
-    assert any("swerves on a 141 cm radius" in w for w in warn)
+    assert any("swerves on a 142 cm radius" in w for w in warn)
     # k1 = 1, k2 = 10: 70.8 / 8.35 = 8.5 cm, tight enough
     ok = build(BuildOptions(template="obstacle_avoidance", timing="model")).record["warnings"]
     assert not any("swerves" in w for w in ok)
