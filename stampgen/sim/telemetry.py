@@ -88,6 +88,8 @@ class TelemetryParser:
         self._tag = fmt.tag.encode("ascii")
         self.skipped = 0
         self.timed = False
+        # heading (brads) and the IR bits are decoded when the format carries them
+        self._decodes = {"heading_brad", "ir"} <= {f.name for f in fmt.fields}
 
     def columns(self) -> list[str]:
         """CSV columns, in order: time (when times were given), raw fields, decoded values."""
@@ -95,7 +97,7 @@ class TelemetryParser:
         cols += [f.name for f in self.format.fields]
         if self.pos_per_cm:
             cols += ["x_cm", "y_cm"]
-        if self.format is DEFAULT_FORMAT:
+        if self._decodes:
             cols += ["heading_deg", "ir_left", "ir_right"]
         return cols
 
@@ -141,7 +143,7 @@ class TelemetryParser:
         if self.pos_per_cm:
             row["x_cm"] = round(row["x"] / self.pos_per_cm, 3)
             row["y_cm"] = round(row["y"] / self.pos_per_cm, 3)
-        if fmt is DEFAULT_FORMAT:
+        if self._decodes:
             row["heading_deg"] = round(row["heading_brad"] * 360.0 / 256.0, 3)
             ir = int(row["ir"])
             row["ir_left"], row["ir_right"] = ir >> 1 & 1, ir & 1
