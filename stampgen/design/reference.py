@@ -91,6 +91,7 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
 
     half = 0.5 * dt
     moving = np.ones(n)  # 1.0 while running, 0.0 once stopped (a multiply is cheaper than where)
+    any_stopped = False
     ct, st = np.cos(th), np.sin(th)
     record(0)
     for i in range(steps + 1):
@@ -99,14 +100,16 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
         else:
             xg, yg = g[gi, 0], g[gi, 1]
         dx, dy = xg - x, yg - y
-        d = np.sqrt(dx * dx + dy * dy)
+        d2 = dx * dx + dy * dy
+        d = np.sqrt(d2)
         if last > 0:  # pass intermediate waypoints
             passing = (gi < last) & (d <= waypoint_radius)
             if passing.any():
                 gi = gi + passing
                 xg, yg = g[gi, 0], g[gi, 1]
                 dx, dy = xg - x, yg - y
-                d = np.sqrt(dx * dx + dy * dy)
+                d2 = dx * dx + dy * dy
+                d = np.sqrt(d2)
         new = d <= arrive_radius
         if new.any():
             new &= np.isnan(t_arrive) & (gi == last)
@@ -118,6 +121,7 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
             if stop_now.any():
                 stopped |= stop_now
                 moving = (~stopped).astype(np.float64)
+                any_stopped = True
         # goal in the robot frame: alpha comes out wrapped to (-pi, pi] without a modulo
         ahead = dx * ct + dy * st
         left = dy * ct - dx * st
@@ -128,15 +132,16 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
             ahead, left = d * np.cos(alpha), d * np.sin(alpha)
         # eq. (4) without more trigonometry: d cos(alpha) = ahead, d sin(alpha) = left
         v = k1v * ahead
-        w = k2v * alpha + k1v * (ahead * left) / np.maximum(d * d, 1e-300)
+        w = k2v * alpha + k1v * (ahead * left) / np.maximum(d2, 1e-300)
         if v_max is not None:  # both wheels scaled by one factor (control.saturate, inlined)
             dw = w * (0.5 * wheelbase)
             peak = np.abs(v) + np.abs(dw)  # = max(|v - dw|, |v + dw|)
             scale = v_max / np.maximum(peak, v_max)
             v *= scale
             w *= scale
-        v *= moving
-        w *= moving
+        if any_stopped:
+            v *= moving
+            w *= moving
         h = w * half  # midpoint heading th + h, exact for the cos/sin of a sum
         ch, sh = np.cos(h), np.sin(h)
         step = v * dt
