@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -103,17 +104,7 @@ def sweep(
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise UsageError(f"--max-time must be a positive number of seconds, got {duration_s}")
     k1g, k2g = np.meshgrid(k1s, k2s)  # (len(k2), len(k1))
-    start = (world.start.x, world.start.y, world.start.theta)
-    common = dict(
-        start=start,
-        goals=world.waypoints,
-        duration=duration_s,
-        dt=period_s,
-        wheelbase=robot.wheelbase_cm,
-        v_max=robot.v_max_cm_s,
-        stop_radius=stop_radius_cm,
-        arrive_radius=world.tolerance_cm,
-    )
+    common = _model_args(world, duration_s, period_s, robot, stop_radius_cm)
     flat1, flat2 = k1g.ravel(), k2g.ravel()
     if not world.obstacles and world.bounds is None:
         traj = simulate(flat1, flat2, record_every=None, **common)
@@ -184,16 +175,21 @@ def host_trajectory(
     stop_radius_cm: float = 1.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """(t, x, y) of the host float model for one gain pair: the yardstick drawn on plots."""
-    tr = simulate(
-        k1,
-        k2,
-        start=(world.start.x, world.start.y, world.start.theta),
-        goals=world.waypoints,
-        duration=duration_s,
-        dt=period_s,
-        wheelbase=robot.wheelbase_cm,
-        v_max=robot.v_max_cm_s,
-        stop_radius=stop_radius_cm,
-        arrive_radius=world.tolerance_cm,
-    )
+    tr = simulate(k1, k2, **_model_args(world, duration_s, period_s, robot, stop_radius_cm))
     return tr.t, tr.x[:, 0], tr.y[:, 0]
+
+
+def _model_args(
+    world: World, duration_s: float, period_s: float, robot: Robot, stop_radius_cm: float
+) -> dict[str, Any]:
+    """The reference model's arguments for a world: the firmware's saturation and sampling."""
+    return {
+        "start": (world.start.x, world.start.y, world.start.theta),
+        "goals": world.waypoints,
+        "duration": duration_s,
+        "dt": period_s,
+        "wheelbase": robot.wheelbase_cm,
+        "v_max": robot.v_max_cm_s,
+        "stop_radius": stop_radius_cm,
+        "arrive_radius": world.tolerance_cm,
+    }
