@@ -239,16 +239,22 @@ class Stream:
 
     def expr(self, pos: int, start: int) -> tuple[tuple[Item, ...], int]:
         """An inline expression `item {1 item} 0` (tokens.md §4, E0)."""
-        items = []
+        return self.sequence(pos, start, lambda p: self.item(p, start), "an inline expression")
+
+    def sequence(self, pos: int, start: int, element: Callable[[int], tuple[Any, int]],
+                 what: str = "a list") -> tuple[tuple, int]:
+        """Elements each followed by a bit: 1 if another follows, 0 after the last (the shape
+        of inline expressions and of the lists `L{...}`)."""
+        out = []
         while True:
-            it, pos = self.item(pos, start)
-            items.append(it)
+            value, pos = element(pos)
+            out.append(value)
             more = self.read(pos, 1, start)
             pos += 1
             if not more:
-                return tuple(items), pos
-            if len(items) > 256:
-                raise DecodeError(start, "an inline expression never ends")
+                return tuple(out), pos
+            if len(out) > 256:
+                raise DecodeError(start, f"{what} never ends")
 
     def write_ref(self, pos: int, start: int) -> tuple[tuple[Item, ...], int]:
         """A `Wr(v)` field: an inline expression whose last item writes a variable."""
@@ -289,21 +295,6 @@ def is_number_input(items: tuple[Item, ...]) -> bool:
     return len(vals) >= 2 and vals[-2] is not None and bool(vals[-2] & FMT_BASE)
 
 
-def _list(stream: Stream, pos: int, start: int,
-          element: Callable[[int], tuple[Any, int]]) -> tuple[tuple, int]:
-    """A list `L{...}`: each element, then 1 if another follows, 0 after the last."""
-    out = []
-    while True:
-        value, pos = element(pos)
-        out.append(value)
-        more = stream.read(pos, 1, start)
-        pos += 1
-        if not more:
-            return tuple(out), pos
-        if len(out) > 256:
-            raise DecodeError(start, "a list never ends")
-
-
 def _decode_fields(stream: Stream, op: int, pos: int, start: int) -> tuple[tuple, int]:
     """Read an instruction's inline fields (tokens.md §4.1-§4.4)."""
     if op in (OP_GOTO, OP_IF):
@@ -324,29 +315,29 @@ def _decode_fields(stream: Stream, op: int, pos: int, start: int) -> tuple[tuple
     if op == OP_BRANCH:
         def addr(p: int) -> tuple[int, int]:
             return stream.address(p, start), p + 14
-        targets, pos = _list(stream, pos, start, addr)
+        targets, pos = stream.sequence(pos, start, addr)
         return (targets,), pos
     if op == OP_LOOKUP:
-        values, pos = _list(stream, pos, start, lambda p: stream.expr(p, start))
+        values, pos = stream.sequence(pos, start, lambda p: stream.expr(p, start))
         wr, pos = stream.write_ref(pos, start)
         return (values, wr), pos
     if op == OP_LOOKDOWN:
         cmp = stream.read(pos, 3, start) + 24
-        values, pos = _list(stream, pos + 3, start, lambda p: stream.expr(p, start))
+        values, pos = stream.sequence(pos + 3, start, lambda p: stream.expr(p, start))
         wr, pos = stream.write_ref(pos, start)
         return (cmp, values, wr), pos
     if op in (OP_RANDOM, OP_PULSIN, OP_COUNT, OP_RCTIME):
         wr, pos = stream.write_ref(pos, start)
         return (wr,), pos
     if op in (OP_DTMFOUT, OP_XOUT, OP_SEROUT_NOFLOW, OP_SEROUT_FLOW, OP_SHIFTOUT):
-        values, pos = _list(stream, pos, start, lambda p: stream.expr(p, start))
+        values, pos = stream.sequence(pos, start, lambda p: stream.expr(p, start))
         return (values,), pos
     if op == OP_SHIFTIN:
         def shin(p: int) -> tuple[tuple, int]:
             e, p = stream.expr(p, start)
             wr, p = stream.write_ref(p, start)
             return (e, wr), p
-        values, pos = _list(stream, pos, start, shin)
+        values, pos = stream.sequence(pos, start, shin)
         return (values,), pos
     if op in (OP_SERIN_NOFLOW, OP_SERIN_FLOW):
         def inp(p: int) -> tuple[tuple, int]:
@@ -360,7 +351,7 @@ def _decode_fields(stream: Stream, op: int, pos: int, start: int) -> tuple[tuple
                 wr, p = stream.write_ref(p, start)
                 return (e, wr), p
             return (e, None), p
-        values, pos = _list(stream, pos, start, inp)
+        values, pos = stream.sequence(pos, start, inp)
         return (values,), pos
     if op == OP_BUTTON:
         wr, pos = stream.write_ref(pos, start)
