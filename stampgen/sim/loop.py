@@ -83,6 +83,7 @@ def run_image(
     serial = SerialLog()
     machine.attach(bot)
     machine.attach(serial)
+    machine.close_input()  # nobody types on the DEBUG port: SERIN timeouts expire at once
     limit = max_time_s * 1e6
     gx, gy = world.target
     rest_since: float | None = None
