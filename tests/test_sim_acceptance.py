@@ -95,3 +95,18 @@ def test_figure8_goes_around_the_obstacle() -> None:
     assert any(row.ir_left == 0 or row.ir_right == 0 for row in result.samples)  # it saw the can
     assert s.collisions == 0 and s.min_clearance_cm is not None and s.min_clearance_cm > 0
     assert s.reached
+
+
+def test_waypoint_tour_in_the_walled_box() -> None:
+    """Three waypoints around a box: every corner passed in order, the last one reached."""
+    world = load_world("waypoints_box")
+    fw = build_firmware(1.0, 10.0, world, template="path_following")
+    result = run_image(fw.image, world, max_time_s=60.0)
+    s = result.summary
+    assert s.reached and s.collisions == 0
+    _, x, y, _ = result.arrays()
+    # passing a waypoint means coming within the firmware's 5 cm waypoint radius of it
+    passed = [int(np.argmin(np.hypot(x - wx, y - wy))) for wx, wy in world.waypoints]
+    assert passed == sorted(passed)
+    for (wx, wy), k in zip(world.waypoints, passed, strict=True):
+        assert math.hypot(x[k] - wx, y[k] - wy) < 6.0
