@@ -1,7 +1,8 @@
 """Sweep speed: the host float model over 10,000 (k1, k2) pairs x 60 s of robot time.
 
 Goal (issue 6): at most 1 s of wall time for the whole grid (100 k1 values x 100 k2 values),
-in the bundled `square` world (bounds checked, so the paths are sampled every 4 loops) and,
+in the bundled `square` world (bounds checked, so the paths are sampled every 8 control
+periods) and,
 for comparison, in an open world where only the final state is kept.
 Run: python bench/bench_sweep.py [--repeat N]
 """

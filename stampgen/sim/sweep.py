@@ -29,9 +29,12 @@ from stampgen.sim.world import World
 MAX_PAIRS = 1_000_000
 #: bytes of recorded trajectory per chunk when clearances are needed
 _CHUNK_BYTES = 150e6
-#: clearances are measured every this many loops (about 0.1 s, under 2 cm of travel): copying
-#: every step's state would cost four times the model itself
+#: clearances to obstacles are measured every this many control periods (about 0.2 s, 3 cm of
+#: travel); a world with bounds only is checked every 8 (a path that leaves the platform and
+#: comes back between two checks would go less than ~1.5 cm beyond the edge). Copying every
+#: step's state would cost four times the model itself.
 _RECORD_EVERY = 4
+_RECORD_EVERY_BOUNDS = 8
 
 
 def parse_range(text: str, option: str) -> NDArray[np.float64]:
@@ -111,12 +114,13 @@ def sweep(
         distance, t_arrive = traj.distance, traj.t_arrive
         gap = np.full(n, np.inf)
     else:  # clearances need the paths: record every few loops, in chunks that fit in memory
-        steps = int(round(duration_s / period_s)) // _RECORD_EVERY + 2
+        every = _RECORD_EVERY if world.obstacles else _RECORD_EVERY_BOUNDS
+        steps = int(round(duration_s / period_s)) // every + 2
         chunk = max(1, int(_CHUNK_BYTES // (steps * 3 * 8)))
         dists, arrivals, gaps = [], [], []
         for lo in range(0, n, chunk):
             part1, part2 = flat1[lo : lo + chunk], flat2[lo : lo + chunk]
-            tr = simulate(part1, part2, record_every=_RECORD_EVERY, **common)
+            tr = simulate(part1, part2, record_every=every, **common)
             gaps.append(_min_gap(world, tr.x, tr.y, body_radius_cm))
             dists.append(tr.distance)
             arrivals.append(tr.t_arrive)
