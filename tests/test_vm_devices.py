@@ -252,3 +252,68 @@ def test_serout_7e1_sends_even_parity_frames() -> None:
     machine('SEROUT 3, 8276, ["CA"]', rec)  # 8276 = 9600 baud, 7E1, true
     # 'C' (three 1s) gets parity bit 7 set; 'A' = %1000001 (two 1s) does not
     assert [e[3] for e in rec.events if e[0] == "serial"] == [0xC3, 0x41]
+
+
+def test_output_reverse_and_the_latch_of_an_input_pin() -> None:
+    # M18 p.276: OUTS written while the pin is an input shows when it becomes an output;
+    # REVERSE inverts the direction (M18 p.305); TOGGLE works on OUTS and makes an output
+    rec = Recorder()
+    m = machine("OUT5 = 1\nOUTPUT 5\nREVERSE 5\nREVERSE 6\nTOGGLE 6\nINPUT 6", rec)
+    levels = [(e[2], e[3], e[4]) for e in rec.events if e[0] == "level"]
+    assert levels == [(5, 1, True), (5, 1, False), (6, 0, True), (6, 1, True), (6, 1, False)]
+    assert m.pins.dirs == 0 and m.pins.outs == 1 << 5 | 1 << 6
+
+
+def test_xout_pins_and_duration_with_60_hz_mains() -> None:
+    # M094 p.68 / M22 p.465: mpin a low output, zpin an input; each code is an 11-cycle X-10
+    # frame sent `cycles` times (default 2), at 60 Hz = 16 667 µs per cycle (stampgen.vm item 14)
+    rec = Recorder()
+    m = machine("HIGH 1\nXOUT 1, 0, [0\\UNITON, 2\\3\\5]\nHIGH 2", rec)
+    levels = [(e[1], e[2], e[3], e[4]) for e in rec.events if e[0] == "level"]
+    assert [x[1:] for x in levels] == [(1, 1, True), (1, 0, True), (2, 1, True)]
+    assert not m.pins.is_output(0)
+    assert levels[2][0] - levels[1][0] == (2 + 5) * 11 * 16_667 + 140  # then HIGH's fetch
+
+
+def _clocked_bits(events: list[tuple]) -> list[int]:
+    """Data-pin (P1) level at each rising edge of the clock (P2)."""
+    data, bits = 0, []
+    for e in events:
+        if e[0] == "level" and e[2] == 1:
+            data = e[3]
+        elif e[0] == "level" and e[2] == 2 and e[3] == 1:
+            bits.append(data)
+    return bits
+
+
+def test_shiftout_lsbfirst_sends_the_rightmost_bits() -> None:
+    # M22 p.435: \4 sends the rightmost 4 bits; LSBFIRST starts at bit 0
+    rec = Recorder()
+    machine("SHIFTOUT 1, 2, LSBFIRST, [%1011\\4, 1\\1]", rec)
+    assert _clocked_bits(rec.events) == [1, 1, 0, 1, 1]
+
+
+def test_shiftin_post_clock_modes_land_in_the_low_bits() -> None:
+    class Register(Device):
+        """Shifts out `bits` (MSB first) once per rising clock edge; before any edge, bit 0."""
+
+        def __init__(self, bits: list[int]) -> None:
+            self.bits, self.clocks, self.clk = bits, 0, 0
+
+        def level(self, t_us: float, pin: int, value: int, output: bool) -> None:
+            if pin == 2:
+                self.clocks += value == 1 and self.clk == 0
+                self.clk = value
+
+        def sample(self, t_us: float, pin: int) -> int | None:
+            return self.bits[min(self.clocks, len(self.bits) - 1)] if pin == 1 else None
+
+    # POST modes clock first, then sample: they see bits[1..4]; PRE modes see bits[0..3]
+    # (M22 p.432: with \4 the bits land in the low end, %00001010)
+    bits = [0, 1, 0, 1, 0, 0]
+    post = machine("SHIFTIN 1, 2, MSBPOST, [b\\4]\nDEBUG BIN8 b", Register(bits))
+    assert post.debug_output == b"00001010"
+    pre = machine("SHIFTIN 1, 2, MSBPRE, [b\\4]\nDEBUG BIN8 b", Register(bits))
+    assert pre.debug_output == b"00000101"
+    lsb = machine("SHIFTIN 1, 2, LSBPOST, [b\\4]\nDEBUG BIN8 b", Register(bits))
+    assert lsb.debug_output == b"00000101"  # bits[1..4] = 1,0,1,0 with the first as bit 0
