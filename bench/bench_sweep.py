@@ -2,8 +2,7 @@
 
 Goal (issue 6): at most 1 s of wall time for the whole grid (100 k1 values x 100 k2 values),
 in the bundled `square` world (bounds checked, so the paths are sampled every 8 control
-periods) and,
-for comparison, in an open world where only the final state is kept.
+periods) and, for comparison, in an open world where only the final state is kept.
 Run: python bench/bench_sweep.py [--repeat N]
 """
 
