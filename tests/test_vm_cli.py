@@ -56,6 +56,9 @@ def test_emulate_input_file_and_exclusive_options(tmp_path: Path) -> None:
     assert "waits for more DEBUGIN" in err
     code, _, err = invoke("emulate", str(src), "--input", "x", "--input-file", str(data))
     assert code == 2 and "not both" in err
+    for value in ("nan", "inf"):  # a runaway program would never stop
+        code, out, err = invoke("emulate", str(src), "--max-time", value)
+        assert code == 2 and out == b"" and "--max-time: give a finite number" in err
 
 
 def test_emulate_bad_inputs_give_one_line_errors(tmp_path: Path) -> None:

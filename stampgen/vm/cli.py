@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import re
 import sys
 import time
@@ -85,6 +86,8 @@ def emulate_command(program: str, max_time: float, input_text: str | None,
     """Run PROGRAM; DEBUG to stdout; notes, stats and errors to stderr."""
     if input_text is not None and input_file is not None:
         raise UsageError("give --input or --input-file, not both")
+    if not math.isfinite(max_time):
+        raise UsageError(f"--max-time: give a finite number of seconds, not {max_time}")
     data = b""
     if input_text is not None:
         data = unescape(input_text)
