@@ -24,6 +24,7 @@ def write_atomic(path: str | os.PathLike[str], data: bytes | str) -> Path:
             fh.write(payload)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, _final_mode(target))
         os.replace(tmp, target)
     except OSError as exc:
         try:
@@ -32,3 +33,13 @@ def write_atomic(path: str | os.PathLike[str], data: bytes | str) -> Path:
             pass
         raise StampgenError(f"{target}: cannot write ({exc.strerror or exc})") from None
     return target
+
+
+def _final_mode(target: Path) -> int:
+    """mkstemp makes 0600 files: keep an existing file's mode, else honour the umask like open()."""
+    try:
+        return target.stat().st_mode & 0o7777
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
