@@ -154,6 +154,9 @@ def test_runaway_program_is_stopped_by_the_time_limit() -> None:
     assert r.reason is StopReason.TIME
     assert r.time_us >= 500_000
     assert r.statements > 500
+    # the same figures as `emulate --stats`
+    assert r.stats["statements"] == r.statements and r.stats["reason"] == "time"
+    assert r.stats["virtual_s"] == round(r.time_us / 1e6, 6)
 
 
 def test_run_after_end_does_nothing() -> None:

@@ -15,7 +15,7 @@ from typing import BinaryIO
 from stampgen.errors import StampgenError, UsageError
 from stampgen.files import write_atomic
 from stampgen.vm.devices import Device
-from stampgen.vm.emulate import load_program
+from stampgen.vm.emulate import load_program, run_stats
 from stampgen.vm.machine import Machine, StopReason
 
 _ESCAPES = {"r": "\r", "n": "\n", "t": "\t", "\\": "\\", "0": "\0"}
@@ -118,14 +118,7 @@ def emulate_command(program: str, max_time: float, input_text: str | None,
               f"flow-control go) at {m.time_us / 1e6:.6f} s (give input with --input or "
               "--input-file)", file=sys.stderr)
     if stats:
-        line = {
-            "statements": m.statements,
-            "virtual_s": round(m.time_us / 1e6, 6),
-            "wall_s": round(wall, 6),
-            "statements_per_s": round(m.statements / wall) if wall > 0 else None,
-            "reason": reason.value,
-        }
-        print(json.dumps(line), file=sys.stderr)
+        print(json.dumps(run_stats(m, wall, reason)), file=sys.stderr)
 
 
 def disasm_command(program: str, items: bool = False) -> None:

@@ -26,13 +26,19 @@ class EmulationResult:
     @property
     def stats(self) -> dict:
         """The `--stats` line: statements, virtual seconds, wall seconds."""
-        return {
-            "statements": self.statements,
-            "virtual_s": round(self.time_us / 1e6, 6),
-            "wall_s": round(self.wall_s, 6),
-            "statements_per_s": round(self.statements / self.wall_s) if self.wall_s > 0 else None,
-            "reason": self.reason.value,
-        }
+        return run_stats(self.machine, self.wall_s, self.reason)
+
+
+def run_stats(machine: Machine, wall_s: float, reason: StopReason) -> dict:
+    """What `emulate --stats` prints: statements, virtual and wall seconds, their rate, why it
+    stopped (one definition for the CLI and `EmulationResult.stats`)."""
+    return {
+        "statements": machine.statements,
+        "virtual_s": round(machine.time_us / 1e6, 6),
+        "wall_s": round(wall_s, 6),
+        "statements_per_s": round(machine.statements / wall_s) if wall_s > 0 else None,
+        "reason": reason.value,
+    }
 
 
 def load_program(path: str | Path) -> bytes:
