@@ -3,7 +3,7 @@
 Each instruction pushes its arguments as expression items (``1 item``) and then emits ``0 opcode``
 with any inline fields. Blocks (IF, FOR, DO, SELECT) become explicit IF/GOTO/NEXT instructions
 whose forward addresses are reserved and patched when the block closes. The order of checks
-follows Parallax's tokenizer, because the first error found is the one reported.
+matters: only the first error found is reported, so it must be the one Parallax reports.
 """
 
 from __future__ import annotations
@@ -33,20 +33,26 @@ MAX_NESTING = 16
 MAX_EXITS = 16
 MAX_GOSUBS = 255
 
-# IF block states, ordered as Parallax's TNestingType (Else = Main - 1, Main = MainNE - 1)
-SINGLE_ELSE, SINGLE_ELSE_NE, SINGLE_MAIN, SINGLE_MAIN_NE, MULTI_ELSE, MULTI_MAIN = range(6)
-FOR_BLOCK, DO_BLOCK, SELECT_BLOCK = 6, 7, 8
-_MISMATCH = {FOR_BLOCK: 176, DO_BLOCK: 177, SELECT_BLOCK: 182}  # IF kinds: 161
-_UNCLOSED = {FOR_BLOCK: 169, DO_BLOCK: 170, SELECT_BLOCK: 184}  # IF kinds: 168
+# the error for a closer that does not match the innermost open block, and for a block left open
+_MISMATCH = {"IF": 161, "FOR": 176, "DO": 177, "SELECT": 182}
+_UNCLOSED = {"IF": 168, "FOR": 169, "DO": 170, "SELECT": 184}
 
 
 @dataclass
 class Block:
-    """An open enhanced IF, FOR, DO or SELECT with the addresses still to be patched."""
+    """An open enhanced IF, FOR, DO or SELECT with the addresses still to be patched.
 
-    nest: int
+    A single-line IF (``IF c THEN st1 : st2 ELSE st3``) stays open until the hard line end.
+    Right after its THEN or ELSE the next statement follows with no end element between them
+    (*fresh*), so the statement compiler must not ask for one.
+    """
+
+    kind: str  # 'IF', 'FOR', 'DO' or 'SELECT'
     element: int  # element index of the opening keyword
-    skip: int = 0  # reserved 'skip' field (0 = none), Parallax's SkipLabel
+    single: bool = False  # IF on one line
+    in_else: bool = False  # IF past its ELSE
+    fresh: bool = False  # single-line IF: right after THEN / ELSE
+    skip: int = 0  # reserved field of the jump past the current branch or body (0 = none)
     jump: int = 0  # loop start address (FOR, DO)
     expr_pos: int = 0  # SELECT: element index of the selector expression
     exits: list[int] = field(default_factory=list)
@@ -153,7 +159,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
         self.expect(",", 133)
 
     def check(self, ch: str) -> bool:
-        """CheckBackslash/CheckQuestion: skip *ch* if it comes next."""
+        """Skip an optional *ch* (``\\`` or ``?``); True if it was there."""
         if self.is_punct(self.peek(), ch):
             self.get()
             return True
@@ -193,7 +199,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
         self.bits.patch(pos, self.bits.length)
 
     def address_enter(self) -> None:
-        """GetAddressEnter: a label's 14-bit field, patched later if it is not defined yet."""
+        """A label's 14-bit address field; a label defined further down is patched at the end."""
         e = self.get()
         sym = self.lookup(e) if e.kind == SYMBOL else None
         if sym is not None and sym[0] == sy.LABEL:
@@ -212,7 +218,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
         return self.value_expr(preset, pin_const)
 
     def comma_or_bracket(self) -> bool:
-        """GetCommaOrBracket: 1 after a ',', 0 and True after ']' (else 134)."""
+        """List separator: bit 1 after ',' (False), bit 0 after the closing ']' (True); else 134."""
         e = self.get()
         if self.is_punct(e, ","):
             self.bit(1)
@@ -223,7 +229,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
         return True
 
     def nesting_error(self) -> PBasicError:
-        return self.fail(_MISMATCH.get(self.blocks[-1].nest, 161))
+        return self.fail(_MISMATCH[self.blocks[-1].kind])
 
     # ---- the program ---------------------------------------------------------------------------
     def compile(self) -> None:
@@ -270,7 +276,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
             self._low_byte = low
 
     def instructions(self) -> None:
-        """CompileInstructions: statements, the final END, and blocks left open (2.5)."""
+        """The statements (tokens.md §5.2), the final END, and blocks left open (2.5)."""
         while self.more():
             e = self.get()
             sym = self.lookup(e) if e.kind == SYMBOL else None
@@ -302,20 +308,17 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
         if self.lang250 and self.blocks:
             b = self.blocks[-1]
             e = self.elements[b.element]
-            raise PBasicError(_UNCLOSED.get(b.nest, 168), e.start, e.length)
+            raise PBasicError(_UNCLOSED[b.kind], e.start, e.length)
 
     def _end_of_statement(self) -> None:
         top = self.blocks[-1] if self.blocks else None
-        if self.counts["IF"] == 0 or top is None or top.nest >= MULTI_ELSE:
+        if self.counts["IF"] == 0 or top is None or not top.single:
             self.get_end()
-            return
-        if top.nest in (SINGLE_MAIN, SINGLE_ELSE):
-            nxt = self.peek()
-            if top.nest == SINGLE_ELSE or self.keyword(nxt) not in ("ELSE", "ELSEIF"):
-                if not self.get_end():
-                    self._close_if()
-        else:
-            top.nest -= 1  # after THEN / ELSE of a single-line IF there is no end element
+        elif top.fresh:
+            top.fresh = False  # the statement right after THEN / ELSE: no end element
+        elif top.in_else or self.keyword(self.peek()) not in ("ELSE", "ELSEIF"):
+            if not self.get_end():  # the hard line end closes a single-line IF
+                self._close_if()
 
     def _close_if(self) -> None:
         b = self.blocks.pop()
@@ -327,7 +330,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
 
     # ---- assignment ----------------------------------------------------------------------------
     def _let(self) -> None:
-        """CompileLet: ``var = value`` -> P(value) P(write var) OP(Done)."""
+        """``var = value`` -> P(value) P(write var) OP(Done) (tokens.md §4.1)."""
         write = self.read_write(1, True)
         e = self.get()
         if not (e.kind == OPERATOR and e.value == "="):
@@ -738,16 +741,16 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
             ):
                 enhanced = False
             self.pos = start
-            block = Block(MULTI_MAIN, element)
+            block = Block("IF", element)
         else:
             if self.counts["IF"] == 0:
                 raise self.fail(228)
             top = self.blocks[-1]
             if len(top.exits) == MAX_EXITS:
                 raise self.fail(229)
-            if top.nest > MULTI_MAIN:
+            if top.kind != "IF":
                 raise self.nesting_error()
-            if top.nest == MULTI_ELSE:
+            if top.in_else and not top.single:
                 raise self.fail(230)
             self.op(oc.OP_GOTO)
             exit_pos = self.reserve()
@@ -767,9 +770,9 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
             self.address_enter()
             return
         if not elseif:
-            block.nest = MULTI_MAIN if self.peek().kind == END else SINGLE_MAIN_NE
-        elif block.nest == SINGLE_MAIN:
-            block.nest = SINGLE_MAIN_NE
+            block.single = block.fresh = self.peek().kind != END
+        elif block.single and not block.in_else:
+            block.fresh = True
         m = self.reserve()
         self.op(oc.OP_GOTO)
         block.skip = self.reserve()
@@ -782,21 +785,22 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
         if self.counts["IF"] == 0:
             raise self.fail(159)
         top = self.blocks[-1]
-        if top.nest > MULTI_MAIN:
+        if top.kind != "IF":
             raise self.nesting_error()
-        if top.nest not in (SINGLE_MAIN, MULTI_MAIN):
-            raise self.fail(162 if top.nest < MULTI_ELSE else 161)
+        if top.in_else or top.fresh:
+            raise self.fail(162 if top.single else 161)
         self.op(oc.OP_GOTO)
         pos = self.reserve()
         if top.skip:
             self.patch_here(top.skip)
         top.skip = pos
-        top.nest -= 1
+        top.in_else = True
+        top.fresh = top.single
 
     def _st_endif(self, e: Element) -> None:
         if self.counts["IF"] == 0:
             raise self.fail(160)
-        if self.blocks[-1].nest > MULTI_MAIN:
+        if self.blocks[-1].kind != "IF":
             raise self.nesting_error()
         self._close_if()
 
@@ -804,7 +808,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
     def _st_for(self, e: Element) -> None:
         if self.counts["FOR"] == MAX_NESTING:
             raise self.fail(146)
-        block = Block(FOR_BLOCK, self.pos - 1)
+        block = Block("FOR", self.pos - 1)
         self._let()
         block.jump = self.bits.length
         self.blocks.append(block)
@@ -824,7 +828,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
         if self.counts["FOR"] == 0:
             raise self.fail(132)
         block = self.blocks[-1]
-        if block.nest != FOR_BLOCK:
+        if block.kind != "FOR":
             raise self.nesting_error()
         saved = self.pos
         self.pos = block.element + 1
@@ -857,7 +861,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
     def _st_do(self, e: Element) -> None:
         if self.counts["DO"] == MAX_NESTING:
             raise self.fail(163)
-        block = Block(DO_BLOCK, self.pos - 1, jump=self.bits.length)
+        block = Block("DO", self.pos - 1, jump=self.bits.length)
         self.blocks.append(block)
         self.counts["DO"] += 1
         if self.peek().kind != END:
@@ -878,7 +882,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
         if self.counts["DO"] == 0:
             raise self.fail(164)
         block = self.blocks[-1]
-        if block.nest != DO_BLOCK:
+        if block.kind != "DO":
             raise self.nesting_error()
         if self.peek().kind == END:
             self.op(oc.OP_GOTO)
@@ -909,7 +913,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
         if self.counts["FOR"] == 0 and self.counts["DO"] == 0:
             raise self.fail(167)
         k = len(self.blocks) - 1
-        while k > 0 and self.blocks[k].nest not in (FOR_BLOCK, DO_BLOCK):
+        while k > 0 and self.blocks[k].kind not in ("FOR", "DO"):
             k -= 1
         loop = self.blocks[k]
         if len(loop.exits) == MAX_EXITS:
@@ -921,7 +925,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
     def _st_select(self, e: Element) -> None:
         if self.counts["SELECT"] == MAX_NESTING:
             raise self.fail(178)
-        self.blocks.append(Block(SELECT_BLOCK, self.pos - 1, expr_pos=self.pos))
+        self.blocks.append(Block("SELECT", self.pos - 1, expr_pos=self.pos))
         self.counts["SELECT"] += 1
         self.value(0)
         if self.get().kind != END:
@@ -939,7 +943,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
         return out
 
     def _append(self, base: Expr, extra: Expr, code: int) -> Expr:
-        """AppendExpression: ``base 1 extra`` then the operator (stack estimate - 1)."""
+        """``base extra op``: two CASE conditions joined (the operator gives one slot back)."""
         out = _cat(base, extra)
         self.enter_item(out, code)
         return out
@@ -949,7 +953,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
         if self.counts["SELECT"] == 0:
             raise self.fail(180)
         block = self.blocks[-1]
-        if block.nest != SELECT_BLOCK:
+        if block.kind != "SELECT":
             raise self.nesting_error()
         if block.skip:
             if block.skip == self.bits.length - 14:
@@ -1000,7 +1004,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
         if self.counts["SELECT"] == 0:
             raise self.fail(183)
         block = self.blocks[-1]
-        if block.nest != SELECT_BLOCK:
+        if block.kind != "SELECT":
             raise self.nesting_error()
         if block.skip == self.bits.length - 14:
             raise self.fail(226)
@@ -1013,7 +1017,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
 
     # ---- DEBUG / SEROUT output items (tokens.md §4.2) ------------------------------------------
     def _byte_variable(self) -> int:
-        """GetByteVariable: a plain byte (or word) variable name; its address (else 136)."""
+        """A plain byte variable name (a word passes too, tokens.md §4.2); its address, else 136."""
         self.get()
         sym = self.lookup(self.last) if self.last.kind == SYMBOL else None
         if sym is None or sym[0] != sy.VAR or not (sym[1][0] & 2):  # type: ignore[index]
@@ -1021,7 +1025,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
         return int(sym[1][1])  # type: ignore[index]
 
     def _text(self, asc: bool) -> list[Expr]:
-        """EnterText: the characters of the next expression, then ' = ' (and '"' for ASC/STR)."""
+        """``?`` text: the source characters of the next expression, then ' = ' (and '"')."""
         first = self.get()
         self.unget()
         saved = self.pos
@@ -1034,7 +1038,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
         return [_const(_char_value(c)) for c in text + (' = "' if asc else " = ")]
 
     def output_sequence(self) -> None:
-        """CompileOutputSequence: items, each ``X 0``, joined by 1 and closed by 0."""
+        """DEBUG/SEROUT items (tokens.md §4.2): each ``X 0``, joined by 1 and closed by 0."""
         items: list[Expr] = []
         while True:
             e = self.get()
@@ -1125,7 +1129,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
 
     # ---- SERIN / DEBUGIN input items (tokens.md §4.3) ------------------------------------------
     def input_sequence(self) -> None:
-        """CompileInputSequence: each item starts with a type bit; 1 joins, 0 closes."""
+        """SERIN/DEBUGIN items (tokens.md §4.3): a type bit each; 1 joins, 0 closes."""
         while True:
             e = self.get()
             sym = self.lookup(e) if e.kind == SYMBOL else None

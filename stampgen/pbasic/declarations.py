@@ -1,4 +1,4 @@
-"""Declaration passes (tokens.md §6): PIN, CON, DATA and VAR, in Parallax's order and manner.
+"""Declaration passes (tokens.md §6.1-6.6): PIN, CON, DATA and VAR, in the order of §6.1.
 
 Declarations are resolved before any statement is compiled, so a statement may use a name that is
 declared further down. In the *try* passes an unresolved name stands in as 1 and the line is left
@@ -14,7 +14,7 @@ from stampgen.pbasic.bitstream import EEPROM_SIZE
 from stampgen.pbasic.errors import PBasicError
 from stampgen.pbasic.lexer import CONST, END, OPERATOR, PUNCT, SYMBOL, Element
 
-# operators a constant expression may use (Parallax's IsConstantOperatorCode)
+# the operators a constant expression may use (tokens.md §6.2)
 _CON_OPS = frozenset(("<<", ">>", "&", "|", "^", "+", "-", "*", "/"))
 # every binary operator element (a non-'-' one where an operand is due gives 112)
 _BINARY_SPELLINGS = frozenset(("+", "-", "*", "/", "//", "*/", "**", "&", "|", "^", "<<", ">>"))
@@ -51,7 +51,7 @@ class DeclarationMixin:
 
     # ---- helpers ---------------------------------------------------------------------------------
     def more(self) -> bool:
-        """GetElement would succeed: a non-cancelled element is left."""
+        """True while an element that is not dropped is left."""
         p = self.pos
         while p < self.end and self.cancelled[p]:
             p += 1
@@ -68,7 +68,7 @@ class DeclarationMixin:
         return str(sym[1]) if sym is not None and sym[0] == sy.KEYWORD else None
 
     def get_end(self) -> bool:
-        """GetEnd: the statement must end here (129); True for a soft end (':')."""
+        """The statement must end here (129); True for a soft end (':')."""
         e = self.get()
         if e.kind != END:
             raise self.fail(129)
@@ -100,7 +100,7 @@ class DeclarationMixin:
             self.pos = end + 1
             self.last = self.elements[end]
 
-    # ---- constant expressions (tokens.md §6.2, Parallax's ResolveConstant) ----------------------
+    # ---- constant expressions (tokens.md §6.2) -------------------------------------------------
     def resolve_constant(self, final: bool) -> tuple[int, bool]:
         """Evaluate a CON-style expression left to right; (value, resolved)."""
         value = 0
@@ -155,7 +155,7 @@ class DeclarationMixin:
 
     # ---- PIN and CON ---------------------------------------------------------------------------
     def compile_constants(self, keyword: str, final: bool) -> None:
-        """CompilePins / CompileConstants: one pass over the ``name PIN|CON expr`` lines."""
+        """One pass over the ``name PIN|CON expr`` lines (a try pass or the final one)."""
         self.pos = 0
         line = 0
         while self.more():
@@ -184,7 +184,7 @@ class DeclarationMixin:
                 self.skip_line(e)
             line = self.pos
 
-    # ---- DATA (tokens.md §6.6, Parallax's CompileData) ------------------------------------------
+    # ---- DATA (tokens.md §6.6) -----------------------------------------------------------------
     def compile_data(self, final: bool) -> None:
         pointer = 0
         self.pos = 0
@@ -281,7 +281,7 @@ class DeclarationMixin:
             byte = (value >> 8) & 0xFF
         return pointer
 
-    # ---- VAR (tokens.md §6.4, Parallax's CompileVar) --------------------------------------------
+    # ---- VAR (tokens.md §6.4) ------------------------------------------------------------------
     def compile_variables(self, final: bool) -> None:
         if not final:
             self._var_bits = 0

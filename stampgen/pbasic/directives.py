@@ -1,7 +1,7 @@
 """Editor directives in comments: ``' {$STAMP BS2}``, ``' {$PBASIC 2.5}``, ``' {$PORT COM1}``.
 
 They are read in a first pass over the raw text (tokens.md §5.1), before the source is split into
-elements, because the language version changes how the rest is lexed. The pass follows Parallax's:
+elements, because the language version changes how the rest is lexed. As in the editor,
 every ``'`` starts a comment (strings are not recognised here), and the directive words are split
 into small elements that are then checked $STAMP first, then $PORT, then $PBASIC.
 """
@@ -50,7 +50,7 @@ class _Scanner:
         return PBasicError(code, start, self.i - start)
 
     def skip_to_end(self) -> None:
-        """Parallax's SkipToEnd: to just after the next line end."""
+        """Move to just after the next line end."""
         k = self.src.find(_ETX, self.i)
         self.i = (k if k >= 0 else len(self.src)) + 1
 

@@ -2,8 +2,8 @@
 
 PBASIC has no operator precedence: operators apply strictly left to right and only parentheses
 group. Conditions wrap every comparison in its own parentheses, so AND/OR/XOR join comparisons.
-The engine below follows Parallax's state machine closely, because its error numbers and the
-exact item order are part of the byte-identical output.
+The engine below is the state machine that tokens.md §2.5 describes, because its error numbers
+and the exact item order are part of the byte-identical output.
 """
 
 from __future__ import annotations
@@ -19,6 +19,23 @@ MAX_STACK = 8  # the BS2's run-time expression stack (words)
 MAX_EXPRESSION_BITS = 496
 MAX_OPERATORS = 255
 _PAREN = -1  # operator-stack marker for '('
+
+
+def _stack_effect(code: int) -> int:
+    """The tokenizer's estimate of how an item changes the stack depth (tokens.md §2.6).
+
+    Constants and plain reads push; binary operators and indexed writes take one slot back;
+    unary operators, indexed reads and plain writes count as 0.
+    """
+    if code >= oc.ITEM_WRITE_INDEXED or oc.HYP <= code < oc.ITEM_CONST:
+        return -1
+    if oc.ITEM_CONST <= code < oc.ITEM_READ_INDEXED:
+        return 1
+    return 0
+
+
+_STACK_EFFECT = tuple(_stack_effect(code) for code in range(64))
+_NEEDS_HEADROOM = frozenset((oc.SQR, oc.ATN))  # they need a free slot even when the count drops
 
 _BINARY_OPS = {
     "+": oc.ADD, "-": oc.SUB, "*": oc.MUL, "/": oc.DIV, "//": oc.MOD, "*/": oc.MULMID,
@@ -49,6 +66,11 @@ class Expr:
             self.n = 6 + width
         self.count += 1
 
+    def copy(self) -> Expr:
+        twin = Expr()
+        twin.bits, twin.n, twin.count = self.bits, self.n, self.count
+        return twin
+
     def extend(self, other: Expr) -> None:
         """Append all items of *other*."""
         if not other.count:
@@ -78,32 +100,35 @@ def constant_expr(value: int) -> Expr:
 
 @dataclass(slots=True)
 class Access:
-    """A compiled variable reference: its items, and the final size and address."""
+    """A compiled variable reference: its items, and the final size and address.
+
+    ``index``: for an indexed reference, the items entered before the variable item; for a
+    reference compiled on its own (:meth:`ExpressionMixin.read_write`) that is exactly the index.
+    """
 
     expr: Expr
     size: int
     address: int
-    indexed: bool
+    index: Expr | None
+
+    @property
+    def indexed(self) -> bool:
+        return self.index is not None
 
     def high_byte_write(self) -> Expr:
-        """The same write as ``var.HIGHBYTE`` (index i becomes ``(i) 2 *``), tokens.md §4.5.
+        """The write of ``var.HIGHBYTE`` for a word variable (tokens.md §4.5, READ ... WORD).
 
-        Only for a word variable; mirrors the tokenizer, which edits the compiled bits.
+        The byte address of a word's high byte is 2·word + 1, and an index counted in words
+        becomes ``(i) 2 *`` counted in bytes.
         """
-        e = self.expr
         out = Expr()
-        item = (oc.ITEM_WRITE_INDEXED if self.indexed else oc.ITEM_WRITE) | oc.SIZE_BYTE
-        rest = e.n - 10  # the word write item is 6 + 4 bits
-        if rest > 0:
-            out.bits = e.bits >> 10  # keeps the index items and the separating 1
-            out.n = rest
-            out.bits = (out.bits << 7) | 0b1000010  # constant 2 (code 100001, payload 0)
-            out.bits = (out.bits << 7) | (0x40 | oc.MUL)
-            out.bits = (out.bits << 1) | 1
-            out.n += 15
-        out.bits = (out.bits << 11) | (item << 5) | (self.address * 2 + 1)
-        out.n += 11
-        out.count = e.count + (2 if rest > 0 else 0)
+        code = oc.ITEM_WRITE | oc.SIZE_BYTE
+        if self.index is not None:
+            out = self.index.copy()
+            out.item(*const_item(2))
+            out.item(oc.MUL)
+            code = oc.ITEM_WRITE_INDEXED | oc.SIZE_BYTE
+        out.item(code, self.address * 2 + 1, oc.ADDRESS_BITS[oc.SIZE_BYTE])
         return out
 
 
@@ -111,7 +136,7 @@ class Access:
 class Split:
     """A CASE condition: the SELECT expression, then (at *value_pos*) the CASE value.
 
-    ``state`` is >0 before the jump to the value, -1 after it (Parallax's SplitExpression).
+    ``state`` is >0 while the selector is read, -1 once the CASE value has been reached.
     """
 
     value_pos: int
@@ -150,21 +175,13 @@ class ExpressionMixin:
         """An error at the last element fetched (Parallax's usual error position)."""
         return PBasicError(code, self.last.start, self.last.length)
 
-    # ---- items, with Parallax's run-time stack estimate (tokens.md §2.6) ------------------------
+    # ---- items, with the tokenizer's run-time stack estimate (tokens.md §2.6) ------------------
     def enter_item(self, out: Expr, code: int, payload: int = 0, width: int = 0) -> None:
-        """EnterExpressionOperator + bits: stack check and update, then the item."""
-        if code in (oc.SQR, oc.ATN) and self.stack_idx >= MAX_STACK:
+        """Append one item after checking it fits the 8-word run-time stack (else 144)."""
+        effect = _STACK_EFFECT[code]
+        if (effect > 0 or code in _NEEDS_HEADROOM) and self.stack_idx >= MAX_STACK:
             raise self.fail(144)
-        if code > oc.SIN:
-            if code > 0x1F:
-                if code <= 0x33:  # constant or direct read
-                    if self.stack_idx >= MAX_STACK:
-                        raise self.fail(144)
-                    self.stack_idx += 1
-                if code > 0x3B:  # indexed write
-                    self.stack_idx -= 1
-            else:
-                self.stack_idx -= 1
+        self.stack_idx += effect
         out.item(code, payload, width)
         if out.n >= MAX_EXPRESSION_BITS:
             raise self.fail(144)
@@ -175,7 +192,7 @@ class ExpressionMixin:
 
     # ---- variables (tokens.md §2.3) ------------------------------------------------------------
     def modifiers(self, size: int, addr: int) -> tuple[int, int]:
-        """Parallax's GetModifiers: apply ``.MOD`` suffixes to a (size, address)."""
+        """Apply ``.MOD`` suffixes to a (size, address) (tokens.md §2.3)."""
         while True:
             nxt = self.peek()
             if not (nxt.kind == PUNCT and nxt.value == "."):
@@ -200,7 +217,7 @@ class ExpressionMixin:
 
     def enter_variable(self, out: Expr, e: Element, sym: sy.Symbol,
                        write: bool = False) -> Access:
-        """EnterExpressionVariable: modifiers, (index) items straight into *out*, then the item.
+        """A variable reference: modifiers, the (index) items straight into *out*, then the item.
 
         A PIN symbol is the bit variable INp (read) or OUTp (write).
         """
@@ -209,24 +226,26 @@ class ExpressionMixin:
         else:
             size, addr = sym[1]  # type: ignore[misc]
         size, addr = self.modifiers(size, addr)
-        indexed = False
+        index: Expr | None = None
         nxt = self.peek()
         if nxt.kind == PUNCT and nxt.value == "(":
             self.pos += 1
-            self.paren_count += 1  # Parallax's PushLeft; the count is not given back afterwards
+            self.paren_count += 1  # the index's '(' stays counted (tokens.md §2.5)
             self._push_op(_PAREN)
             self._machine(out, cond=False, pin_const=True)
             self.op_stack.pop()
             close = self.get()
             if not (close.kind == PUNCT and close.value == ")"):
                 raise self.fail(120)
-            indexed = True
-        code = (oc.ITEM_WRITE if write else oc.ITEM_READ) | size | (0x04 if indexed else 0)
+            index = out.copy()
+        code = (oc.ITEM_WRITE if write else oc.ITEM_READ) | size
+        if index is not None:
+            code |= oc.ITEM_INDEXED
         self.enter_item(out, code, addr, oc.ADDRESS_BITS[size])
-        return Access(out, size, addr, indexed)
+        return Access(out, size, addr, index)
 
     def read_write(self, preset: int, write: bool) -> Access:
-        """GetReadWrite: a variable (or PIN) reference as its own expression (error 135)."""
+        """A variable (or PIN) reference as its own expression (error 135)."""
         self.stack_idx = preset
         self.op_stack = []
         e = self.get()
@@ -258,7 +277,7 @@ class ExpressionMixin:
         self.op_stack.append(code)
 
     def _machine(self, out: Expr, cond: bool, pin_const: bool, split: Split | None = None) -> None:
-        """Parallax's GetExpression: infix to postfix, strictly left to right (tokens.md §2.5)."""
+        """The state machine of tokens.md §2.5: infix to postfix, strictly left to right."""
         saved_parens = self.paren_count
         self.paren_count = 0
         ops = self.op_stack

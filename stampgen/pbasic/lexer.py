@@ -73,7 +73,7 @@ def _char_value(ch: str) -> int:
 def elementize(source: str, lang250: bool) -> list[Element]:
     """Split *source* into elements; raise PBasicError 101-109/154 for bad characters or numbers.
 
-    Follows Parallax's element engine: an end is not entered right after another end (nor, in 2.5,
+    As in Parallax's editor, an end is not entered right after another end (nor, in 2.5,
     after a comma), but a ':' always enters a soft end; a comment's end is reported at its quote.
     """
     lex = _Lexer(source, lang250)
@@ -93,8 +93,8 @@ class _Lexer:
         self.norm = source.translate(_TO_ETX) + "\x03\x03"
         self.lang250 = lang250
         self.out: list[Element] = []
-        self.i = 0  # next character (Parallax's SrcIdx)
-        self.start = 0  # start of the current element (StartOfSymbol)
+        self.i = 0  # next character
+        self.start = 0  # start of the current element
         self.end_entered = True  # no end element right after another one
 
     def char(self, k: int) -> str:

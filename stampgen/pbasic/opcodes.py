@@ -77,6 +77,7 @@ ITEM_READ = 0x30  # | size
 ITEM_READ_INDEXED = 0x34  # | size
 ITEM_WRITE = 0x38  # | size
 ITEM_WRITE_INDEXED = 0x3C  # | size
+ITEM_INDEXED = 0x04  # the bit that turns a read or write code into its indexed form
 
 SIZE_BIT, SIZE_NIB, SIZE_BYTE, SIZE_WORD = 0, 1, 2, 3
 #: address field width of a variable item, by size
