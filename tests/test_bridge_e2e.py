@@ -235,3 +235,51 @@ def test_monitor_on_a_terminal_renders_ansi_and_quits_on_ctrl_bracket() -> None:
             proc.kill()
             proc.wait(5)
         os.close(master)
+
+
+KEY_CODE_SRC = """' {$STAMP BS2}
+' {$PBASIC 2.5}
+key VAR Byte
+DEBUG "ready", CR
+DEBUGIN key
+DEBUG "key ", DEC key, CR
+END
+"""
+
+
+@needs_pty
+def test_monitor_on_a_terminal_sends_enter_as_cr(tmp_path: Path) -> None:
+    """The Debug Terminal sends CR (13) for Enter; a tty's ICRNL must not turn it into LF (10)."""
+    pytest.importorskip("stampgen.vm.machine")
+    import pty
+    import time
+
+    src = tmp_path / "key.bs2"
+    src.write_text(KEY_CODE_SRC)
+    master, slave = pty.openpty()
+    proc = subprocess.Popen(
+        [*CLI, "monitor", "--port", f"bs2sim://?instant&image={src}", "--no-echo"],
+        stdin=slave,
+        stdout=slave,
+        stderr=subprocess.PIPE,
+    )
+    os.close(slave)
+    try:
+        seen = b""
+        deadline = time.monotonic() + 15
+        sent = False
+        while not (b"key " in seen and seen.endswith(b"\n")) and time.monotonic() < deadline:
+            if b"ready" in seen and not sent:
+                os.write(master, b"\r")  # what the Enter key sends to a terminal
+                sent = True
+            ready, _, _ = select.select([master], [], [], 0.2)
+            if ready:
+                seen += os.read(master, 1024)
+        assert b"key 13" in seen, seen
+        os.write(master, b"\x1d")  # Ctrl-]
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+        os.close(master)

@@ -21,12 +21,15 @@ ANSI_CASES = [
     (b"\x02\x05\x03", "\x1b[4;6H"),  # CRSRXY x=5 y=3 -> 1-based row 4, column 6
     (b"\x03\x04\x05\x06", "\x1b[D\x1b[C\x1b[A\x1b[B"),  # left, right, up, down
     (b"\x07", "\a"),  # BELL
-    (b"\x08", "\b \b"),  # BKSP
+    (b"\x08", "\b"),  # BKSP: "back up cursor to left one space" (MAN20 Table 5.6), no erase
     (b"\x09", "\t"),  # TAB
     (b"\x0a", "\x1bD"),  # LF: down one line, same column
     (b"\x0b", "\x1b[K"),  # CLREOL
-    (b"\x0c", "\x1b[J"),  # CLRDN
+    # CLRDN: "clears the characters that appear below, and on, the cursor's current line";
+    # the cursor is not moved: erase the whole line (2K), then below the cursor (J).
+    (b"\x0c", "\x1b[2K\x1b[J"),
     (b"\x0d", "\r\n"),  # CR
+    (b"A\x0d\x0aB", "A\r\n\x1bDB"),  # CR then LF: each acts, the LF moves down once more
     (b"\x0e\x09", "\x1b[10G"),  # CRSRX 9 -> column 10
     (b"\x0f\x02", "\x1b[3d"),  # CRSRY 2 -> row 3
     (b"\x02\x0d\x00A", "\x1b[1;14HA"),  # arguments are data, even when they look like codes

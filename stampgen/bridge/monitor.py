@@ -3,9 +3,12 @@
 `DebugRenderer` is pure: bytes in, text out, with state for the argument bytes of CRSRXY,
 CRSRX and CRSRY (they may arrive in separate reads).  Two renderings:
 
-* ``ansi`` (stdout is a terminal): each control code becomes its ANSI/VT100 escape
-  (protocol.md 7's table: CLS, HOME, CRSRXY, cursor moves, BELL, BKSP, TAB, LF, CLREOL,
-  CLRDN, CR, CRSRX, CRSRY);
+* ``ansi`` (stdout is a terminal): each control code becomes its ANSI/VT100 escape, with the
+  meaning protocol.md 7's table and the manual's Table 5.6 give it: CLS, HOME, CRSRXY, cursor
+  moves, BELL, BKSP (cursor back, nothing erased), TAB, LF (down one line, same column),
+  CLREOL (the cursor's character and those right of it), CLRDN (the cursor's whole line and
+  every line below it; the cursor stays), CR (first column of the next line), CRSRX, CRSRY.
+  every code acts on its own (a CR LF pair moves down two lines, as the table reads);
 * ``text`` (a pipe or file): CR is a newline (CR LF / LF CR count once), TAB stays a tab,
   the other control codes and their arguments are dropped.
 
@@ -50,11 +53,11 @@ _ANSI_SIMPLE = {
     CRSRUP: "\x1b[A",
     CRSRDN: "\x1b[B",
     BELL: "\a",
-    BKSP: "\b \b",
+    BKSP: "\b",
     TAB: "\t",
     LF: "\x1bD",  # IND: down one line, same column, scrolls at the bottom
     CLREOL: "\x1b[K",
-    CLRDN: "\x1b[J",
+    CLRDN: "\x1b[2K\x1b[J",  # erase the whole cursor line, then everything below
     CR: "\r\n",
 }
 _ARGS = {CRSRXY: 2, CRSRX: 1, CRSRY: 1}
@@ -93,8 +96,6 @@ class DebugRenderer:
 
     def _control(self, byte: int) -> str:
         if self.mode == "ansi":
-            if byte == LF and self._last == CR:
-                return ""  # CR already moved to the next line
             return _ANSI_SIMPLE.get(byte, "")
         if byte == CR or byte == LF:
             if (byte == LF and self._last == CR) or (byte == CR and self._last == LF):
@@ -168,6 +169,11 @@ class _Keyboard:
 
             saved = termios.tcgetattr(fd)
             tty.setcbreak(fd)
+            # Enter must reach DEBUGIN as CR (13), as the Debug Terminal sends it; the tty's
+            # ICRNL would turn it into LF, which ends DEC input but not a STR ...\CR.
+            mode = termios.tcgetattr(fd)
+            mode[0] &= ~termios.ICRNL
+            termios.tcsetattr(fd, termios.TCSANOW, mode)
             self._restore = lambda: termios.tcsetattr(fd, termios.TCSADRAIN, saved)
         threading.Thread(target=self._loop, args=(fd, is_tty), daemon=True).start()
 
