@@ -129,7 +129,26 @@ def test_13_input_is_not_echoed_and_partial_input_changes_nothing() -> None:
     assert m.ram[8] == ord("Z")
 
 
-def test_14_writing_over_the_program_crashes_it_cleanly() -> None:
+def test_14_watchdog_glitch_inside_nap_and_not_after_end() -> None:
+    levels: list[tuple[float, int, bool]] = []
+
+    class Probe(Device):
+        def level(self, t_us: float, pin: int, value: int, output: bool) -> None:
+            levels.append((t_us, value, output))
+
+    m = Machine(tokenize(HEAD + "HIGH 0\nNAP 0\nEND\n").eeprom)
+    m.attach(Probe())
+    assert m.run(until_us=10e6) is StopReason.END
+    t_high = levels[0][0]
+    # NAP 0 is 18 ms, all of it the glitch: P0 floats from the NAP's start to its end
+    # (HIGH's action comes after its 140 µs fetch, NAP's after its 240 µs fetch)
+    assert levels == [(t_high, 1, True), (t_high + 240, 1, False), (t_high + 18_240, 1, True)]
+    t_end = m.time_us
+    assert m.run(until_us=20e6) is StopReason.END and m.time_us == t_end  # END stops the clock
+    assert len(levels) == 3
+
+
+def test_15_writing_over_the_program_crashes_it_cleanly() -> None:
     # WRITE 2046 overwrites the first instruction (bits 14.. are in bytes 2046/2045); when the
     # loop comes back to it the bits no longer parse: the VM halts with CRASH, no exception
     m = Machine(tokenize(HEAD + "DO\n WRITE 2046, 255\n WRITE 2045, 255\nLOOP\n").eeprom)
@@ -137,3 +156,16 @@ def test_14_writing_over_the_program_crashes_it_cleanly() -> None:
     assert m.crash_message is not None and "bit address 14" in m.crash_message
     assert m.statements == 3  # WRITE, WRITE, GOTO
     assert m.run(until_us=2e6) is StopReason.CRASH  # and it stays halted
+
+
+def test_16_an_input_is_sampled_at_the_end_of_its_statements_fetch() -> None:
+    times: list[float] = []
+
+    class Probe(Device):
+        def sample(self, t_us: float, pin: int) -> int | None:
+            times.append(t_us)
+            return 1
+
+    # `b = IN9` is a LET of one pin read and one store: 100 µs + 2 items x 40 µs = 180 µs
+    r = emulate(tokenize(HEAD + "b = IN9\nDEBUG DEC b\nEND\n").eeprom, devices=[Probe()])
+    assert r.debug == b"1" and times == [180]
