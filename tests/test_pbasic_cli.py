@@ -78,3 +78,33 @@ def test_unsupported_target(tmp_path: Path) -> None:
     result = CliRunner().invoke(main, ["tokenize", str(src)])
     assert result.exit_code == 1
     assert "not supported yet" in result.output and "BS2SX" in result.output
+
+
+def test_map_shows_where_the_variables_live(tmp_path: Path) -> None:
+    # tokens.md §6.4: 1 word, 3 bytes, 1 nib, 2 bits. The word is W0 (REG0); bytes start at
+    # byte 2*(3+1) = 8, i.e. REG1 both halves and the low byte of REG2; nibs at 2*(8+3) = 22,
+    # nib 2 of word 5 (REG2 bits 8-11); bits at 4*(22+1) = 92, word 5 bits 12-13.
+    src = _write(tmp_path, "m.bs2", "' {$STAMP BS2}\n' {$PBASIC 2.5}\nw VAR Word\nb VAR Byte(3)\n"
+                 "n VAR Nib\nt VAR Bit\nu VAR Bit\nw = 1\nTbl DATA 1, 2, (20)\n")
+    result = CliRunner().invoke(main, ["tokenize", str(src), "--map"])
+    assert result.exit_code == 0, result.output
+    rows = {line.split()[0]: "".join(line.split()[1:]) for line in result.output.splitlines()
+            if line.startswith("  REG") or line.startswith("  INS")}
+    assert rows["REG0"] == "W" * 16
+    assert rows["REG1"] == "B" * 16
+    assert rows["REG2"] == ".." + "bb" + "NNNN" + "B" * 8
+    assert rows["REG3"] == "." * 16 and rows["INS"] == "-" * 16
+    assert "RAM: 1 word, 3 bytes, 1 nib, 2 bits = 46 bits" in result.output
+    # EEPROM: 2 defined data bytes, 20 reserved ones (block $010 holds only reserved data, so
+    # it is not downloaded: no '*'), 6 program bytes at the top
+    assert "$000 *DD" + "d" * 14 + "  " + "d" * 6 + "." * 10 + " " in result.output
+    totals = "Program: 6 bytes   Data: 2 bytes   Reserved data: 20 bytes   Free: 2020 bytes"
+    assert totals in result.output
+
+
+def test_unreadable_source_does_not_stop_the_others(tmp_path: Path) -> None:
+    good = _write(tmp_path, "hi.bs2", HI)
+    result = CliRunner().invoke(main, ["tokenize", str(tmp_path / "gone.bs2"), str(good)])
+    assert result.exit_code == 1
+    assert "gone.bs2: cannot read" in result.output
+    assert (tmp_path / "hi.bin").read_bytes()[0x7F0:] == HI_PACKET[1:17]

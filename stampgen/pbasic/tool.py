@@ -91,7 +91,37 @@ def memory_map(program: Program) -> str:
         f"({used_bits / 8:g} of {USER_RAM_BYTES} bytes; {USER_RAM_BYTES * 8 - used_bits} bits free)"
         f"   DEBUG: {'yes' if program.debug else 'no'}"
     )
+    lines.append("RAM map (bit 15 left): W word, B byte, N nib, b bit, . free; "
+                 "INS/OUTS/DIRS are the I/O pins")
+    for name, row in zip(REGISTER_NAMES, ram_map(program.var_counts), strict=True):
+        lines.append(f"  {name:<5} {row[:8]} {row[8:]}")
     return "\n".join(lines)
+
+
+REGISTER_NAMES = ("INS", "OUTS", "DIRS") + tuple(f"REG{k}" for k in range(13))
+
+
+def ram_map(var_counts: Sequence[int]) -> list[str]:
+    """What each of the 16 RAM words holds, bit 15 first, from the allocation of tokens.md §6.4.
+
+    User variables are packed words first (from W0 = word 3), then bytes, nibs and bits, each
+    class right after the previous one, so the counts alone give every variable's place.
+    """
+    bits, nibs, bytes_, words = var_counts
+    cells = [["-"] * 16 for _ in range(3)] + [["."] * 16 for _ in range(13)]
+
+    def mark(first_bit: int, count: int, unit: int, letter: str) -> None:
+        for k in range(first_bit, first_bit + count * unit):
+            cells[k // 16][k % 16] = letter
+
+    byte_base = 2 * (3 + words)
+    nib_base = 2 * (byte_base + bytes_)
+    bit_base = 4 * (nib_base + nibs)
+    mark(3 * 16, words, 16, "W")
+    mark(byte_base * 8, bytes_, 8, "B")
+    mark(nib_base * 4, nibs, 4, "N")
+    mark(bit_base, bits, 1, "b")
+    return ["".join(reversed(row)) for row in cells]
 
 
 def _plural(n: int, word: str) -> str:
@@ -116,33 +146,49 @@ def run_tokenize(
         raise UsageError("-o/--output and --packets take one SRC; use --output-dir for several")
     failed = 0
     for name in sources:
-        path = Path(name)
-        source = read_source(path)
         try:
-            program = tokenize(source)
-        except PBasicError as err:
-            echo_err(format_error(name, source, err))
-            failed += 1
-            continue
-        if output:
-            image_path = Path(output)
-        elif output_dir:
-            image_path = Path(output_dir) / (path.stem + ".bin")
-        else:
-            image_path = path.with_suffix(".bin")
-        write_atomic(image_path, program.eeprom)
-        wrote = [str(image_path)]
-        if packets:
-            write_atomic(packets, program.packet_bytes)
-            wrote.append(str(packets))
-        elif output_dir:
-            tok = Path(output_dir) / (path.stem + ".tok")
-            write_atomic(tok, program.packet_bytes)
-            wrote.append(str(tok))
-        used = sum(1 for f in program.flags if f & 3)
-        echo(f"{name}: {used} of 2048 EEPROM bytes used, {len(program.packets)} "
-             f"packet{'s' if len(program.packets) != 1 else ''} -> "
-             + ", ".join(wrote))
-        if show_map:
-            echo(memory_map(program))
+            ok = _tokenize_one(name, output, output_dir, packets, show_map, echo, echo_err)
+        except StampgenError as exc:  # unreadable source, unwritable output: go on with the rest
+            echo_err(f"stampgen: error: {exc.message}")
+            ok = False
+        failed += not ok
     return 1 if failed else 0
+
+
+def _tokenize_one(name: str, output: str | None, output_dir: str | None, packets: str | None,
+                  show_map: bool, echo: Callable[[str], None],
+                  echo_err: Callable[[str], None]) -> bool:
+    """Tokenize one source and write its image (and packets); False if it does not compile.
+
+    A program that does not compile writes nothing. StampgenError if a file cannot be read or
+    written.
+    """
+    path = Path(name)
+    source = read_source(path)
+    try:
+        program = tokenize(source)
+    except PBasicError as err:
+        echo_err(format_error(name, source, err))
+        return False
+    if output:
+        image_path = Path(output)
+    elif output_dir:
+        image_path = Path(output_dir) / (path.stem + ".bin")
+    else:
+        image_path = path.with_suffix(".bin")
+    write_atomic(image_path, program.eeprom)
+    wrote = [str(image_path)]
+    if packets:
+        write_atomic(packets, program.packet_bytes)
+        wrote.append(str(packets))
+    elif output_dir:
+        tok = Path(output_dir) / (path.stem + ".tok")
+        write_atomic(tok, program.packet_bytes)
+        wrote.append(str(tok))
+    used = sum(1 for f in program.flags if f & 3)
+    count = len(program.packets)
+    echo(f"{name}: {used} of 2048 EEPROM bytes used, {_plural(count, 'packet')} -> "
+         + ", ".join(wrote))
+    if show_map:
+        echo(memory_map(program))
+    return True
