@@ -307,7 +307,9 @@ def disasm_cmd(program: str, items: bool) -> None:
 @click.option("--packets", metavar="FILE", type=click.Path(dir_okay=False),
               help="Also write the 18-byte download packets, joined, to FILE (one SRC only).")
 @click.option("--map", "show_map", is_flag=True,
-              help="Print a memory map: program, data and free EEPROM, and the RAM used.")
+              help="Print a memory map: the EEPROM (program, data, free) by 16-byte block, "
+                   "and the RAM: words, bytes, nibs and bits used, and which register holds "
+                   "them.")
 @expected_errors
 def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str | None,
                  packets: str | None, show_map: bool) -> None:
