@@ -106,3 +106,27 @@ def test_help_texts_have_examples() -> None:
     for cmd in ("emulate", "disasm"):
         code, out, _ = invoke(cmd, "--help")
         assert code == 0 and b"Examples:" in out
+
+
+def test_disasm_shows_serial_and_shift_arguments_in_source_order(tmp_path: Path) -> None:
+    # the stack holds `{labels, timeout} baud pin {fpin}` (tokens.md §4.1); the listing puts
+    # them back as they are written, labels as jump targets, modes by name
+    src = tmp_path / "io.bs2"
+    src.write_text(HEAD + "b VAR Byte\n"
+                   "SEROUT 1\\0, 16468, 50, Done, [\"A\"]\n"
+                   "SEROUT 3, 84, 10, [\"x\"]\n"
+                   "SERIN 1, 24660, Done, 100, Done, [DEC b]\n"
+                   "SHIFTOUT 1, 2, MSBFIRST, [b\\4]\n"
+                   "XOUT 1, 0, [2\\UNITON\\3]\n"
+                   "Done: END\n")
+    code, out, _ = invoke("disasm", str(src))
+    assert code == 0
+    body = [line[7:] for line in out.decode().splitlines()[1:]]
+    done = out.decode().splitlines()[-1][:5].lstrip("0")
+    assert body[:-1] == [
+        f'SEROUT   1\\0, 16468, ["A"] timeout 50 -> {done}',
+        'SEROUT   3, 84, pace 10, ["x"]',
+        f"SERIN    1, 24660, [DEC B0] timeout 100 -> {done} parity -> {done}",
+        "SHIFTOUT 1, 2, MSBFIRST, [B0\\4]",
+        "XOUT     1, 0, [2\\18\\3]",  # UNITON = %10010
+    ]

@@ -9,6 +9,8 @@ It shows what the VM will execute, so it is the tool to debug both the tokenizer
 
 from __future__ import annotations
 
+import re
+
 from stampgen.pbasic import opcodes as oc
 from stampgen.vm.decode import (
     Instr,
@@ -136,6 +138,54 @@ def _merge_text(items: list[str]) -> list[str]:
     return out
 
 
+_SHIFTOUT_MODES = ("LSBFIRST", "MSBFIRST")
+_SHIFTIN_MODES = ("MSBPRE", "LSBPRE", "MSBPOST", "LSBPOST")
+
+
+def _serial_head(ins: Instr, args: list[str]) -> str:
+    """SERIN/SEROUT arguments in source order: `pin{\\fpin}, baud{, pace or timeout}`.
+
+    The stack holds them as (tokens.md §4.1) `{timeout things} baud pin {fpin}`; the labels
+    are shown separately (`timeout -> A`, `parity -> A`).
+    """
+    flow = ins.op in (oc.OP_SEROUT_FLOW, oc.OP_SERIN_FLOW)
+    n = 3 if flow else 2
+    if len(args) < n:
+        return ", ".join(args)
+    pins = args[-n + 1] + (f"\\{args[-1]}" if flow else "")
+    head = [pins, args[-n]]
+    extra = args[:-n]
+    _plabel, tlabel = serial_labels(ins)
+    if ins.op == oc.OP_SEROUT_NOFLOW and len(extra) == 1:
+        head.append(f"pace {extra[0]}")
+    return ", ".join(head)
+
+
+def _serial_tail(ins: Instr, args: list[str]) -> str:
+    """The labels of a SERIN/SEROUT: ` timeout MS -> A`, ` parity -> A`."""
+    plabel, tlabel = serial_labels(ins)
+    text = ""
+    if tlabel is not None:
+        text += f" timeout {args[-4 if ins.op in (oc.OP_SEROUT_FLOW, oc.OP_SERIN_FLOW) else -3]}"
+        text += f" -> {tlabel}"
+    if plabel is not None:
+        text += f" parity -> {plabel}"
+    return text
+
+
+_XOUT_CODE = re.compile(r"\(\((.+) // 16\) \+ \((.+) \* 16\)\)")
+
+
+def _xout_item(e: tuple[Item, ...]) -> str:
+    """An XOUT item as `house\\key\\cycles`: the tokenizer stores it as the two values
+    `house // 16 + key * 16` and `~cycles` (tokens.md §4.1); other shapes are shown raw."""
+    st, _ = infix(e)
+    code = _XOUT_CODE.fullmatch(st[0]) if len(st) == 2 else None
+    if code is None or not st[1].startswith("~ "):
+        return " ".join(st)
+    return f"{code.group(1)}\\{code.group(2)}\\{st[1][2:]}"
+
+
 def describe(ins: Instr) -> str:
     """One instruction as readable text (without its address), arguments in source order."""
     args, stores = infix(ins.pushes)
@@ -170,33 +220,37 @@ def describe(ins: Instr) -> str:
     elif op in (oc.OP_SEROUT_NOFLOW, oc.OP_SEROUT_FLOW):
         if args[-2:] == ["84", "16"] and op == oc.OP_SEROUT_NOFLOW:
             name, a = "DEBUG", ""
-        if len(args) in (2, 3) and a:  # (pace,) baud, pin -> pin, baud(, pace)
-            a = ", ".join(reversed(args))
+        else:
+            name, a = "SEROUT", _serial_head(ins, args)
         text = (a + ", " if a else "") + "[" + ", ".join(_merge_text([_out_item(e) for e in f[0]]))
-        text += "]"
-        labels = serial_labels(ins)
-        if labels[1] is not None:
-            text += f" timeout -> {labels[1]}"
+        text += "]" + _serial_tail(ins, args)
     elif op in (oc.OP_SERIN_NOFLOW, oc.OP_SERIN_FLOW):
         if args == ["1", "84", "16"]:
             name, a = "DEBUGIN", ""
+        else:
+            name, a = "SERIN", _serial_head(ins, args)
         text = (a + ", " if a else "") + "[" + ", ".join(_in_item(e, w) for e, w in f[0]) + "]"
-        p, t = serial_labels(ins)
-        if t is not None:
-            text += f" timeout -> {t}"
-        if p is not None:
-            text += f" parity -> {p}"
+        text += _serial_tail(ins, args)
+    elif op == oc.OP_BUTTON:
+        text = f"{a} -> {f[1]}"
     elif f and isinstance(f[-1], tuple) and f[-1] and isinstance(f[-1][-1], Item):
         target = infix(f[-1], value="v")[1][0].split(" =")[0]
         text = f"{a} -> {target}"
-    elif op == oc.OP_BUTTON:
-        target = infix(f[0], value="v")[1][0].split(" =")[0]
-        text = f"{a}, ws {target} -> {f[1]}"
-    elif op in (oc.OP_DTMFOUT, oc.OP_XOUT, oc.OP_SHIFTOUT):
+    elif op in (oc.OP_SHIFTOUT, oc.OP_SHIFTIN):
+        modes = _SHIFTOUT_MODES if op == oc.OP_SHIFTOUT else _SHIFTIN_MODES
+        if len(args) == 3 and args[2].isdigit() and int(args[2]) < len(modes):
+            args[2] = modes[int(args[2])]
+        if op == oc.OP_SHIFTOUT:
+            shifted = [infix(e)[0] for e in f[0]]
+            items = [f"{st[-1]}\\{st[-2]}" for st in shifted]
+        else:
+            items = [infix(w, value="v")[1][0].split(" =")[0] + f"\\{infix(e)[0][-2]}"
+                     for e, w in f[0]]
+        text = f"{', '.join(args)}, [{', '.join(items)}]"
+    elif op == oc.OP_XOUT:
+        text = f"{a}, [" + ", ".join(_xout_item(e) for e in f[0]) + "]"
+    elif op == oc.OP_DTMFOUT:
         text = f"{a}, [" + ", ".join(" ".join(infix(e)[0]) for e in f[0]) + "]"
-    elif op == oc.OP_SHIFTIN:
-        text = f"{a}, [" + ", ".join(infix(w, value="v")[1][0].split(" =")[0] for _, w in f[0])
-        text += "]"
     else:
         text = a
     return f"{pre}{name:<8} {text}".rstrip()
