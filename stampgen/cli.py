@@ -248,7 +248,8 @@ def virtual_stamp_cmd(**options: Any) -> None:
 @click.option("--input-file", type=click.Path(exists=True, dir_okay=False), metavar="FILE",
               help="Take the DEBUGIN input bytes from FILE instead.")
 @click.option("--trace", "trace_path", type=click.Path(dir_okay=False), metavar="FILE.csv",
-              help="Write every pin event with its virtual time to FILE.csv.")
+              help="Write every pin event with its virtual time to FILE.csv (columns t_us, "
+                   "pin, event = level|pulse|tone|serial|pwm, value, detail).")
 @click.option("--stats", is_flag=True,
               help='Print {"statements", "virtual_s", "wall_s", ...} as one JSON line on stderr.')
 @expected_errors
