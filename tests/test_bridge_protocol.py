@@ -160,3 +160,25 @@ def test_reply_in_the_models_family_but_not_the_table_is_unknown_firmware() -> N
         protocol.identify(ScriptedLink(script), attempts=1)
     assert exc.value.exit_code == 24
     assert "'X' (0x58) with ']' (0x5D): a BS2sx" in exc.value.message
+
+
+def test_more_bytes_than_one_reply_during_identification_is_a_failure() -> None:
+    """protocol.md 5 (IDE#328): surplus bytes are the ordinary "did not respond" kind of failure,
+    reported with the bytes, never a match and never a crash."""
+    link = ScriptedLink([(b"B", b"B\xbe\xbe\x00")])
+    with pytest.raises(errors.Unidentified) as exc:
+        protocol.identify(link, models=[protocol.BS2], attempts=1)
+    assert exc.value.exit_code == 22
+    assert "'B' (0x42) got more than one reply byte (BE then BE 00)" in exc.value.message
+
+
+@pytest.mark.parametrize("surplus", [b"\x00", b"\x00\x00\x10"])
+def test_bytes_after_the_ack_are_a_line_error_not_a_success(surplus: bytes) -> None:
+    # The last packet's ACK followed by surplus: before this check the download "succeeded".
+    link = ScriptedLink([(HI_PACKET, HI_PACKET + b"\x00" + surplus)])
+    with pytest.raises(errors.LineError) as exc:
+        protocol.download(link, _bs2(), [HI_PACKET])
+    assert exc.value.exit_code == 30
+    assert f"{len(surplus)} unexpected byte(s) {protocol.hexb(surplus)} after the ACK" in (
+        exc.value.message
+    )

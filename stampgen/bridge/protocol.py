@@ -127,7 +127,8 @@ class Link(Protocol):
         """Send bytes."""
 
     def read(self, n: int, timeout: float) -> bytes:
-        """Up to `n` bytes; fewer only if `timeout` seconds pass first."""
+        """Up to `n` bytes; fewer only if `timeout` seconds pass first.  A `timeout` of 0 never
+        waits: it returns what has already arrived."""
         ...
 
     def set_baud(self, baud: int) -> None:
@@ -149,6 +150,7 @@ class ProbeStatus(enum.Enum):
     NO_REPLY = "no reply"
     MISMATCH = "wrong reply"
     NOISE = "line noise"
+    SURPLUS = "more bytes than one reply"
     UNKNOWN_FIRMWARE = "unknown firmware"
 
 
@@ -179,6 +181,14 @@ def _read_echo(link: Link, byte: int, timeout: float, skip_junk: bool) -> tuple[
         junk += got
 
 
+def _surplus(link: Link) -> bytes:
+    """Bytes already waiting beyond the one expected (a zero-timeout read never waits).
+
+    protocol.md 5: more bytes than expected is an ordinary failure ("Board did not respond"),
+    never a success: each byte the host sends gets its echo and at most one reply."""
+    return link.read(MAX_JUNK_AFTER_RESET, 0.0)
+
+
 def probe(link: Link, model: Model, timeout: float) -> Probe:
     """Reset, then send the model's ID bytes one at a time, each time reading echo then reply."""
     link.set_baud(model.baud)
@@ -193,6 +203,9 @@ def probe(link: Link, model: Model, timeout: float) -> Probe:
         reply = link.read(1, timeout)
         if not reply:
             return Probe(model, ProbeStatus.NO_REPLY, byte)
+        extra = _surplus(link)
+        if extra:
+            return Probe(model, ProbeStatus.SURPLUS, byte, reply[0], junk=extra)
         if model.slots == 0:  # BS2 challenge/response
             if reply[0] != bs2_challenge_reply(byte):
                 return Probe(model, ProbeStatus.MISMATCH, byte, reply[0])
@@ -219,6 +232,9 @@ def probe(link: Link, model: Model, timeout: float) -> Probe:
     reply = link.read(1, timeout)
     if not reply:
         return Probe(model, ProbeStatus.NO_REPLY, 0x00)
+    extra = _surplus(link)
+    if extra:
+        return Probe(model, ProbeStatus.SURPLUS, 0x00, reply[0], junk=extra)
     version = bcd_version(reply[0])
     if version is None:
         return Probe(model, ProbeStatus.UNKNOWN_FIRMWARE, 0x00, reply[0])
@@ -296,12 +312,21 @@ def diagnose(probes: Sequence[Probe]) -> BridgeFailure:
                     f"a {p.model.name} whose reply code is not in the table (unknown firmware)"
                 )
             )
-    odd = [p for p in probes if p.status in (ProbeStatus.MISMATCH, ProbeStatus.NOISE)]
+    odd = [
+        p
+        for p in probes
+        if p.status in (ProbeStatus.MISMATCH, ProbeStatus.NOISE, ProbeStatus.SURPLUS)
+    ]
     if odd:
         parts = []
         for p in odd:
             if p.status is ProbeStatus.MISMATCH:
                 parts.append(f"{p.model.name}: {printable(p.sent)} got reply 0x{p.reply:02X}")
+            elif p.status is ProbeStatus.SURPLUS:
+                parts.append(
+                    f"{p.model.name}: {printable(p.sent)} got more than one reply byte "
+                    f"({p.reply:02X} then {hexb(p.junk)})"
+                )
             else:
                 parts.append(
                     f"{p.model.name}: unexpected bytes {hexb(p.junk[:8])} instead of "
@@ -389,6 +414,12 @@ def download(
             raise errors.NakEeprom(f"{where}: the Stamp reported an EEPROM write error (NAK 0x02)")
         if ack != ACK_OK:
             raise errors.NakUnknown(f"{where}: unknown reply 0x{ack:02X} instead of the ACK 0x00")
+        extra = _surplus(link)
+        if extra:
+            raise errors.LineError(
+                f"{where}: line error, {len(extra)} unexpected byte(s) {hexb(extra)} after the "
+                "ACK (a Stamp sends one reply per packet: noise or a second talker on the line)"
+            )
         if progress is not None:
             progress(index + 1, len(packets), (index + 1) * PACKET_SIZE, total_bytes)
 

@@ -168,6 +168,12 @@ class SerialLink:
         self._io(lambda: self.ser.write(data))
 
     def read(self, n: int, timeout: float) -> bytes:
+        if timeout <= 0:  # a poll: only what has already arrived (pyserial's read would wait)
+            waiting = self._io(lambda: self.ser.in_waiting)
+            got = bytes(self._io(lambda: self.ser.read(min(n, waiting)))) if waiting else b""
+            if got:
+                self._trace(f"read {len(got)} already waiting: {hexb(got)}")
+            return got
         deadline = time.monotonic() + timeout
         buf = bytearray()
         while len(buf) < n:
