@@ -373,7 +373,10 @@ def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str |
 @click.option("--distance", type=float, default=100.0, show_default=True, metavar="CM",
               help="Run length of the straight_run utility.")
 @click.option("--name", default=None, metavar="NAME",
-              help="Base name of the output files. Default: the template's name.")
+              help="Base name of the output files. Default: one made of the parameters, "
+                   "so different designs never overwrite each other: path_k1_1_k2_10, "
+                   "avoid_k1_1_k2_10_fr_100_d_5, path_k1_1_k2_10_to_80_-40, "
+                   "straight_run_51cm, ...")
 @click.option("-o", "--output", "output", default="firmware", show_default=True,
               type=click.Path(file_okay=True), metavar="DIR",
               help="Folder for NAME.bs2 and NAME.json (created if missing).")
@@ -399,8 +402,8 @@ def build_cmd(k1: float, k2: float, fr: float, d: float, hold: int,
 
     \b
     Examples:
-      stampgen build --k1 1 --k2 10                      drive to (100, 50) cm -> firmware/
-      stampgen build --k1 10 --k2 0 --target 80 -40 --name spiral
+      stampgen build --k1 1 --k2 10          drive to (100, 50) cm: firmware/path_k1_1_k2_10.bs2
+      stampgen build --k1 10 --k2 0 --target 80 -40 --name spiral   -> firmware/spiral.bs2
       stampgen build --template obstacle_avoidance --fr 100 --d 5 --telemetry 10
       stampgen build --waypoints square.txt --calibration mybot.toml -o out/
       stampgen build --template straight_run --distance 51 --json
@@ -502,7 +505,7 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
     \b
     Examples:
       stampgen simulate --k1 1 --k2 10 --world square --plot fig6.png
-      stampgen simulate firmware/path_following.bs2 --world square --json
+      stampgen simulate firmware/path_k1_1_k2_10.bs2 --world square --json
       stampgen simulate --k1 1 --k2 10 --world square_obstacle --trace run.csv
       stampgen simulate --k1 10 --k2 0 --noise --seed 3 --trim-left 5
       stampgen simulate --help-world                  the world file format

@@ -20,11 +20,12 @@ from click.testing import CliRunner
 from stampgen.cli import main
 
 FIRMWARE = Path(__file__).resolve().parents[1] / "firmware"
+#: file name (what `build` names the output by itself) -> the options
 CASES: dict[str, list[str]] = {
-    "path_following": ["--k1", "1", "--k2", "10"],
-    "path_following_k2_0": ["--k1", "10", "--k2", "0", "--name", "path_following_k2_0"],
-    "obstacle_avoidance": ["--template", "obstacle_avoidance", "--k1", "1", "--k2", "10",
-                           "--fr", "100", "--d", "5"],
+    "path_k1_1_k2_10": ["--k1", "1", "--k2", "10"],
+    "path_k1_10_k2_0": ["--k1", "10", "--k2", "0"],
+    "avoid_k1_1_k2_10_fr_100_d_5": ["--template", "obstacle_avoidance", "--k1", "1", "--k2",
+                                    "10", "--fr", "100", "--d", "5"],
 }
 
 
@@ -36,6 +37,7 @@ def regenerate(name: str, out: Path) -> None:
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_firmware_matches_the_templates(name: str, tmp_path: Path) -> None:
     regenerate(name, tmp_path)
+    assert sorted(p.stem for p in tmp_path.iterdir()) == [name, name]  # named by its options
     for suffix in (".bs2", ".json"):
         committed = FIRMWARE / f"{name}{suffix}"
         assert committed.exists(), f"{committed} is missing: run python {__file__}"
@@ -46,12 +48,14 @@ def test_firmware_matches_the_templates(name: str, tmp_path: Path) -> None:
 
 
 def test_firmware_records_the_paper_parameters() -> None:
-    pf = json.loads((FIRMWARE / "path_following.json").read_text())
+    pf = json.loads((FIRMWARE / "path_k1_1_k2_10.json").read_text())
     assert (pf["parameters"]["k1"], pf["parameters"]["k2"]) == (1, 10)
-    k2_0 = json.loads((FIRMWARE / "path_following_k2_0.json").read_text())
+    k2_0 = json.loads((FIRMWARE / "path_k1_10_k2_0.json").read_text())
     assert (k2_0["parameters"]["k1"], k2_0["parameters"]["k2"]) == (10, 0)
-    av = json.loads((FIRMWARE / "obstacle_avoidance.json").read_text())
+    av = json.loads((FIRMWARE / "avoid_k1_1_k2_10_fr_100_d_5.json").read_text())
     assert (av["parameters"]["f_r_cm"], av["parameters"]["d_cm"]) == (100, 5)
+    made = {p.stem for p in FIRMWARE.glob("*.bs2")} | {p.stem for p in FIRMWARE.glob("*.json")}
+    assert made == set(CASES)  # no stale files under old names left behind
     for rec in (pf, k2_0, av):
         assert rec["usage"]["ram_bytes"] <= 26 and rec["usage"]["eeprom_bytes"] <= 2048
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
@@ -164,7 +165,7 @@ def test_a_template_that_does_not_compile_is_refused(monkeypatch: pytest.MonkeyP
     with pytest.raises(StampgenError) as info:
         build(BuildOptions())
     msg = info.value.message
-    assert re.match(r"path_following\.bs2:\d+:\d+: the generated program does not compile", msg)
+    assert re.match(r"path_k1_1_k2_10\.bs2:\d+:\d+: the generated program does not compile", msg)
 
 
 def test_waypoint_files(tmp_path: Path) -> None:
@@ -198,12 +199,56 @@ def test_cli_main_job_writes_into_firmware_by_default(tmp_path: Path,
     runner = CliRunner()
     result = runner.invoke(main, ["build", "--k1", "1", "--k2", "10"])
     assert result.exit_code == 0, result.output
-    bs2 = Path("firmware/path_following.bs2")
-    record = json.loads(Path("firmware/path_following.json").read_text())
+    bs2 = Path("firmware/path_k1_1_k2_10.bs2")
+    record = json.loads(Path("firmware/path_k1_1_k2_10.json").read_text())
     assert bs2.read_text() == build(BuildOptions(k1=1, k2=10)).source
     assert record["parameters"]["k1"] == 1 and record["usage"]["ram_bytes"] <= 26
-    assert "wrote firmware/path_following.bs2" in result.output
+    assert "wrote firmware/path_k1_1_k2_10.bs2" in result.output
     assert "RAM" in result.output and "loop period" in result.output
+
+
+@pytest.mark.parametrize(
+    ("opts", "name"),
+    [
+        (BuildOptions(), "path_k1_1_k2_10"),
+        (BuildOptions(k1=10, k2=0), "path_k1_10_k2_0"),
+        (BuildOptions(k1=0.5, k2=2.25), "path_k1_0.5_k2_2.25"),
+        (BuildOptions(template="obstacle_avoidance"), "avoid_k1_1_k2_10_fr_100_d_5"),
+        (BuildOptions(template="obstacle_avoidance", fr=80, d=2.5, hold_cycles=6),
+         "avoid_k1_1_k2_10_fr_80_d_2.5_hold_6"),
+        (BuildOptions(targets=((80.0, -40.0),)), "path_k1_1_k2_10_to_80_-40"),
+        (BuildOptions(targets=((80.0, -40.0), (0.0, 0.0))), "path_k1_1_k2_10_to_80_-40_0_0"),
+        (BuildOptions(targets=((1.0, 2.0), (3.0, 4.0)), waypoints_file="/x/my box.txt"),
+         "path_k1_1_k2_10_wp_my-box"),
+        (BuildOptions(telemetry=10, stop_radius_cm=2, timing="model", calibration_file="bot.toml"),
+         "path_k1_1_k2_10_stop_2_tlm_10_timing_model_cal_bot"),
+        (BuildOptions(template="straight_run", distance_cm=51), "straight_run_51cm"),
+        (BuildOptions(template="servo_centering"), "servo_centering"),
+        (BuildOptions(template="ir_test", k1=7), "ir_test"),  # gains do not enter a utility
+    ],
+)
+def test_default_output_name_tells_the_parameters(opts: BuildOptions, name: str) -> None:
+    assert plan.default_name(opts) == name
+    plan.validate(dataclasses.replace(opts, name=name))  # a name --name would accept too
+
+
+def test_different_designs_do_not_overwrite_each_other(tmp_path: Path) -> None:
+    runner = CliRunner()
+    for args in (["--k1", "1", "--k2", "10"], ["--k1", "10", "--k2", "0"],
+                 ["--k1", "1", "--k2", "10", "--target", "80", "-40"],
+                 ["--k1", "1", "--k2", "10", "--name", "mine"]):
+        result = runner.invoke(main, ["build", *args, "-o", str(tmp_path), "--timing", "model"])
+        assert result.exit_code == 0, result.output
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["mine.bs2", "mine.json", "path_k1_10_k2_0_timing_model.bs2",
+                     "path_k1_10_k2_0_timing_model.json", "path_k1_1_k2_10_timing_model.bs2",
+                     "path_k1_1_k2_10_timing_model.json",
+                     "path_k1_1_k2_10_to_80_-40_timing_model.bs2",
+                     "path_k1_1_k2_10_to_80_-40_timing_model.json"]
+    k2_0 = (tmp_path / "path_k1_10_k2_0_timing_model.bs2").read_text()
+    assert "' k1                     10 1/s" in k2_0 and "' k2                     0 1/s" in k2_0
+    assert "' path_k1_10_k2_0_timing_model.bs2 -- " in k2_0  # the header names the file
+    assert json.loads((tmp_path / "mine.json").read_text())["name"] == "mine"
 
 
 def test_cli_json_prints_the_record(tmp_path: Path) -> None:

@@ -66,7 +66,7 @@ def test_simulate_builds_firmware_with_k1_k2() -> None:
     code, out, err = run("simulate", "--k1", "1", "--k2", "10", "--world", "square", "--json")
     assert code == 0, err
     s = json.loads(out)
-    assert (s["k1"], s["k2"]) == (1.0, 10.0) and s["firmware"].startswith("path_following")
+    assert (s["k1"], s["k2"]) == (1.0, 10.0) and s["firmware"].startswith("path_k1_1_k2_10")
     assert s["host_max_deviation_cm"] < 5.0  # the host model was run for the same gains
     assert s["final_error_cm"] < 10.0 and s["ended"] == "end"  # it drove there and stopped
 
@@ -247,7 +247,7 @@ def test_simulate_a_built_program_reads_its_record(tmp_path: Path) -> None:
         "build", "--k1", "1", "--k2", "10", "--target", "100", "50", "-o", str(tmp_path)
     )
     assert code == 0, err
-    bs2 = str(tmp_path / "path_following.bs2")
+    bs2 = str(tmp_path / "path_k1_1_k2_10.bs2")
     code, out, err = run("simulate", bs2, "--world", "square", "--json")
     assert code == 0 and "warning" not in err
     s = json.loads(out)

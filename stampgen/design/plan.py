@@ -130,6 +130,53 @@ def validate(opts: BuildOptions) -> None:
         raise UsageError(f"--name {opts.name!r}: use letters, digits, '_', '-' and '.'")
 
 
+#: short prefixes of the navigation templates in output names
+NAME_PREFIX = {"path_following": "path", "obstacle_avoidance": "avoid"}
+
+
+def _num(value: float) -> str:
+    """A number as it reads in a file name: 1.0 -> '1', 0.25 -> '0.25' (shortest exact form)."""
+    text = repr(float(value))
+    return text[:-2] if text.endswith(".0") else text
+
+
+def _stem(path: str) -> str:
+    """A file's stem reduced to the characters an output name may hold."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", Path(path).stem).strip("-.") or "file"
+
+
+def default_name(opts: BuildOptions) -> str:
+    """The output name that says what is inside: `path_k1_1_k2_10`, `avoid_k1_1_k2_10_fr_100_d_5`.
+
+    Every option that changes the program and differs from its default is part of the name,
+    so two different designs never overwrite each other's files in one folder.
+    """
+    defaults = BuildOptions()
+    if opts.template in NAME_PREFIX:
+        parts = [NAME_PREFIX[opts.template], "k1", _num(opts.k1), "k2", _num(opts.k2)]
+        if opts.template == "obstacle_avoidance":
+            parts += ["fr", _num(opts.fr), "d", _num(opts.d)]
+            if opts.hold_cycles != defaults.hold_cycles:
+                parts += ["hold", str(opts.hold_cycles)]
+        if opts.waypoints_file is not None:
+            parts += ["wp", _stem(opts.waypoints_file)]
+        elif opts.targets != defaults.targets:
+            parts += ["to", *(_num(v) for goal in opts.targets for v in goal)]
+        if opts.stop_radius_cm != defaults.stop_radius_cm:
+            parts += ["stop", _num(opts.stop_radius_cm)]
+        if opts.telemetry:
+            parts += ["tlm", str(opts.telemetry)]
+        if opts.timing != defaults.timing:
+            parts += ["timing", opts.timing]
+    elif opts.template == "straight_run":
+        parts = ["straight_run", f"{_num(opts.distance_cm)}cm"]
+    else:
+        parts = [opts.template]
+    if opts.calibration_file is not None:
+        parts += ["cal", _stem(opts.calibration_file)]
+    return "_".join(parts)
+
+
 def load_waypoints(path: str | Path) -> tuple[tuple[float, float], ...]:
     """Goals from a text file (one `x y` or `x, y` per line, cm, '#' comments) or JSON [[x, y]]."""
     p = Path(path)
@@ -474,7 +521,7 @@ def build(opts: BuildOptions) -> Build:
     """Validate, design, render and check one program; raises StampgenError/UsageError."""
     validate(opts)
     info = template_info(opts.template)
-    name = opts.name or opts.template
+    name = opts.name or default_name(opts)
     r = opts.robot
     base = {"version": __version__, "template": opts.template, "name": name,
             "summary": info.summary, "command": _command(opts, info.kind)}
