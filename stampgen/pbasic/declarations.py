@@ -186,6 +186,10 @@ class DeclarationMixin:
 
     # ---- DATA (tokens.md §6.6) -----------------------------------------------------------------
     def compile_data(self, final: bool) -> None:
+        """One pass over the ``{label} DATA item {, item}`` lines; bytes are written when *final*.
+
+        The DATA pointer runs on from line to line; a label takes the pointer at its item.
+        """
         pointer = 0
         self.pos = 0
         line = 0
@@ -201,66 +205,58 @@ class DeclarationMixin:
                     self.get()  # DATA
             if self._keyword(e) == "DATA":
                 e = self.get()
-                if e.kind == END:
+                if e.kind == END:  # `R DATA` alone: R is the pointer
                     self._assign(label, pointer)
                     self.cancel(line, self.pos - 1)
                 else:
                     while True:
-                        if e.kind == PUNCT and e.value == "@":
-                            pointer, _ = self.resolve_constant(True)
-                            if pointer >= EEPROM_SIZE:
-                                raise self.fail(114)
-                            self._assign(label, pointer)
-                            label = None
-                            e = self.get()
-                            if not (e.kind == PUNCT and e.value == ","):
-                                if e.kind != END:
-                                    raise self.fail(130)
-                                if final:
-                                    self.cancel(line, self.pos - 1)
-                                break
-                        else:
-                            self._assign(label, pointer)
-                            label = None
-                            word = False
-                            value = 0
-                            defined = False
-                            if e.kind == SYMBOL:
-                                sym = self.symbols.get(e.value)  # type: ignore[arg-type]
-                                if sym is not None and sym[0] == sy.SIZE and sym[1] == oc.SIZE_WORD:
-                                    word = True
-                                    e = self.get()
-                            if not (e.kind == PUNCT and e.value == "("):
-                                self.pos -= 1
-                                value, _ = self.resolve_constant(final)
-                                defined = True
-                                nxt = self.peek()
-                                if not (nxt.kind == PUNCT and nxt.value == "("):
-                                    pointer = self._enter_data(pointer, value, word, True, final)
-                                    e = self.get()
-                                    if e.kind == PUNCT and e.value == ",":
-                                        e = self.get()
-                                        continue
-                                    if e.kind != END:
-                                        raise self.fail(130)
-                                    if final:
-                                        self.cancel(line, self.pos - 1)
-                                    break
-                                self.get()  # (
-                            count, _ = self.resolve_constant(True)
-                            for _ in range(count):
-                                pointer = self._enter_data(pointer, value, word, defined, final)
-                            self.expect_right()
-                            e = self.get()
-                            if not (e.kind == PUNCT and e.value == ","):
-                                if e.kind != END:
-                                    raise self.fail(130)
-                                if final:
-                                    self.cancel(line, self.pos - 1)
-                                break
+                        pointer = self._data_item(e, label, pointer, final)
+                        label = None
                         e = self.get()
+                        if e.kind == PUNCT and e.value == ",":
+                            e = self.get()
+                            continue
+                        if e.kind != END:
+                            raise self.fail(130)
+                        if final:
+                            self.cancel(line, self.pos - 1)
+                        break
             self.skip_line(e)
             line = self.pos
+
+    def _data_item(self, e: Element, label: Element | None, pointer: int, final: bool) -> int:
+        """One DATA item whose first element is *e* (tokens.md §6.6); the pointer after it.
+
+        ``@addr`` moves the pointer (the label takes the new address); ``{WORD} value``,
+        ``{WORD} value(n)`` and ``{WORD} (n)`` enter bytes, the last one as undefined data.
+        """
+        if e.kind == PUNCT and e.value == "@":
+            pointer, _ = self.resolve_constant(True)
+            if pointer >= EEPROM_SIZE:
+                raise self.fail(114)
+            self._assign(label, pointer)
+            return pointer
+        self._assign(label, pointer)
+        word = False
+        if e.kind == SYMBOL:
+            sym = self.symbols.get(str(e.value))
+            if sym is not None and sym[0] == sy.SIZE and sym[1] == oc.SIZE_WORD:
+                word = True
+                e = self.get()
+        value, defined = 0, False
+        if not (e.kind == PUNCT and e.value == "("):
+            self.pos -= 1
+            value, _ = self.resolve_constant(final)
+            nxt = self.peek()
+            if not (nxt.kind == PUNCT and nxt.value == "("):
+                return self._enter_data(pointer, value, word, True, final)
+            self.get()  # (
+            defined = True
+        count, _ = self.resolve_constant(True)  # counts must resolve in the first pass
+        for _ in range(count):
+            pointer = self._enter_data(pointer, value, word, defined, final)
+        self.expect_right()
+        return pointer
 
     def _assign(self, label: Element | None, pointer: int) -> None:
         if label is not None:
