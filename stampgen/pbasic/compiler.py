@@ -17,7 +17,7 @@ from stampgen.pbasic.bitstream import BitStream
 from stampgen.pbasic.conditional import ConditionalMixin
 from stampgen.pbasic.declarations import DeclarationMixin
 from stampgen.pbasic.errors import PBasicError
-from stampgen.pbasic.expr import COMPARISONS, Expr, ExpressionMixin, Split, const_item
+from stampgen.pbasic.expr import COMPARISONS, Expr, Split, const_item
 from stampgen.pbasic.lexer import (
     DIRECTIVE,
     END,
@@ -79,7 +79,7 @@ def _with_op(e: Expr, value: int, op: int) -> Expr:
     return out
 
 
-class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
+class Compiler(DeclarationMixin, ConditionalMixin):
     """Compiles one program; use :func:`stampgen.pbasic.tokenize` rather than this class."""
 
     def __init__(self, source: str, elements: list[Element], lang250: bool,
@@ -121,33 +121,7 @@ class Compiler(ExpressionMixin, DeclarationMixin, ConditionalMixin):
             name: getattr(self, method) for name, method in _HANDLER_NAMES.items()
         }
 
-    # ---- element cursor ------------------------------------------------------------------------
-    def get(self) -> Element:
-        cancelled = self.cancelled
-        pos = self.pos
-        while cancelled[pos]:
-            pos += 1
-        e = self.elements[pos]
-        self.pos = pos + 1
-        self.last = e
-        return e
-
-    def unget(self) -> None:
-        self.pos -= 1
-
-    def peek(self) -> Element:
-        pos = self.pos
-        while self.cancelled[pos]:
-            pos += 1
-        return self.elements[pos]
-
-    def keyword(self, e: Element) -> str | None:
-        """The keyword an element is, if it is one."""
-        if e.kind != SYMBOL:
-            return None
-        sym = self.symbols.get(e.value)  # type: ignore[arg-type]
-        return str(sym[1]) if sym is not None and sym[0] == sy.KEYWORD else None
-
+    # ---- element helpers -----------------------------------------------------------------------
     def is_punct(self, e: Element, ch: str) -> bool:
         return e.kind == PUNCT and e.value == ch
 

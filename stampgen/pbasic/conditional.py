@@ -25,7 +25,7 @@ from enum import Enum
 from stampgen.pbasic import opcodes as oc
 from stampgen.pbasic import symbols as sy
 from stampgen.pbasic.errors import PBasicError
-from stampgen.pbasic.expr import Expr, Split
+from stampgen.pbasic.expr import Expr, ExpressionMixin, Split
 from stampgen.pbasic.lexer import CONST, DIRECTIVE, END, OPERATOR, PUNCT, SYMBOL, Element
 
 MAX_CC_NESTING = 16
@@ -120,44 +120,8 @@ def declared_names(elements: list[Element], symbols: dict[str, sy.Symbol]) -> se
     }
 
 
-class ConditionalMixin:
-    """The conditional-compile pass; mixed into the compiler (cursor, symbols, expressions)."""
-
-    elements: list[Element]
-    cancelled: bytearray
-    pos: int
-    end: int
-    last: Element
-    symbols: dict[str, sy.Symbol]
-    stack_idx: int
-    op_stack: list[int]
-    cc_mode: bool
-    undef_declared: set[str]
-
-    def get(self) -> Element:  # pragma: no cover - provided by the compiler
-        raise NotImplementedError
-
-    def peek(self) -> Element:  # pragma: no cover
-        raise NotImplementedError
-
-    def more(self) -> bool:  # pragma: no cover
-        raise NotImplementedError
-
-    def fail(self, code: int) -> PBasicError:  # pragma: no cover
-        raise NotImplementedError
-
-    def cancel(self, first: int, last: int) -> None:  # pragma: no cover
-        raise NotImplementedError
-
-    def get_end(self) -> bool:  # pragma: no cover
-        raise NotImplementedError
-
-    def check_symbol_room(self) -> None:  # pragma: no cover
-        raise NotImplementedError
-
-    def _machine(self, out: Expr, cond: bool, pin_const: bool,
-                 split: Split | None = None) -> None:  # pragma: no cover
-        raise NotImplementedError
+class ConditionalMixin(ExpressionMixin):
+    """The conditional-compile pass; a base of the compiler (directive expressions)."""
 
     # ---- the pass -------------------------------------------------------------------------------
     def compile_conditionals(self) -> None:

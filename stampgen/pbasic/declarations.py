@@ -12,6 +12,7 @@ from stampgen.pbasic import opcodes as oc
 from stampgen.pbasic import symbols as sy
 from stampgen.pbasic.bitstream import EEPROM_SIZE
 from stampgen.pbasic.errors import PBasicError
+from stampgen.pbasic.expr import ExpressionMixin
 from stampgen.pbasic.lexer import CONST, END, OPERATOR, PUNCT, SYMBOL, Element
 
 # the operators a constant expression may use (tokens.md §6.2)
@@ -21,59 +22,15 @@ _BINARY_SPELLINGS = frozenset(("+", "-", "*", "/", "//", "*/", "**", "&", "|", "
 MAX_VAR_BITS = 208  # 26 bytes of user RAM
 
 
-class DeclarationMixin:
-    """PIN/CON/DATA/VAR passes; mixed into the compiler (shares its cursor and symbols)."""
+class DeclarationMixin(ExpressionMixin):
+    """PIN/CON/DATA/VAR passes; a base of the compiler (VAR aliases use the modifiers)."""
 
-    elements: list[Element]
-    cancelled: bytearray
-    builtin_len: int
     next_end: list[int]
-    pos: int
-    end: int
-    last: Element
-    symbols: dict[str, sy.Symbol]
-    lang250: bool
     eeprom: bytearray
     flags: bytearray
     var_counts: list[int]
 
-    def get(self) -> Element:  # pragma: no cover - the compiler defines these
-        raise NotImplementedError
-
-    def peek(self) -> Element:  # pragma: no cover
-        raise NotImplementedError
-
-    def fail(self, code: int) -> PBasicError:  # pragma: no cover
-        raise NotImplementedError
-
-    def modifiers(self, size: int, addr: int) -> tuple[int, int]:  # pragma: no cover
-        raise NotImplementedError
-
     # ---- helpers ---------------------------------------------------------------------------------
-    def more(self) -> bool:
-        """True while an element that is not dropped is left."""
-        p = self.pos
-        while p < self.end and self.cancelled[p]:
-            p += 1
-        return p < self.end
-
-    def cancel(self, first: int, last: int) -> None:
-        for k in range(first, last + 1):
-            self.cancelled[k] = 1
-
-    def _keyword(self, e: Element) -> str | None:
-        if e.kind != SYMBOL:
-            return None
-        sym = self.symbols.get(e.value)  # type: ignore[arg-type]
-        return str(sym[1]) if sym is not None and sym[0] == sy.KEYWORD else None
-
-    def get_end(self) -> bool:
-        """The statement must end here (129); True for a soft end (':')."""
-        e = self.get()
-        if e.kind != END:
-            raise self.fail(129)
-        return e.value == 1
-
     def get_undefined_symbol(self) -> Element:
         """The name being declared must not be defined yet (123)."""
         e = self.get()
@@ -81,12 +38,6 @@ class DeclarationMixin:
             raise self.fail(123)
         self.check_symbol_room()
         return e
-
-    def check_symbol_room(self) -> None:
-        """Error 128 when Parallax's 1024-name symbol table (built-ins included) is full."""
-        user = len(self.symbols) - self.builtin_len
-        if user + sy.BUILTIN_COUNT[self.lang250] >= sy.SYMBOL_TABLE_SIZE:
-            raise self.fail(128)
 
     def expect_right(self) -> None:
         e = self.get()
@@ -161,7 +112,7 @@ class DeclarationMixin:
         while self.more():
             self.get()
             e = self.get()
-            if self._keyword(e) == keyword:
+            if self.keyword(e) == keyword:
                 self.pos = line
                 name = self.get_undefined_symbol()
                 self.get()  # PIN / CON
@@ -196,14 +147,14 @@ class DeclarationMixin:
         while self.more():
             e = self.get()
             label: Element | None = None
-            if self._keyword(e) != "DATA":
+            if self.keyword(e) != "DATA":
                 e = self.get()
-                if self._keyword(e) == "DATA":
+                if self.keyword(e) == "DATA":
                     self.pos = line
                     label = self.get_undefined_symbol()
                     self.cancel(line, self.pos - 1)
                     self.get()  # DATA
-            if self._keyword(e) == "DATA":
+            if self.keyword(e) == "DATA":
                 e = self.get()
                 if e.kind == END:  # `R DATA` alone: R is the pointer
                     self._assign(label, pointer)
@@ -293,7 +244,7 @@ class DeclarationMixin:
         while self.more():
             self.get()
             e = self.get()
-            if self._keyword(e) == "VAR":
+            if self.keyword(e) == "VAR":
                 self.pos = line
                 name = self.get_undefined_symbol()
                 self.get()  # VAR

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from stampgen.pbasic import opcodes as oc
 from stampgen.pbasic import symbols as sy
-from stampgen.pbasic.errors import PBasicError
+from stampgen.pbasic.cursor import ElementCursor
 from stampgen.pbasic.lexer import CONST, END, OPERATOR, PUNCT, SYMBOL, Element
 
 MAX_STACK = 8  # the BS2's run-time expression stack (words)
@@ -144,36 +144,14 @@ class Split:
     state: int = 1
 
 
-class ExpressionMixin:
-    """The expression engine; mixed into the compiler, whose element cursor it shares."""
+class ExpressionMixin(ElementCursor):
+    """The expression engine; a base of the compiler, reading with its element cursor."""
 
-    elements: list[Element]
-    pos: int
     stack_idx: int
     paren_count: int
     op_stack: list[int]
     cc_mode: bool
     undef_declared: set[str]
-    last: Element
-    symbols: dict[str, sy.Symbol]
-
-    # ---- element cursor (the compiler defines these) ------------------------------------------
-    def get(self) -> Element:  # pragma: no cover - defined by the compiler
-        raise NotImplementedError
-
-    def unget(self) -> None:  # pragma: no cover
-        raise NotImplementedError
-
-    def peek(self) -> Element:  # pragma: no cover
-        raise NotImplementedError
-
-    def lookup(self, e: Element) -> sy.Symbol | None:
-        """The symbol an element names, or None if it is an undefined symbol."""
-        return self.symbols.get(e.value)  # type: ignore[arg-type]
-
-    def fail(self, code: int) -> PBasicError:
-        """An error at the last element fetched (Parallax's usual error position)."""
-        return PBasicError(code, self.last.start, self.last.length)
 
     # ---- items, with the tokenizer's run-time stack estimate (tokens.md §2.6) ------------------
     def enter_item(self, out: Expr, code: int, payload: int = 0, width: int = 0) -> None:
