@@ -108,3 +108,11 @@ def test_unreadable_source_does_not_stop_the_others(tmp_path: Path) -> None:
     assert result.exit_code == 1
     assert "gone.bs2: cannot read" in result.output
     assert (tmp_path / "hi.bin").read_bytes()[0x7F0:] == HI_PACKET[1:17]
+
+
+def test_whole_program_errors_have_no_caret(tmp_path: Path) -> None:
+    # 156 and 157 carry offset 0 and length 0 (tokens.md §7.1): no source line to point at
+    src = _write(tmp_path, "n.bs2", "' {$STAMP BS2}\n' {$PBASIC 2.5}\nx VAR Byte\n")
+    result = CliRunner().invoke(main, ["tokenize", str(src)])
+    assert result.exit_code == 1
+    assert result.output.splitlines() == [f"{src}:1:1: error 157: Nothing to tokenize"]

@@ -34,6 +34,8 @@ def format_error(path: str, source: str, err: PBasicError) -> str:
     """``FILE:LINE:COL: error N: text``, the source line, and a caret under the error span."""
     number = f" {err.code}" if err.code else ""  # code 0: our own "not supported" errors
     head = f"{path}:{err.line}:{err.column}: error{number}: {err.message}"
+    if err.start == 0 and err.length == 0:
+        return head  # about the whole program (no $STAMP, nothing to tokenize, 124): no span
     start = min(err.start, len(source))
     line_start = max(source.rfind("\n", 0, start), source.rfind("\r", 0, start)) + 1
     line_end = len(source)
