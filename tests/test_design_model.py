@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from stampgen.design import control
-from stampgen.design.reference import simulate
+from stampgen.design.reference import Avoidance, IrHeadlights, ir_sees, simulate
 from stampgen.design.robot import DEFAULT_ROBOT, CalibrationError, load_calibration
 
 CM_PER_REV = math.pi * 6.7  # 21.049 cm per wheel turn with the default 6.7 cm wheel
@@ -209,3 +209,119 @@ def test_waypoints_stop_radius_and_final_only_recording() -> None:
     assert tr.x.shape == (1, 2)
     assert tr.goal_index.tolist() == [1, 1] and tr.stopped.all()
     assert np.all(tr.distance <= 2.0) and np.all(tr.distance > 1.0)  # stopped at the radius
+
+
+# ---- the float model of the IR headlights and eq. (5) ------------------------------------------
+
+# The default detectors: apexes at (5, +-3) cm from the axle midpoint, axes yawed +-25 deg,
+# cones of +-20 deg, white objects seen up to 25 sqrt(0.9) = 23.72 cm.
+LEFT_AXIS = math.radians(25)
+
+
+def test_ir_headlights_hand_computed() -> None:
+    # a 2 cm disk 15 cm out along the left axis: centre (5 + 15 cos 25, 3 + 15 sin 25) =
+    # (18.59, 9.34); from the right apex (5, -3) it lies at atan2(12.34, 13.59) = 42 deg, 67 deg
+    # off the right axis and 13 cm from its nearest boundary ray (-5 deg): left only
+    cx, cy = 5 + 15 * math.cos(LEFT_AXIS), 3 + 15 * math.sin(LEFT_AXIS)
+    left, right = ir_sees(0, 0, 0, [(cx, cy, 2.0)])
+    assert left.tolist() == [True] and right.tolist() == [False]
+    # 30 cm out: 28 cm to its surface, beyond 23.72 cm, unless the range is longer
+    far = [(5 + 30 * math.cos(LEFT_AXIS), 3 + 30 * math.sin(LEFT_AXIS), 2.0)]
+    assert not ir_sees(0, 0, 0, far)[0][0]
+    assert ir_sees(0, 0, 0, far, IrHeadlights(range_cm=30.0))[0][0]
+    # the same pose turned by 180 deg looks away from it; mirrored in y the right one sees it
+    assert not ir_sees(0, 0, math.pi, [(cx, cy, 2.0)])[0][0]
+    assert ir_sees(0, 0, 0, [(cx, -cy, 2.0)])[1].tolist() == [True]
+    # a box across the path, 15..25 cm ahead: the left cone's right-hand ray (5 deg) meets
+    # x = 15 at y = 3 + 10 tan 5 = 3.87, 10.04 cm away: both see it
+    box = [(15, -5), (25, -5), (25, 5), (15, 5)]
+    assert [s.tolist() for s in ir_sees(0, 0, 0, [box])] == [[True], [True]]
+    # a dark box (reflectance 0.25: range 23.72 / 2 = 11.86 cm) 5 cm further (15.06 cm): unseen
+    class Dark:
+        points = [(20, -5), (30, -5), (30, 5), (20, 5)]
+        reflectance = 0.25
+
+    assert [s.tolist() for s in ir_sees(0, 0, 0, [Dark()])] == [[False], [False]]
+    assert ir_sees(0, 0, 0, [Dark.points])[0][0]  # white: 15.06 < 23.72
+    with pytest.raises(ValueError, match="obstacle 1: expected a circle"):
+        ir_sees(0, 0, 0, [(1, 2)])
+
+
+def test_ir_headlights_agree_with_the_simulators_geometry() -> None:
+    # two independent implementations of the same cone model (the simulator's is scalar, per
+    # read): they must agree on every one of many random poses around a disk, a rotated box and
+    # a dark triangle
+    from stampgen.sim.geometry import Circle, Polygon, cone_distance
+
+    shapes = [Circle(20, 5, 6), Polygon(((30, -20), (42, -26), (48, -14), (36, -8))),
+              Polygon(((0, 30), (12, 38), (4, 50)), reflectance=0.3)]
+    rng = np.random.default_rng(7)
+    x, y, th = rng.uniform(-30, 60, 3000), rng.uniform(-40, 60, 3000), rng.uniform(-4, 4, 3000)
+    left, right = ir_sees(x, y, th, shapes)
+    ir = IrHeadlights()
+    for i in range(len(x)):
+        for side, got in ((1, left[i]), (-1, right[i])):
+            c, s = math.cos(th[i]), math.sin(th[i])
+            ax, ay = x[i] + 5 * c - side * 3 * s, y[i] + 5 * s + side * 3 * c
+            want = any(cone_distance(ax, ay, th[i] + side * LEFT_AXIS, math.radians(20), sh)
+                       <= ir.range_cm * math.sqrt(sh.reflectance) for sh in shapes)
+            assert got == want, (x[i], y[i], th[i], side)
+    assert 300 < left.sum() < 2700  # the poses do test both answers
+
+
+def test_a_sighting_switches_to_eq5() -> None:
+    # one 10 ms step, no saturation: the heading changes by w dt with eq. (5)'s
+    # w = k2 beta + k1 sin(beta) cos(beta), beta = atan(100 / sqrt(100^2 + 5^2)) = 0.7847739 rad
+    # (k1 = 1, k2 = 10: w = 7.847739 + 0.5 sin(1.569548) = 8.347739 rad/s), turning away from
+    # the side that sees it; both sides: alpha = pi - beta, w = 23.568187 - 0.5 = 23.068187
+    # rad/s, and v = k1 d_r cos(alpha) = -100.125 * 0.70755 = -70.84 cm/s: it backs away
+    beta = math.atan2(100, math.hypot(100, 5))
+    cx, cy = 5 + 15 * math.cos(LEFT_AXIS), 3 + 15 * math.sin(LEFT_AXIS)
+    cases = [((cx, -cy, 2.0), 10 * beta + 0.5 * math.sin(2 * beta)),  # right sees: left turn
+             ((cx, cy, 2.0), -(10 * beta + 0.5 * math.sin(2 * beta))),  # left sees: right turn
+             ([(15, -5), (25, -5), (25, 5), (15, 5)],
+              10 * (math.pi - beta) + 0.5 * math.sin(2 * (math.pi - beta)))]
+    for obstacle, w in cases:
+        tr = simulate(1, 10, goals=[(100, 0)], duration=0.01, dt=0.01, obstacles=[obstacle])
+        assert tr.theta[-1, 0] == pytest.approx(w * 0.01, rel=1e-9)
+        assert tr.avoid_steps.tolist() == [1]
+    tr = simulate(1, 10, goals=[(100, 0)], duration=0.01, dt=0.01,
+                  obstacles=[[(15, -5), (25, -5), (25, 5), (15, 5)]])
+    assert tr.x[-1, 0] < 0  # backing away
+    assert math.isclose(w, 23.068187, abs_tol=1e-6)
+    assert math.isclose(cases[0][1], 8.347739, abs_tol=1e-6)
+    # midpoint rule: x = v dt cos(w dt / 2) = -0.708432 cos(0.115341) = -0.703725 cm
+    assert tr.x[-1, 0] == pytest.approx(-0.703725, abs=1e-6)
+
+
+def test_avoidance_goes_round_the_can_and_arrives() -> None:
+    # figure 8's world: a can (r = 8 cm) at (50, 25), right on the line to (100, 50); the firmware's
+    # saturation (16.71 cm/s) and control period (~46.6 ms)
+    can = (50.0, 25.0, 8.0)
+    common = {"goals": [(100, 50)], "dt": 0.0466, "v_max": 16.71, "stop_radius": 1.0}
+    blind = simulate(1, 10, **common)
+    assert (np.hypot(blind.x - 50, blind.y - 25) - 8).min() < 0  # straight through it
+    seeing = simulate(1, 10, obstacles=[can], **common)
+    assert (np.hypot(seeing.x - 50, seeing.y - 25) - 8).min() > 7  # clear of its 7 cm body
+    assert seeing.stopped[0] and seeing.distance[0] < 1.0 and seeing.avoid_steps[0] > 10
+    assert blind.avoid_steps.tolist() == [0]
+    # a longer hold swerves for longer
+    longer = simulate(1, 10, obstacles=[can], avoidance=Avoidance(hold=8), **common)
+    assert longer.avoid_steps[0] > seeing.avoid_steps[0]
+    # vectorised: three (k1, k2) pairs at once give each pair's single run
+    k1, k2 = np.array([1.0, 2.0, 1.0]), np.array([10.0, 5.0, 3.0])
+    many = simulate(k1, k2, obstacles=[can], **common)
+    for i in range(3):
+        one = simulate(k1[i], k2[i], obstacles=[can], **common)
+        np.testing.assert_allclose(many.final[i], one.final[0], atol=1e-9)
+        assert many.avoid_steps[i] == one.avoid_steps[0]
+
+
+def test_obstacles_never_seen_change_nothing() -> None:
+    # backwards compatible: an obstacle out of the IR's reach leaves the run bit for bit as it was
+    common = {"goals": [(100, 50)], "dt": 0.0246, "v_max": 16.71, "stop_radius": 1.0}
+    plain = simulate([1, 10], [10, 0], **common)
+    far = simulate([1, 10], [10, 0], obstacles=[(0, 300, 5), [(-300, 0), (-290, 0), (-295, 9)]],
+                   **common)
+    assert np.array_equal(plain.x, far.x) and np.array_equal(plain.theta, far.theta)
+    assert far.avoid_steps.tolist() == [0, 0]

@@ -2,7 +2,8 @@
 
 * robot.py      - the Boe-Bot model (wheels, servo curves) and calibration files
 * control.py    - eq. (4)/(5), wheel speeds and saturation, vectorised (numpy)
-* reference.py  - the host float closed loop, many (k1, k2, start) runs at once
+* reference.py  - the host float closed loop, many (k1, k2, start) runs at once, optionally
+                  with IR headlights and eq. (5) around obstacles
 * fixedpoint.py - */ 8.8, ** 0.16 and brads, with their quantization errors
 * timing.py     - eq. (3) and the per-statement execution-time model (T_exe)
 * vmtiming.py   - T_exe measured by running a built program on the virtual BS2

@@ -9,7 +9,8 @@ Stable API (the simulation engineer's `sweep` and plots use it)::
 
     traj = simulate(k1, k2, start=(0, 0, 0), goals=[(100, 50)], duration=60.0, dt=0.0246,
                     wheelbase=10.6, v_max=None, stop_radius=0.0, waypoint_radius=5.0,
-                    arrive_radius=1.0, record_every=1, quadrants=4)
+                    arrive_radius=1.0, record_every=1, quadrants=4,
+                    obstacles=(), avoidance=None)
 
 `k1`, `k2` and the rows of `start` (an (N, 3) array of x cm, y cm, theta rad, or one pose)
 broadcast against each other to N runs. `v_max=None` is the ideal unicycle of the paper; a
@@ -17,6 +18,17 @@ number (cm/s) adds the firmware's saturation (both wheels scaled together). A ru
 when it comes within `stop_radius` of its last goal (the firmware's stop radius); intermediate
 waypoints are passed at `waypoint_radius`. With `record_every=None` only the final state is kept
 (constant memory for large sweeps); otherwise every `record_every`-th step is recorded.
+
+Obstacles (optional): `obstacles` are what the two IR headlights can see, in the same frame as
+`start` and `goals`: circles (an object with `cx, cy, r`, or a tuple `(cx, cy, r)`) and
+rectangles or other polygons (an object with `points`, or a sequence of three or more (x, y)
+corners); an object's `reflectance` (0..1] shortens the range by its square root, as in the
+simulator. With obstacles the model does what the obstacle_avoidance firmware does once per
+control period: look with both headlights (`IrHeadlights`, a cone per side, robot.md 4.3); on a
+sighting remember which side(s) saw it and steer for `Avoidance.hold` periods by eq. (5) -- eq. (4)
+with d = d_r and alpha = +beta (seen on the right: turn left), -beta (seen on the left) or
+180 deg - beta (both: back away, turning) -- instead of at the goal, neither passing waypoints nor
+stopping meanwhile. Without obstacles nothing changes (and nothing is computed for them).
 
 Behaviour worth knowing (robot.md 2.2, and tested): with k2 > 0 the bearing decays as
 alpha0 e^(-k2 t); with k2 = 0 it stays at alpha0 for ever and the robot spirals in
@@ -26,15 +38,157 @@ alpha0 = +-90 degrees, where v = w = 0.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from stampgen.design.control import polar_errors
+from stampgen.design.control import avoidance_angle, polar_errors
 
 FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class IrHeadlights:
+    """The Boe-Bot's two IR LED/receiver pairs as binary cone detectors (robot.md 4.3).
+
+    The defaults are the simulator's robot: each pair `offset_cm` (ahead, to the side) from the
+    axle midpoint, yawed `yaw_deg` outward, seeing a cone of half-angle `half_angle_deg` up to
+    `range_cm` for a white object; 23.7 cm = 25 cm * sqrt(S), S = 0.9 the receiver's relative
+    sensitivity at the firmware's 38.5 kHz (robot.md 1.6: 38 kHz 100 %, 39 kHz 80 %).
+    """
+
+    offset_cm: tuple[float, float] = (5.0, 3.0)
+    yaw_deg: float = 25.0
+    half_angle_deg: float = 20.0
+    range_cm: float = 25.0 * math.sqrt(0.9)
+
+
+@dataclass(frozen=True)
+class Avoidance:
+    """Eq. (5) as the obstacle_avoidance firmware applies it (`stampgen build --fr --d --hold`)."""
+
+    fr: float = 100.0  #: cm, the virtual goal's distance ahead
+    d: float = 5.0  #: cm, and to the side
+    hold: int = 4  #: control periods of eq. (5) after the last sighting
+    ir: IrHeadlights = IrHeadlights()
+
+
+def _shapes(obstacles: Sequence[Any]) -> list[tuple[str, Any, float]]:
+    """('circle', (cx, cy, r), reflectance) or ('polygon', (E, 2) corners, reflectance) each."""
+    out: list[tuple[str, Any, float]] = []
+    for i, ob in enumerate(obstacles):
+        refl = float(getattr(ob, "reflectance", 1.0))
+        if hasattr(ob, "cx"):
+            out.append(("circle", (float(ob.cx), float(ob.cy), float(ob.r)), refl))
+            continue
+        pts = getattr(ob, "points", ob)
+        arr = np.asarray(pts, dtype=np.float64)
+        if arr.shape == (3,):
+            out.append(("circle", tuple(float(v) for v in arr), refl))
+        elif arr.ndim == 2 and arr.shape[1] == 2 and arr.shape[0] >= 3:
+            out.append(("polygon", arr, refl))
+        else:
+            raise ValueError(f"obstacle {i + 1}: expected a circle (cx, cy, r) or three or more "
+                             f"(x, y) corners, got {ob!r}")
+    return out
+
+
+def _circle_seen(ax: FloatArray, ay: FloatArray, ux: FloatArray, uy: FloatArray,
+                 circle: tuple[float, float, float], cos_half: float,
+                 edges: tuple[tuple[FloatArray, FloatArray], ...], reach: float) -> FloatArray:
+    """Does the cone (apex a, axis u, boundary rays `edges`) reach the disk within `reach`?"""
+    cx, cy, r = circle
+    dx, dy = cx - ax, cy - ay
+    dist = np.hypot(dx, dy)
+    seen = dist <= r + reach
+    if not seen.any():
+        return seen
+    # the nearest point of the disk is straight towards its centre when that lies in the cone,
+    # otherwise it is where one of the two boundary rays enters the disk
+    centre_in_cone = dx * ux + dy * uy >= dist * cos_half
+    hit = seen & (centre_in_cone | (dist <= r))
+    r2 = r * r
+    for ex, ey in edges:
+        t = np.maximum(dx * ex + dy * ey, 0.0)
+        q2 = (t * ex - dx) ** 2 + (t * ey - dy) ** 2
+        entry = t - np.sqrt(np.maximum(r2 - q2, 0.0))
+        hit |= seen & (q2 <= r2) & (entry <= reach)
+    return hit
+
+
+def _polygon_seen(ax: FloatArray, ay: FloatArray, n1: tuple[FloatArray, FloatArray],
+                  n2: tuple[FloatArray, FloatArray], corners: FloatArray,
+                  reach: float) -> FloatArray:
+    """Does any polygon edge, clipped to the cone (two half-planes), come within `reach`?"""
+    px, py = ax[:, None], ay[:, None]
+    a_x, a_y = corners[None, :, 0] - px, corners[None, :, 1] - py  # (N, E), apex at 0
+    nxt = np.roll(corners, -1, axis=0)
+    b_x, b_y = nxt[None, :, 0] - px, nxt[None, :, 1] - py
+    t0 = np.zeros_like(a_x)
+    t1 = np.ones_like(a_x)
+    for nx, ny in (n1, n2):
+        fa = nx[:, None] * a_x + ny[:, None] * a_y
+        fb = nx[:, None] * b_x + ny[:, None] * b_y
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cut = fa / (fa - fb)
+        t0 = np.where(fa < 0.0, np.maximum(t0, cut), t0)
+        t1 = np.where((fa >= 0.0) & (fb < 0.0), np.minimum(t1, cut), t1)
+        t1 = np.where((fa < 0.0) & (fb < 0.0), -1.0, t1)  # edge wholly outside this side
+    sx, sy = a_x + t0 * (b_x - a_x), a_y + t0 * (b_y - a_y)
+    ex, ey = a_x + t1 * (b_x - a_x), a_y + t1 * (b_y - a_y)
+    gx, gy = ex - sx, ey - sy
+    g2 = np.maximum(gx * gx + gy * gy, 1e-300)
+    u = np.clip(-(sx * gx + sy * gy) / g2, 0.0, 1.0)  # nearest point of the clipped edge to 0
+    near = np.hypot(sx + u * gx, sy + u * gy)
+    hit = ((t0 <= t1) & (near <= reach)).any(axis=1)
+    # an apex inside the polygon sees it at distance 0 (even-odd rule)
+    crosses = (corners[None, :, 1] > py) != (nxt[None, :, 1] > py)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xc = corners[None, :, 0] + (py - corners[None, :, 1]) * (
+            (nxt[None, :, 0] - corners[None, :, 0]) / (nxt[None, :, 1] - corners[None, :, 1]))
+    inside = np.count_nonzero(crosses & (xc > px), axis=1) % 2 == 1
+    return hit | inside
+
+
+def ir_sees(x: npt.ArrayLike, y: npt.ArrayLike, theta: npt.ArrayLike, obstacles: Sequence[Any],
+            ir: IrHeadlights = IrHeadlights()) -> tuple[FloatArray, FloatArray]:
+    """(left, right) booleans, one per pose: does that headlight see one of the obstacles?
+
+    Vectorised over the poses; `obstacles` as `simulate` takes them. The same geometry as the
+    simulator's IR model, in float and without its noise or timing: the yardstick for it.
+    """
+    return _ir_sees(x, y, theta, _shapes(obstacles), ir)
+
+
+def _ir_sees(x: npt.ArrayLike, y: npt.ArrayLike, theta: npt.ArrayLike,
+             shapes: list[tuple[str, Any, float]],
+             ir: IrHeadlights) -> tuple[FloatArray, FloatArray]:
+    xs, ys, ths = (np.asarray(v, dtype=np.float64).reshape(-1) for v in (x, y, theta))
+    ct, st = np.cos(ths), np.sin(ths)
+    half = math.radians(ir.half_angle_deg)
+    out = []
+    for side in (1.0, -1.0):  # left, right
+        ox, oy = ir.offset_cm[0], side * ir.offset_cm[1]
+        ax, ay = xs + ct * ox - st * oy, ys + st * ox + ct * oy
+        h = ths + side * math.radians(ir.yaw_deg)
+        ux, uy = np.cos(h), np.sin(h)
+        rays = tuple((np.cos(h + s * half), np.sin(h + s * half)) for s in (-1.0, 1.0))
+        (r1x, r1y), (r2x, r2y) = rays
+        n1 = (-r1y, r1x)  # left of the right-hand boundary ray
+        n2 = (r2y, -r2x)  # right of the left-hand boundary ray
+        seen = np.zeros(xs.shape, dtype=bool)
+        for kind, geo, refl in shapes:
+            reach = ir.range_cm * math.sqrt(refl)
+            if kind == "circle":
+                seen |= _circle_seen(ax, ay, ux, uy, geo, math.cos(half), rays, reach)
+            else:
+                seen |= _polygon_seen(ax, ay, n1, n2, geo, reach)
+        out.append(seen)
+    return out[0], out[1]
 
 
 @dataclass(frozen=True)
@@ -50,6 +204,9 @@ class Trajectories:
     t_arrive: FloatArray  #: (N,) first time within arrive_radius of the last goal, NaN if never
     goal_index: npt.NDArray[np.int64]  #: (N,) index of the goal each run was heading for at the end
     stopped: npt.NDArray[np.bool_]  #: (N,) the run reached its stop radius and stopped
+    #: (N,) control periods each run steered by eq. (5) (all 0 without obstacles)
+    avoid_steps: npt.NDArray[np.int64] = field(
+        default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     @property
     def arrived(self) -> npt.NDArray[np.bool_]:
@@ -62,10 +219,18 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
              *, duration: float = 60.0, dt: float = 0.0246, wheelbase: float = 10.6,
              v_max: float | None = None, stop_radius: float = 0.0,
              waypoint_radius: float = 5.0, arrive_radius: float = 1.0,
-             record_every: int | None = 1, quadrants: int = 4) -> Trajectories:
-    """Run the eq. (4) closed loop for N (k1, k2, start) combinations; see the module docstring."""
+             record_every: int | None = 1, quadrants: int = 4,
+             obstacles: Sequence[Any] = (), avoidance: Avoidance | None = None) -> Trajectories:
+    """Run the eq. (4) closed loop (eq. 5 near `obstacles`) for N (k1, k2, start) combinations.
+
+    See the module docstring; `avoidance` (default `Avoidance()`) only matters with obstacles.
+    """
     if not dt > 0 or not duration >= 0:
         raise ValueError("dt must be > 0 and duration >= 0")
+    shapes = _shapes(obstacles)
+    av = avoidance or Avoidance()
+    d_r = math.hypot(av.fr, av.d)
+    beta = avoidance_angle(av.fr, av.d)
     g = np.asarray(goals, dtype=np.float64).reshape(-1, 2)
     s = np.asarray(start, dtype=np.float64).reshape(-1, 3)
     k1b, k2b, x0 = np.broadcast_arrays(np.asarray(k1, dtype=np.float64).reshape(-1),
@@ -93,8 +258,23 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
     moving = np.ones(n)  # 1.0 while running, 0.0 once stopped (a multiply is cheaper than where)
     any_stopped = False
     ct, st = np.cos(th), np.sin(th)
+    hold = np.zeros(n, dtype=np.int64)  # eq. (5) periods left, per run (the firmware's `avoid`)
+    seen_l = np.zeros(n, dtype=bool)  # the side(s) of each run's last sighting
+    seen_r = np.zeros(n, dtype=bool)
+    avoid_steps = np.zeros(n, dtype=np.int64)
+    avoiding = np.zeros(n, dtype=bool)
     record(0)
     for i in range(steps + 1):
+        if shapes and i < steps:  # the headlights, before the control step as in the firmware
+            see_l, see_r = _ir_sees(x, y, th, shapes, av.ir)
+            sighting = see_l | see_r
+            if sighting.any():
+                seen_l = np.where(sighting, see_l, seen_l)
+                seen_r = np.where(sighting, see_r, seen_r)
+                hold = np.where(sighting & ~stopped, av.hold, hold)
+            avoiding = hold > 0
+            hold -= avoiding
+            avoid_steps += avoiding
         if last == 0:  # one goal: scalars, no gather
             xg, yg = g[0, 0], g[0, 1]
         else:
@@ -103,7 +283,7 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
         d2 = dx * dx + dy * dy
         d = np.sqrt(d2)
         if last > 0:  # pass intermediate waypoints
-            passing = (gi < last) & (d <= waypoint_radius)
+            passing = (gi < last) & (d <= waypoint_radius) & ~avoiding
             if passing.any():
                 gi = gi + passing
                 xg, yg = g[gi, 0], g[gi, 1]
@@ -117,7 +297,7 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
         if i == steps:
             break
         if stop_radius > 0:
-            stop_now = (gi == last) & (d <= stop_radius)
+            stop_now = (gi == last) & (d <= stop_radius) & ~avoiding
             if stop_now.any():
                 stopped |= stop_now
                 moving = (~stopped).astype(np.float64)
@@ -130,6 +310,12 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
         else:  # the paper's atan(dy/dx) mistake, for the analysis: alpha from a 2-quadrant atan
             _, alpha = polar_errors(x, y, th, xg, yg, quadrants=quadrants)
             ahead, left = d * np.cos(alpha), d * np.sin(alpha)
+        if avoiding.any():  # eq. (5): eq. (4) towards the virtual goal d_r away at +-beta
+            a5 = np.where(seen_l, np.where(seen_r, math.pi - beta, -beta), beta)
+            alpha = np.where(avoiding, a5, alpha)
+            ahead = np.where(avoiding, d_r * np.cos(a5), ahead)
+            left = np.where(avoiding, d_r * np.sin(a5), left)
+            d2 = np.where(avoiding, d_r * d_r, d2)
         # eq. (4) without more trigonometry: d cos(alpha) = ahead, d sin(alpha) = left
         v = k1v * ahead
         w = k2v * alpha + k1v * (ahead * left) / np.maximum(d2, 1e-300)
@@ -167,4 +353,4 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
     dist = np.hypot(g[last, 0] - x, g[last, 1] - y)
     return Trajectories(t=np.asarray(rec_t), x=xs, y=ys, theta=ths,
                         final=np.stack([x, y, th], axis=1), distance=dist, t_arrive=t_arrive,
-                        goal_index=gi, stopped=stopped)
+                        goal_index=gi, stopped=stopped, avoid_steps=avoid_steps)
