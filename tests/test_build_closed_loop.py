@@ -86,6 +86,22 @@ def test_obstacle_avoidance_goes_round_the_can(k1: float, k2: float) -> None:
     assert r.summary.reached and r.summary.final_error_cm < 3.0  # dead reckoning held up
 
 
+def test_host_model_with_ir_follows_the_avoiding_firmware() -> None:
+    # figure 8 compares like with like: the float model sees the can with its own IR headlights
+    # and swerves by eq. (5) too, instead of driving straight through it
+    from stampgen.sim.commands import firmware_from_record, report
+
+    world = load_world("square_obstacle")
+    b = build(BuildOptions(template="obstacle_avoidance", targets=tuple(world.waypoints)))
+    fw = firmware_from_record(tokenize(b.source).eeprom, "avoid.bs2", b.record)
+    r = run_image(fw.image, world, max_time_s=60)
+    out, host = report(fw, world, r, DEFAULT_ROBOT)
+    assert host is not None and out["host_max_deviation_cm"] < 4.0  # 1.7 cm when written
+    can = world.obstacles[0]
+    gap = np.hypot(host[1] - can.cx, host[2] - can.cy) - can.r
+    assert gap.min() > 7.0  # the model's body (7 cm radius) never touches the can either
+
+
 def test_every_path_through_a_pass_takes_as_long() -> None:
     # the AvoidPad PAUSE evens out pass A's branches: measured on the VM
     # with nothing in front (goal seeking) and with an obstacle always seen (avoiding)

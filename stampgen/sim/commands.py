@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from stampgen.design.reference import Avoidance
 from stampgen.design.robot import DEFAULT_ROBOT, Robot, load_calibration
 from stampgen.errors import UsageError
 from stampgen.files import write_atomic
@@ -121,6 +122,15 @@ def control_period_s(record: dict[str, Any] | None) -> float | None:
         if isinstance(v, (int, float)) and v > 0:
             return float(v) / 1000.0
     return None
+
+
+def avoidance_of(record: dict[str, Any] | None) -> Avoidance | None:
+    """Eq. (5)'s parameters for the host model when the firmware avoids obstacles, else None."""
+    rec = (record or {}).get("avoidance")
+    if not isinstance(rec, dict):
+        return None
+    hold = ((record or {}).get("parameters") or {}).get("hold_cycles", Avoidance.hold)
+    return Avoidance(fr=float(rec["f_r_cm"]), d=float(rec["d_cm"]), hold=int(hold))
 
 
 def default_template(world: World) -> str:
@@ -235,6 +245,7 @@ def report(
             period_s=control,
             robot=robot,
             stop_radius_cm=firmware.stop_radius_cm,
+            avoidance=avoidance_of(firmware.record),
         )
         _, x, y, _ = result.arrays()
         out["host_max_deviation_cm"] = round(path_deviation(x, y, host[1], host[2]), 3)

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from stampgen.design.reference import simulate
+from stampgen.design.reference import Avoidance, simulate
 from stampgen.design.robot import DEFAULT_ROBOT, Robot
 from stampgen.errors import UsageError
 from stampgen.sim.geometry import clearance
@@ -177,9 +177,17 @@ def host_trajectory(
     period_s: float = 0.0246,
     robot: Robot = DEFAULT_ROBOT,
     stop_radius_cm: float = 1.0,
+    avoidance: Avoidance | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """(t, x, y) of the host float model for one gain pair: the yardstick drawn on plots."""
-    tr = simulate(k1, k2, **_model_args(world, duration_s, period_s, robot, stop_radius_cm))
+    """(t, x, y) of the host float model for one gain pair: the yardstick drawn on plots.
+
+    With `avoidance` (obstacle_avoidance firmware) the model's IR headlights see the world's
+    obstacles and walls and it steers by eq. (5) as that firmware does.
+    """
+    args = _model_args(world, duration_s, period_s, robot, stop_radius_cm)
+    if avoidance is not None:
+        args.update(obstacles=world.sensed, avoidance=avoidance)
+    tr = simulate(k1, k2, **args)
     return tr.t, tr.x[:, 0], tr.y[:, 0]
 
 
