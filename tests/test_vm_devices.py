@@ -317,3 +317,12 @@ def test_shiftin_post_clock_modes_land_in_the_low_bits() -> None:
     assert pre.debug_output == b"00000101"
     lsb = machine("SHIFTIN 1, 2, LSBPOST, [b\\4]\nDEBUG BIN8 b", Register(bits))
     assert lsb.debug_output == b"00000101"  # bits[1..4] = 1,0,1,0 with the first as bit 0
+
+
+def test_serout_open_mode_leaves_the_pin_to_its_pull_resistor() -> None:
+    # M22 p.397: bit 15 ($8000) = open drain/source; the idle level is not driven
+    rec = Recorder()
+    m = machine('SEROUT 3, 396 + $8000, ["A"]', rec)
+    assert [e[3] for e in rec.events if e[0] == "serial"] == [65]
+    assert not m.pins.is_output(3)
+    assert not [e for e in rec.events if e[0] == "level" and e[2] == 3 and e[4]]

@@ -46,6 +46,7 @@ chosen here and tested in tests/test_vm_unknowns.py:
     (M18 p.317, "go" = 1 inverted, 0 true): SERIN holds fpin at go for the whole statement;
     SEROUT checks fpin once per bit time before each byte, its timeout counts from the start of
     the statement, and a wait that reaches the run's limit resumes with the next unsent byte.
+    Open baud modes ($8000, SEROUT) leave the pin an input: only the active level is driven.
 14. NAP and each 2.304 s period of SLEEP end with the watchdog's output glitch inside their
     documented length: for the last 18 ms every output pin is an input, then it is restored
     (level events both ways). END does not model its 2.3 s glitches: the machine halts and its

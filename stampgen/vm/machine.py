@@ -769,6 +769,8 @@ class Machine:
         """SEROUT / DEBUG: bytes leave one by one, 10 bit periods each (+ pace ms between).
 
         In 7E1 modes each byte goes out as its 8-bit frame: 7 data bits, even parity in bit 7.
+        Open baud modes ($8000) drive only the active level; the idle level is left to the
+        line's pull resistor, so the pin is an input between bits and after the SEROUT.
         """
         baud, period, seven, inverted = baud_of(mode)
         if seven:
@@ -776,6 +778,9 @@ class Machine:
         if pin >= 16:
             self._debug.extend(data)
             p = 16
+        elif mode & 0x8000:
+            p = pin & 15
+            self._set_pin(t, p, 0, None)
         else:
             p = pin & 15
             self._set_pin(t, p, 1, 0 if inverted else 1)  # the idle (stop-bit) level
