@@ -124,6 +124,11 @@ def _polygon_seen(ax: FloatArray, ay: FloatArray, n1: tuple[FloatArray, FloatArr
                   n2: tuple[FloatArray, FloatArray], corners: FloatArray,
                   reach: float) -> FloatArray:
     """Does any polygon edge, clipped to the cone (two half-planes), come within `reach`?"""
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    gap_x = np.maximum(np.maximum(lo[0] - ax, ax - hi[0]), 0.0)
+    gap_y = np.maximum(np.maximum(lo[1] - ay, ay - hi[1]), 0.0)
+    if not (gap_x * gap_x + gap_y * gap_y <= reach * reach).any():  # all out of reach: cheap no
+        return np.zeros(ax.shape, dtype=bool)
     px, py = ax[:, None], ay[:, None]
     a_x, a_y = corners[None, :, 0] - px, corners[None, :, 1] - py  # (N, E), apex at 0
     nxt = np.roll(corners, -1, axis=0)
@@ -263,6 +268,7 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
     seen_r = np.zeros(n, dtype=bool)
     avoid_steps = np.zeros(n, dtype=np.int64)
     avoiding = np.zeros(n, dtype=bool)
+    any_avoiding = False  # a Python bool: without obstacles the loop pays nothing for them
     record(0)
     for i in range(steps + 1):
         if shapes and i < steps:  # the headlights, before the control step as in the firmware
@@ -273,8 +279,10 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
                 seen_r = np.where(sighting, see_r, seen_r)
                 hold = np.where(sighting & ~stopped, av.hold, hold)
             avoiding = hold > 0
-            hold -= avoiding
-            avoid_steps += avoiding
+            any_avoiding = bool(avoiding.any())
+            if any_avoiding:
+                hold -= avoiding
+                avoid_steps += avoiding
         if last == 0:  # one goal: scalars, no gather
             xg, yg = g[0, 0], g[0, 1]
         else:
@@ -283,7 +291,9 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
         d2 = dx * dx + dy * dy
         d = np.sqrt(d2)
         if last > 0:  # pass intermediate waypoints
-            passing = (gi < last) & (d <= waypoint_radius) & ~avoiding
+            passing = (gi < last) & (d <= waypoint_radius)
+            if any_avoiding:  # the firmware looks at no waypoint while it avoids
+                passing &= ~avoiding
             if passing.any():
                 gi = gi + passing
                 xg, yg = g[gi, 0], g[gi, 1]
@@ -297,7 +307,9 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
         if i == steps:
             break
         if stop_radius > 0:
-            stop_now = (gi == last) & (d <= stop_radius) & ~avoiding
+            stop_now = (gi == last) & (d <= stop_radius)
+            if any_avoiding:  # nor does it stop
+                stop_now &= ~avoiding
             if stop_now.any():
                 stopped |= stop_now
                 moving = (~stopped).astype(np.float64)
@@ -310,7 +322,7 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
         else:  # the paper's atan(dy/dx) mistake, for the analysis: alpha from a 2-quadrant atan
             _, alpha = polar_errors(x, y, th, xg, yg, quadrants=quadrants)
             ahead, left = d * np.cos(alpha), d * np.sin(alpha)
-        if avoiding.any():  # eq. (5): eq. (4) towards the virtual goal d_r away at +-beta
+        if any_avoiding:  # eq. (5): eq. (4) towards the virtual goal d_r away at +-beta
             a5 = np.where(seen_l, np.where(seen_r, math.pi - beta, -beta), beta)
             alpha = np.where(avoiding, a5, alpha)
             ahead = np.where(avoiding, d_r * np.cos(a5), ahead)
