@@ -11,6 +11,7 @@ import select
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -27,23 +28,44 @@ def stampgen(*args: str, timeout: float = 30, stdin: bytes = b"") -> subprocess.
     return subprocess.run([*CLI, *args], input=stdin, capture_output=True, timeout=timeout)
 
 
+class Served:
+    """A running `stampgen virtual-stamp`: its port, and its stderr log as it comes."""
+
+    def __init__(self, proc: subprocess.Popen, port: str, log: list[str]) -> None:
+        self.proc, self.port, self.log = proc, port, log
+
+    def wait_for_log(self, needle: str, count: int = 1, timeout: float = 20) -> None:
+        """Block until `needle` is in `count` log lines (a reset, a run): no guessed sleeps."""
+        deadline = time.monotonic() + timeout
+        while sum(needle in line for line in self.log) < count:
+            if time.monotonic() > deadline or self.proc.poll() is not None:
+                raise AssertionError(f"no {needle!r} x{count} in the log: {self.log}")
+            time.sleep(0.02)
+
+
 @contextmanager
-def virtual_stamp(*args: str) -> Iterator[tuple[str, subprocess.Popen]]:
-    """Start `stampgen virtual-stamp ARGS`; yield (the port it prints, the process)."""
+def virtual_stamp(*args: str) -> Iterator[tuple[str, Served]]:
+    """Start `stampgen virtual-stamp ARGS`; yield (the port it prints, the server)."""
     proc = subprocess.Popen(
         [*CLI, "virtual-stamp", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE
     )
     try:
-        assert proc.stdout is not None
+        assert proc.stdout is not None and proc.stderr is not None
         lines: queue.Queue[bytes] = queue.Queue()
-        # A thread, not select(): select() does not take pipes on Windows.
+        log: list[str] = []
+        # Threads, not select(): select() does not take pipes on Windows.  Draining stderr
+        # also keeps a chatty server from blocking on a full pipe.
         threading.Thread(target=lambda: lines.put(proc.stdout.readline()), daemon=True).start()
+        threading.Thread(
+            target=lambda: log.extend(line.decode(errors="replace") for line in proc.stderr),
+            daemon=True,
+        ).start()
         try:
             port = lines.get(timeout=20).decode().strip()
         except queue.Empty:
             raise AssertionError("virtual-stamp printed no port within 20 s") from None
-        assert port, proc.stderr.read().decode() if proc.stderr else ""
-        yield port, proc
+        assert port, log
+        yield port, Served(proc, port, log)
     finally:
         proc.terminate()
         try:
@@ -65,8 +87,8 @@ def test_pty_flash_then_monitor_reads_debug_output() -> None:
         assert flashed.returncode == 0, flashed.stderr.decode()
         assert b"every packet acknowledged" in flashed.stderr
         # Opening the pty flushes it: the virtual Stamp resets and runs the program from EEPROM.
-        # The pty boot window is 1.0 s (BREAK is invisible there), so give it 2 s.
-        shown = stampgen("monitor", "--port", port, "--duration", "2")
+        # The pty boot window is 1.0 s (BREAK is invisible there), so give it 2.5 s.
+        shown = stampgen("monitor", "--port", port, "--duration", "2.5")
         assert shown.returncode == 0, shown.stderr.decode()
         assert text(shown) == "Value: 0\nbA = 0\n"
 
@@ -130,9 +152,14 @@ def test_pty_paced_flash_with_monitor_and_debugin(tmp_path: Path) -> None:
 )
 def test_pty_faults(fault: str, code: int, message: bytes) -> None:
     with virtual_stamp("--pty", "--instant", "--fault", fault) as (port, _):
-        short = ["--retries", "1", "--id-timeout", "0.05"] if fault in ("noecho", "noreply") else []
-        if fault == "noack":
-            short = ["--packet-timeout", "0.5"]
+        # Short timeouts only where the outcome is the timeout itself and cannot depend on load:
+        # with noecho nothing ever comes back.  noreply needs each echo within the timeout
+        # (a late echo reads as "nothing echoed") and noack the whole packet's echo, so those
+        # keep timeouts that a busy 2-core CI machine meets.
+        short = {
+            "noecho": ["--retries", "1", "--id-timeout", "0.05"],
+            "noreply": ["--retries", "1", "--id-timeout", "0.4"],
+        }.get(fault, [])
         result = stampgen("flash", str(CORPUS / "boebot_maneuvers.json"), "--port", port, *short)
         assert result.returncode == code, result.stderr.decode()
         lines = result.stderr.strip().splitlines()
@@ -187,10 +214,9 @@ def test_monitor_reports_a_vanished_port() -> None:
             stderr=subprocess.PIPE,
         )
         try:
-            import time
-
-            time.sleep(1.0)
-            server.terminate()  # the "USB cable" is pulled
+            # Opening the pty flushes it: the server logs a reset once the monitor has the port.
+            server.wait_for_log(" reset")
+            server.proc.terminate()  # the "USB cable" is pulled
             _, err = monitor.communicate(timeout=10)
         finally:
             if monitor.poll() is None:
@@ -211,7 +237,6 @@ def test_monitor_on_a_terminal_renders_ansi_and_quits_on_ctrl_bracket() -> None:
     """stdin and stdout on a pseudo-terminal, as for a user: keys raw, Ctrl-] quits."""
     pytest.importorskip("stampgen.vm.machine")
     import pty
-    import time
 
     master, slave = pty.openpty()
     url = f"bs2sim://?instant&image={CORPUS / 'debug_20.json'}"
@@ -252,7 +277,6 @@ def test_monitor_on_a_terminal_sends_enter_as_cr(tmp_path: Path) -> None:
     """The Debug Terminal sends CR (13) for Enter; a tty's ICRNL must not turn it into LF (10)."""
     pytest.importorskip("stampgen.vm.machine")
     import pty
-    import time
 
     src = tmp_path / "key.bs2"
     src.write_text(KEY_CODE_SRC)

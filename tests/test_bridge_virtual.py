@@ -253,3 +253,18 @@ def test_download_without_sign_off_is_kept_and_runs_after_idle() -> None:
     protocol.download(link2, protocol.identify(link2, target=protocol.BS2), packets)
     link2.reset()  # the next session resets before the idle timeout: still saved once
     assert len(saved) == 2 and saved[1] == saved[0]
+
+
+def test_break_is_reflected_as_one_zero_byte_a_character_into_it() -> None:
+    """protocol.md 1: the echo resistor reflects the BREAK; the host's UART reads a 0x00 one
+    character time (10 / 9600 s) after the break starts, long before the reset's final flush."""
+    stamp = VirtualStamp(runner_factory=lambda image: None, now=0.0)
+    stamp.set_dtr(True, 0.0)  # SBL's order: ATN and BREAK together
+    stamp.set_break(True, 0.0)
+    assert stamp.poll(0.9 * BYTE_S) == b""
+    assert stamp.poll(BYTE_S) == b"\x00"
+    stamp.set_dtr(False, 0.002)
+    stamp.set_break(False, 0.038)
+    assert stamp.poll(0.058) == b""  # nothing at the break's end
+    stamp.receive(b"B", 0.06)
+    assert stamp.poll(0.07) == b"B\xbe"

@@ -241,7 +241,9 @@ class VirtualStamp:
         self.dtr = level
 
     def set_break(self, on: bool, now: float) -> None:
-        """BREAK on SIN at boot means 'host wants to talk'; its end reflects a 0x00 (IDE#194)."""
+        """BREAK on SIN at boot means 'host wants to talk'.  The echo resistor reflects it too:
+        one character time into the break the host's UART reads a 0x00 with a framing error
+        (IDE#194), well before the flush that ends the host's reset sequence (protocol.md 2)."""
         self._update(now)
         if on and not self.break_on:
             if self.state not in (State.WAIT_ID, State.CLOSED):
@@ -249,8 +251,8 @@ class VirtualStamp:
                 # host that forgets DTR still gets in; a real BS2 needs the ATN pulse as well.
                 self.reset(now)
             self.break_seen = True
-        if not on and self.break_on and not self.faults.no_echo and self.state is not State.CLOSED:
-            self._emit(now, 0x00)
+            if not self.faults.no_echo and self.state is not State.CLOSED:
+                self._emit(now + self.byte_time, 0x00)
         self.break_on = on
 
     def receive(self, data: bytes, now: float) -> None:
