@@ -4,9 +4,11 @@ The VM compiles traces of instructions into Python (stampgen.vm.codegen): GOTO a
 followed inline, RETURNs matched at compile time, loops become `while`, fetch costs are summed
 and added only where time is observed. This test runs the golden corpus's 400 random programs
 (../shared/corpus/rand_*.json: LET, IF, GOTO, GOSUB/RETURN, FOR/NEXT, LOOKUP, LOOKDOWN, READ,
-WRITE, DEBUG, PULSOUT, PAUSE, pin instructions) a second way, one decoded instruction at a time
-with nothing folded, and compares everything observable: DEBUG bytes, every pin event with its
-virtual time, and for programs that end the RAM, EEPROM, statement count and final time.
+WRITE, DEBUG, PULSOUT, PAUSE, pin instructions), the corpus's feature snippets and the behaviour
+vectors that use only those instructions (plus BRANCH, RANDOM, REVERSE) a second way, one
+decoded instruction at a time with nothing folded, and compares everything observable: DEBUG
+bytes, every pin event with its virtual time, and for programs that end the RAM, EEPROM,
+statement count and final time.
 
 The interpreter follows tokens.md §4/§8 and semantics.md §2-§5 directly; it shares with the VM
 only the decoder, the cost table (stampgen.vm.timing), the number formatter (tested against the
@@ -22,8 +24,8 @@ from test_vm_codegen import BINARY, interpret  # noqa: I001 - the stack interpre
 
 from stampgen.pbasic import opcodes as oc
 from stampgen.vm import Device, Machine, StopReason
-from stampgen.vm.decode import DecodeError, Instr, Item, Stream, decode_at, header
-from stampgen.vm.ops import format_number
+from stampgen.vm.decode import DecodeError, Instr, Item, Stream, decode_at, header, reachable
+from stampgen.vm.ops import format_number, random_next
 from stampgen.vm.timing import instruction_cost
 
 CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
@@ -170,6 +172,14 @@ class Reference:
             elif op == oc.OP_LOW or op == oc.OP_TOGGLE:
                 self.words[1] &= ~bit & 0xFFFF
             self.sync()
+        elif op == oc.OP_REVERSE:
+            self.words[2] ^= 1 << (args[-1] & 15)
+            self.sync()
+        elif op == oc.OP_BRANCH:
+            if args[-1] < len(f[0]):
+                self.pc = f[0][args[-1]]
+        elif op == oc.OP_RANDOM:
+            self.store(f[0], random_next(args[-1]))
         elif op == oc.OP_SEROUT_NOFLOW:
             self.serout(args, f[0])
         else:
@@ -201,39 +211,83 @@ class Reference:
             self.t += 10 * (84 + 20) + pace * 1000
 
 
-def test_random_programs_agree_with_the_reference_interpreter() -> None:
-    ended = limited = crashed = 0
-    for path in sorted(CORPUS.glob("rand_*.json")):
+#: what the reference interpreter runs (DEBUG only on pin 16)
+SUPPORTED = frozenset({
+    oc.OP_END, oc.OP_DONE, oc.OP_GOTO, oc.OP_IF, oc.OP_GOSUB, oc.OP_RETURN, oc.OP_NEXT,
+    oc.OP_LOOKUP, oc.OP_LOOKDOWN, oc.OP_BRANCH, oc.OP_RANDOM, oc.OP_READ, oc.OP_WRITE,
+    oc.OP_PAUSE, oc.OP_PULSOUT, oc.OP_HIGH, oc.OP_LOW, oc.OP_TOGGLE, oc.OP_INPUT, oc.OP_OUTPUT,
+    oc.OP_REVERSE, oc.OP_SEROUT_NOFLOW,
+})
+
+
+def _runs_on_the_reference(image: bytes) -> bool:
+    for ins in reachable(image).values():
+        if ins.op not in SUPPORTED:
+            return False
+        if ins.op == oc.OP_SEROUT_NOFLOW and ins.pushes[-1] != Item("const", 16):
+            return False
+    return True
+
+
+def compare(name: str, image: bytes, limit_us: int = LIMIT_US) -> str:
+    """Run both ways for `limit_us` of virtual time and compare; 'end', 'time' or 'crash'."""
+    ref = Reference(image)
+    running, crash = True, None
+    while running and ref.t < limit_us:
+        try:
+            running = ref.step()
+        except DecodeError as exc:  # it WROTE over its own code, then ran into garbage
+            running, crash = False, exc.message
+    m = Machine(image)
+    events = m.attach(Events())
+    reason = m.run(until_us=limit_us)
+    if crash is not None:
+        assert reason is StopReason.CRASH and m.crash_message == crash, name
+        assert events.log == ref.events.log and m.eeprom == ref.ee, name
+        return "crash"
+    if not running:
+        assert reason is StopReason.END, name
+        assert m.debug_output == bytes(ref.debug), name
+        assert events.log == ref.events.log, name
+        assert m.words[1:] == ref.words[1:], name
+        assert m.eeprom == ref.ee, name
+        assert (m.statements, m.time_us) == (ref.count, ref.t), name
+        return "end"
+    assert reason is StopReason.TIME and m.time_us >= limit_us, name
+    assert [e for e in events.log if e[1] < limit_us] == \
+        [e for e in ref.events.log if e[1] < limit_us], name
+    return "time"
+
+
+def _corpus(pattern: str) -> list[tuple[str, bytes]]:
+    out = []
+    for path in sorted(CORPUS.glob(pattern)):
         doc = json.loads(path.read_text())
-        if not doc.get("ok"):
-            continue
-        image = bytes.fromhex(doc["eeprom"])
-        ref = Reference(image)
-        running, crash = True, None
-        while running and ref.t < LIMIT_US:
-            try:
-                running = ref.step()
-            except DecodeError as exc:  # it WROTE over its own code, then ran into garbage
-                running, crash = False, exc.message
-        m = Machine(image)
-        events = m.attach(Events())
-        reason = m.run(until_us=LIMIT_US)
-        name = path.stem
-        if crash is not None:
-            crashed += 1
-            assert reason is StopReason.CRASH and m.crash_message == crash, name
-            assert events.log == ref.events.log and m.eeprom == ref.ee, name
-        elif not running:
-            ended += 1
-            assert reason is StopReason.END, name
-            assert m.debug_output == bytes(ref.debug), name
-            assert events.log == ref.events.log, name
-            assert m.words[1:] == ref.words[1:], name
-            assert m.eeprom == ref.ee, name
-            assert (m.statements, m.time_us) == (ref.count, ref.t), name
-        else:
-            limited += 1
-            assert reason is StopReason.TIME and m.time_us >= LIMIT_US, name
-            assert [e for e in events.log if e[1] < LIMIT_US] == \
-                [e for e in ref.events.log if e[1] < LIMIT_US], name
-    assert ended > 100 and limited > 10  # both kinds are really compared
+        if doc.get("ok"):
+            out.append((path.stem, bytes.fromhex(doc["eeprom"])))
+    return out
+
+
+def test_random_programs_agree_with_the_reference_interpreter() -> None:
+    outcomes = [compare(name, image) for name, image in _corpus("rand_*.json")]
+    # both kinds are really compared (and the one program that overwrites its own code)
+    assert outcomes.count("end") > 100 and outcomes.count("time") > 10
+
+
+def test_feature_snippets_agree_with_the_reference_interpreter() -> None:
+    snippets = [(n, im) for n, im in _corpus("*.json") if not n.startswith("rand_")]
+    chosen = [(n, im) for n, im in snippets if _runs_on_the_reference(im)]
+    assert len(chosen) > 100
+    outcomes = [compare(name, image) for name, image in chosen]
+    assert outcomes.count("end") > 50
+
+
+def test_vector_programs_agree_with_the_reference_interpreter() -> None:
+    from stampgen.pbasic import tokenize
+
+    vectors = sorted((CORPUS.parent / "vectors").glob("*.json"))
+    images = [(p.stem, tokenize(json.loads(p.read_text())["source"]).eeprom) for p in vectors]
+    chosen = [(n, im) for n, im in images if _runs_on_the_reference(im)]
+    assert len(chosen) > 50
+    # every vector ends (vectors/README.md), some after many seconds of DEBUG output
+    assert all(compare(name, image, 60_000_000) == "end" for name, image in chosen)
