@@ -297,3 +297,61 @@ def test_trace_and_progress(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_ports_command_runs() -> None:
     code, out, err = run("ports", "--all")
     assert code == 0 and (out or "no serial ports found" in err)
+
+
+def _fake_comports(monkeypatch: pytest.MonkeyPatch, *ports: tuple[str, int | None, str]) -> None:
+    from serial.tools import list_ports
+    from serial.tools.list_ports_common import ListPortInfo
+
+    infos = []
+    for device, vid, description in ports:
+        info = ListPortInfo(device, skip_link_detection=True)
+        info.vid, info.pid, info.description = vid, 0x6001 if vid else None, description
+        infos.append(info)
+    monkeypatch.setattr(list_ports, "comports", lambda *a, **k: infos)
+
+
+def test_port_omitted_picks_the_one_likely_adapter(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The FTDI adapter (VID 0403) is chosen over an Arduino; its "device" is a virtual Stamp."""
+    monkeypatch.delenv("STAMPGEN_PORT", raising=False)
+    _fake_comports(
+        monkeypatch,
+        ("/dev/ttyACM0", 0x2341, "Arduino Uno"),
+        ("bs2sim://auto?instant", 0x0403, "FT232R USB UART"),
+    )
+    code, out, _ = run("identify")
+    assert code == 0 and out.startswith("BS2 firmware 1.0 on bs2sim://auto?instant")
+    code, _, err = run("flash", str(CORPUS / "debug_20.json"), *FAST)
+    assert code == 0 and "on bs2sim://auto?instant" in err
+    # --port beats $STAMPGEN_PORT, which beats the adapter search.
+    monkeypatch.setenv("STAMPGEN_PORT", "/dev/nonexistent-tty8")
+    code, _, err = run("identify")
+    assert code == 10 and "/dev/nonexistent-tty8: no such port" in err
+    code, out, _ = run("identify", "--port", "bs2sim://?instant")
+    assert code == 0 and "on bs2sim://?instant" in out
+
+
+def test_port_omitted_with_two_or_no_adapters_is_a_usage_error(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.delenv("STAMPGEN_PORT", raising=False)
+    _fake_comports(
+        monkeypatch, ("/dev/ttyUSB0", 0x0403, "FT232R"), ("/dev/ttyUSB1", 0x0403, "FT232R")
+    )
+    code, _, err = run("identify")
+    assert code == 2
+    assert "several likely Stamp ports (/dev/ttyUSB0, /dev/ttyUSB1); choose one with --port" in err
+    _fake_comports(monkeypatch, ("/dev/ttyACM0", 0x2341, "Arduino Uno"))
+    code, _, err = run("flash", str(CORPUS / "debug_20.json"))
+    assert code == 2 and "no Parallax/FTDI adapter found (serial ports: /dev/ttyACM0)" in err
+
+
+def test_flash_source_refuses_a_stamp_that_is_not_its_target() -> None:
+    """{$STAMP BS2} source against a Stamp answering as a BS2e: refused before any packet."""
+    code, _, err = run(
+        "flash", str(CORPUS / "debug_20.bs2"), "--port", "bs2sim://e?instant&model=BS2e", *FAST
+    )
+    assert (
+        code == 23 and "is a BS2e firmware 1.0, but" in err and "debug_20.bs2 is for the BS2" in err
+    )
+    assert protocol_bs2sim._SHARED["e"].packets_received == []
