@@ -97,45 +97,49 @@ def _shapes(obstacles: Sequence[Any]) -> list[tuple[str, Any, float]]:
     return out
 
 
-def _circle_seen(ax: FloatArray, ay: FloatArray, ux: FloatArray, uy: FloatArray,
-                 circle: tuple[float, float, float], cos_half: float,
-                 edges: tuple[tuple[FloatArray, FloatArray], ...], reach: float) -> FloatArray:
-    """Does the cone (apex a, axis u, boundary rays `edges`) reach the disk within `reach`?"""
+def _in_reach(ax: FloatArray, ay: FloatArray, kind: str, geo: Any,
+              reach: float) -> npt.NDArray[np.bool_]:
+    """A cheap necessary condition: the apex lies within `reach` of the disk / bounding box."""
+    if kind == "circle":
+        cx, cy, r = geo
+        return (ax - cx) ** 2 + (ay - cy) ** 2 <= (r + reach) ** 2
+    lo, hi = geo.min(axis=0), geo.max(axis=0)
+    gap_x = np.maximum(np.maximum(lo[0] - ax, ax - hi[0]), 0.0)
+    gap_y = np.maximum(np.maximum(lo[1] - ay, ay - hi[1]), 0.0)
+    return gap_x * gap_x + gap_y * gap_y <= reach * reach
+
+
+def _circle_seen(ax: FloatArray, ay: FloatArray, h: FloatArray, half: float,
+                 circle: tuple[float, float, float], reach: float) -> npt.NDArray[np.bool_]:
+    """Does the cone (apex a, axis h, half-angle `half`) reach the disk within `reach`?"""
     cx, cy, r = circle
     dx, dy = cx - ax, cy - ay
     dist = np.hypot(dx, dy)
-    seen = dist <= r + reach
-    if not seen.any():
-        return seen
-    # the nearest point of the disk is straight towards its centre when that lies in the cone,
-    # otherwise it is where one of the two boundary rays enters the disk
-    centre_in_cone = dx * ux + dy * uy >= dist * cos_half
-    hit = seen & (centre_in_cone | (dist <= r))
+    # the nearest point of the disk is straight towards its centre when that lies in the cone
+    # (within `reach`: `_in_reach` checked), otherwise where a boundary ray enters the disk
+    hit = (dx * np.cos(h) + dy * np.sin(h) >= dist * math.cos(half)) | (dist <= r)
     r2 = r * r
-    for ex, ey in edges:
+    for s in (-1.0, 1.0):
+        ex, ey = np.cos(h + s * half), np.sin(h + s * half)
         t = np.maximum(dx * ex + dy * ey, 0.0)
         q2 = (t * ex - dx) ** 2 + (t * ey - dy) ** 2
         entry = t - np.sqrt(np.maximum(r2 - q2, 0.0))
-        hit |= seen & (q2 <= r2) & (entry <= reach)
+        hit |= (q2 <= r2) & (entry <= reach)
     return hit
 
 
-def _polygon_seen(ax: FloatArray, ay: FloatArray, n1: tuple[FloatArray, FloatArray],
-                  n2: tuple[FloatArray, FloatArray], corners: FloatArray,
-                  reach: float) -> FloatArray:
+def _polygon_seen(ax: FloatArray, ay: FloatArray, h: FloatArray, half: float,
+                  corners: FloatArray, reach: float) -> npt.NDArray[np.bool_]:
     """Does any polygon edge, clipped to the cone (two half-planes), come within `reach`?"""
-    lo, hi = corners.min(axis=0), corners.max(axis=0)
-    gap_x = np.maximum(np.maximum(lo[0] - ax, ax - hi[0]), 0.0)
-    gap_y = np.maximum(np.maximum(lo[1] - ay, ay - hi[1]), 0.0)
-    if not (gap_x * gap_x + gap_y * gap_y <= reach * reach).any():  # all out of reach: cheap no
-        return np.zeros(ax.shape, dtype=bool)
     px, py = ax[:, None], ay[:, None]
     a_x, a_y = corners[None, :, 0] - px, corners[None, :, 1] - py  # (N, E), apex at 0
     nxt = np.roll(corners, -1, axis=0)
     b_x, b_y = nxt[None, :, 0] - px, nxt[None, :, 1] - py
     t0 = np.zeros_like(a_x)
     t1 = np.ones_like(a_x)
-    for nx, ny in (n1, n2):
+    # inside the cone: left of the right-hand boundary ray and right of the left-hand one
+    a1, a2 = h - half, h + half
+    for nx, ny in ((-np.sin(a1), np.cos(a1)), (np.sin(a2), -np.cos(a2))):
         fa = nx[:, None] * a_x + ny[:, None] * a_y
         fb = nx[:, None] * b_x + ny[:, None] * b_y
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -160,7 +164,8 @@ def _polygon_seen(ax: FloatArray, ay: FloatArray, n1: tuple[FloatArray, FloatArr
 
 
 def ir_sees(x: npt.ArrayLike, y: npt.ArrayLike, theta: npt.ArrayLike, obstacles: Sequence[Any],
-            ir: IrHeadlights = IrHeadlights()) -> tuple[FloatArray, FloatArray]:
+            ir: IrHeadlights = IrHeadlights()
+            ) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
     """(left, right) booleans, one per pose: does that headlight see one of the obstacles?
 
     Vectorised over the poses; `obstacles` as `simulate` takes them. The same geometry as the
@@ -171,7 +176,7 @@ def ir_sees(x: npt.ArrayLike, y: npt.ArrayLike, theta: npt.ArrayLike, obstacles:
 
 def _ir_sees(x: npt.ArrayLike, y: npt.ArrayLike, theta: npt.ArrayLike,
              shapes: list[tuple[str, Any, float]],
-             ir: IrHeadlights) -> tuple[FloatArray, FloatArray]:
+             ir: IrHeadlights) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
     xs, ys, ths = (np.asarray(v, dtype=np.float64).reshape(-1) for v in (x, y, theta))
     ct, st = np.cos(ths), np.sin(ths)
     half = math.radians(ir.half_angle_deg)
@@ -179,19 +184,15 @@ def _ir_sees(x: npt.ArrayLike, y: npt.ArrayLike, theta: npt.ArrayLike,
     for side in (1.0, -1.0):  # left, right
         ox, oy = ir.offset_cm[0], side * ir.offset_cm[1]
         ax, ay = xs + ct * ox - st * oy, ys + st * ox + ct * oy
-        h = ths + side * math.radians(ir.yaw_deg)
-        ux, uy = np.cos(h), np.sin(h)
-        rays = tuple((np.cos(h + s * half), np.sin(h + s * half)) for s in (-1.0, 1.0))
-        (r1x, r1y), (r2x, r2y) = rays
-        n1 = (-r1y, r1x)  # left of the right-hand boundary ray
-        n2 = (r2y, -r2x)  # right of the left-hand boundary ray
         seen = np.zeros(xs.shape, dtype=bool)
         for kind, geo, refl in shapes:
             reach = ir.range_cm * math.sqrt(refl)
-            if kind == "circle":
-                seen |= _circle_seen(ax, ay, ux, uy, geo, math.cos(half), rays, reach)
-            else:
-                seen |= _polygon_seen(ax, ay, n1, n2, geo, reach)
+            idx = np.flatnonzero(_in_reach(ax, ay, kind, geo, reach))  # exact work only there
+            if idx.size == 0:
+                continue
+            h = ths[idx] + side * math.radians(ir.yaw_deg)
+            exact = _circle_seen if kind == "circle" else _polygon_seen
+            seen[idx] |= exact(ax[idx], ay[idx], h, half, geo, reach)
         out.append(seen)
     return out[0], out[1]
 
