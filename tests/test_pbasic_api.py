@@ -178,3 +178,17 @@ def test_crlf_and_cr_give_the_same_image() -> None:
     assert tokenize(source.replace("\n", "\r\n")).eeprom == want
     assert tokenize(source.replace("\n", "\r")).eeprom == want
     assert tokenize(source.replace(" ", "\t")).eeprom == want
+
+
+def test_symbol_table_fills_up() -> None:
+    # tokens.md §6.5: the symbol table holds 1024 names, the ~400 built-ins included, so 600
+    # user constants fit and 700 do not (error 128 at the name that no longer fits)
+    def consts(n: int) -> str:
+        return HEAD25 + "".join(f"K{i} CON {i}\n" for i in range(n)) + "END\n"
+
+    assert tokenize(consts(600)).packets
+    with pytest.raises(PBasicError) as info:
+        tokenize(consts(700))
+    err = info.value
+    assert err.code == 128 and err.message == "Symbol table full"
+    assert consts(700)[err.start : err.start + err.length].startswith("K")
