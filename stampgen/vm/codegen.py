@@ -342,13 +342,14 @@ class BlockCompiler:
         if op == oc.OP_LOOKDOWN:
             cmp, exprs, wr = f
             vals = [self.val(self.inline(e, lines)[-1]) for e in exprs]
+            # an if/elif chain: items compared in order, the first match stored, and nothing
+            # allocated (no tuple, no iterator) when it runs
             lines.append(f"_x = {args[-1]}")
-            lines.append(f"for _i, _y in enumerate(({', '.join(vals)},)):")
-            lines.append(f"    if _x {_PYCMP.get(cmp, '==')} _y:")
-            body = []
-            self.store(wr, "_i", body)
-            lines.extend("        " + b for b in body)
-            lines.append("        break")
+            for k, v in enumerate(vals):
+                lines.append(f"{'elif' if k else 'if'} _x {_PYCMP.get(cmp, '==')} {v}:")
+                body = []
+                self.store(wr, str(k), body)
+                lines.extend("    " + b for b in body)
             return None
         if op == oc.OP_RANDOM:
             self.store(f[0], f"RND({args[-1]})", lines)
