@@ -17,7 +17,7 @@ from stampgen.pbasic.bitstream import BitStream
 from stampgen.pbasic.conditional import ConditionalMixin
 from stampgen.pbasic.declarations import DeclarationMixin
 from stampgen.pbasic.errors import PBasicError
-from stampgen.pbasic.expr import COMPARISONS, Expr, Split, const_item
+from stampgen.pbasic.expr import COMPARISONS, Expr, Split, const_item, constant_expr
 from stampgen.pbasic.lexer import (
     DIRECTIVE,
     END,
@@ -62,12 +62,6 @@ def _cat(*parts: Expr) -> Expr:
     out = Expr()
     for p in parts:
         out.extend(p)
-    return out
-
-
-def _const(value: int) -> Expr:
-    out = Expr()
-    out.item(*const_item(value))
     return out
 
 
@@ -160,7 +154,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         self.bits.write(b, 1)
 
     def push_const(self, value: int) -> None:
-        self.push(_const(value))
+        self.push(constant_expr(value))
 
     def next_address(self) -> None:
         """NX: an address field holding the address right after itself."""
@@ -187,9 +181,6 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         """A label pushed as a constant (``1 101110 1`` + address field)."""
         self.bits.write(0xDD, 8)
         self.address_enter()
-
-    def value(self, preset: int, pin_const: bool = False) -> Expr:
-        return self.value_expr(preset, pin_const)
 
     def comma_or_bracket(self) -> bool:
         """List separator: bit 1 after ',' (False), bit 0 after the closing ']' (True); else 134."""
@@ -470,7 +461,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         self._shift_head(oc.OP_SHIFTOUT)
         while True:
             value = self.value(4)
-            self.raw(self.value(3) if self.check("\\") else _const(8))
+            self.raw(self.value(3) if self.check("\\") else constant_expr(8))
             self.push(value)
             self.bit(0)
             if self.comma_or_bracket():
@@ -480,7 +471,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         self._shift_head(oc.OP_SHIFTIN)
         while True:
             write = self.read_write(5, True)
-            self.raw(self.value(3) if self.check("\\") else _const(8))
+            self.raw(self.value(3) if self.check("\\") else constant_expr(8))
             self.push_const(0)
             self.bit(0)
             self.raw(write.expr)
@@ -1009,7 +1000,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         self.pos = saved
         text = self.source[first.start : last.start + last.length]
         text = "".join("\x03" if ord(c) < 32 and c != "\t" else c for c in text)
-        return [_const(_char_value(c)) for c in text + (' = "' if asc else " = ")]
+        return [constant_expr(_char_value(c)) for c in text + (' = "' if asc else " = ")]
 
     def output_sequence(self) -> None:
         """DEBUG/SEROUT items (tokens.md §4.2): each ``X 0``, joined by 1 and closed by 0."""
@@ -1032,10 +1023,10 @@ class Compiler(DeclarationMixin, ConditionalMixin):
                     items.extend(self._text(True))
                 addr = self._byte_variable()
                 if not self.check("\\"):
-                    item = _const(addr | oc.STR_NO_LENGTH)
+                    item = constant_expr(addr | oc.STR_NO_LENGTH)
                     item.item(*const_item(32))
                 else:
-                    item = _const(addr)
+                    item = constant_expr(addr)
                     item.extend(self.value(1))
                 items.append(item)
             elif kind == "REP":
@@ -1051,16 +1042,16 @@ class Compiler(DeclarationMixin, ConditionalMixin):
                     items.extend(self._text(False))
                     if (word & 0xF) != 6:
                         word |= oc.FMT_INDICATED
-                item = _const(word)
+                item = constant_expr(word)
                 item.extend(self.value(1))
                 items.append(item)
             else:
                 self.unget()
                 items.append(self.value(1))
             if asc:
-                items.append(_const(34))
+                items.append(constant_expr(34))
             if question:
-                items.append(_const(13))
+                items.append(constant_expr(13))
             if self.is_punct(self.peek(), ","):
                 self.get()
                 continue
@@ -1118,9 +1109,9 @@ class Compiler(DeclarationMixin, ConditionalMixin):
                     self.raw(self.value(0))
                     self.bit(1)
                     addr |= oc.STR_NO_LENGTH
-                    self.raw(_const(addr))
+                    self.raw(constant_expr(addr))
                 else:
-                    self.raw(_const(addr))
+                    self.raw(constant_expr(addr))
                 self.push(length)
                 self.bit(0)
             elif kind == "SKIP":
@@ -1177,7 +1168,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
             self.raw(self.value(0))
             self.bit(1)
         self.pos = after
-        self.raw(_const(oc.WAIT_MARK))
+        self.raw(constant_expr(oc.WAIT_MARK))
         self.push_const(len(starts))
         self.bit(0)
 

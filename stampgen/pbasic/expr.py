@@ -93,6 +93,7 @@ def const_item(value: int) -> tuple[int, int, int]:
 
 
 def constant_expr(value: int) -> Expr:
+    """An expression of one constant item."""
     e = Expr()
     e.item(*const_item(value))
     return e
@@ -233,7 +234,7 @@ class ExpressionMixin(ElementCursor):
         return self.enter_variable(Expr(), e, sym, write)
 
     # ---- the machine -----------------------------------------------------------------------------
-    def value_expr(self, preset: int, pin_const: bool = False) -> Expr:
+    def value(self, preset: int, pin_const: bool = False) -> Expr:
         """Compile a value expression with the run-time stack preset to *preset* values."""
         self.stack_idx = preset
         self.op_stack = []
