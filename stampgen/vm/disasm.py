@@ -143,10 +143,10 @@ _SHIFTIN_MODES = ("MSBPRE", "LSBPRE", "MSBPOST", "LSBPOST")
 
 
 def _serial_head(ins: Instr, args: list[str]) -> str:
-    """SERIN/SEROUT arguments in source order: `pin{\\fpin}, baud{, pace or timeout}`.
+    """SERIN/SEROUT arguments in source order: `pin{\\fpin}, baud{, pace N}`.
 
     The stack holds them as (tokens.md §4.1) `{timeout things} baud pin {fpin}`; the labels
-    are shown separately (`timeout -> A`, `parity -> A`).
+    and the timeout come after the item list (`_serial_tail`).
     """
     flow = ins.op in (oc.OP_SEROUT_FLOW, oc.OP_SERIN_FLOW)
     n = 3 if flow else 2
