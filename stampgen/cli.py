@@ -343,7 +343,25 @@ def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str |
 # ---- controller design, templates, build (stampgen.design) ------------------------------------
 
 
-@main.command("build")
+class _OneLineUsageError(click.UsageError):
+    def show(self, file: Any = None) -> None:
+        name = self.ctx.command_path if self.ctx is not None else "stampgen"
+        click.echo(f"stampgen: error: {self.format_message()} (see `{name} --help`)",
+                   file=file, err=True)
+
+
+class OneLineErrors(click.Command):
+    """A command whose option errors are one `stampgen: error:` line, exit 2, like the rest of
+    its errors (click's own form is four lines: usage, hint, blank, error)."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        try:
+            return super().parse_args(ctx, args)
+        except click.UsageError as exc:
+            raise _OneLineUsageError(exc.format_message(), ctx) from None
+
+
+@main.command("build", cls=OneLineErrors)
 @click.option("--k1", type=float, default=1.0, show_default=True, metavar="GAIN",
               help="Distance gain of eq. (4), 1/s: v = k1 d cos(alpha). Allowed (0, 100].")
 @click.option("--k2", type=float, default=10.0, show_default=True, metavar="GAIN",
@@ -422,7 +440,7 @@ def build_cmd(k1: float, k2: float, fr: float, d: float, hold: int,
                              echo_err=lambda s: click.echo(s, err=True))
 
 
-@main.command("templates")
+@main.command("templates", cls=OneLineErrors)
 @expected_errors
 def templates_cmd() -> None:
     """List the firmware templates `stampgen build --template` can render.

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import re
 from pathlib import Path
 
@@ -278,39 +279,154 @@ def test_cli_waypoints_and_calibration(tmp_path: Path) -> None:
     assert rec["tables"]["left_pulse"][rec["units"]["speed_levels"]] == 745  # its own stop
 
 
+#: files the bad-input cases below refer to (created in the test's folder)
+BAD_FILES = {
+    "badcal.toml": "[robot]\nwheelbase_cm = 'x'\n",
+    "nancal.toml": "[robot]\nwheelbase_cm = nan\n",
+    "syntax.toml": "[robot\n",
+    "bad.json": '{"robot": ',
+    "badwp.txt": "50 0\n50 abc\n",
+    "three.txt": "1 2 3\n",
+    "empty.txt": "# nothing\n",
+    "far.txt": "10 0\n9999 0\n",
+    "nan.txt": "nan 0\n",
+    "badwp.json": "[[1, 2], [3]]",
+    "syntax.json": "[[1, 2],",
+    "binary.txt": b"\xff\xfe\x00",
+}
+
+
 @pytest.mark.parametrize(
     ("args", "code", "needle"),
     [
-        (["--k1", "nan"], 2, "--k1 = nan"),
-        (["--k2", "-3"], 2, "--k2 = -3"),
-        (["--k1", "abc"], 2, "Invalid value for '--k1'"),
-        (["--target", "999", "0"], 2, "outside what 16-bit fixed point holds"),
-        (["--template", "nope"], 2, "unknown template"),
+        # gains: NaN, infinite, negative, out of range, not a number (with the allowed range)
+        (["--k1", "nan"], 2, "--k1 = nan: must be a finite number in (0, 100]"),
+        (["--k1", "inf"], 2, "--k1 = inf: must be a finite number in (0, 100]"),
+        (["--k2", "-inf"], 2, "--k2 = -inf: must be a finite number in [0, 100]"),
+        (["--k1", "-1"], 2, "--k1 = -1: must be a finite number in (0, 100]"),
+        (["--k1", "0"], 2, "--k1 = 0: must be a finite number in (0, 100]"),
+        (["--k2", "-3"], 2, "--k2 = -3: must be a finite number in [0, 100]"),
+        (["--k1", "101"], 2, "--k1 = 101: must be a finite number in (0, 100]"),
+        (["--k2", "1e9"], 2, "--k2 = 1e+09: must be a finite number in [0, 100]"),
+        (["--k1", "1e-9"], 2, "the BS2's 16-bit fixed point holds --k1 from 2.384e-05 to 2048"),
+        (["--k1", "100", "--k2", "100"], 2, "allowed --k2 up to 91.15 for this k1"),
+        (["--k1", "abc"], 2, "Invalid value for '--k1': 'abc' is not a valid float"),
+        (["--fr", "nan"], 2, "--fr = nan: must be a finite number in (0, 500]"),
+        (["--d", "-1"], 2, "--d = -1: must be a finite number in [0, 500]"),
+        (["--hold", "0"], 2, "--hold = 0: must be 1..15 cycles"),
+        (["--telemetry", "300"], 2, "300 is not in the range 0<=x<=255"),
+        (["--stop-radius", "inf"], 2, "--stop-radius = inf: must be a finite number in [0.5, 50]"),
+        # targets outside what 16-bit fixed point holds
+        (["--target", "999", "0"], 2, "x = 999 cm is outside what 16-bit fixed point holds at "
+                                      "1/32 cm (allowed -500..500 cm)"),
+        (["--target", "0", "-600"], 2, "y = -600 cm is outside what 16-bit fixed point holds"),
+        (["--target", "nan", "0"], 2, "--target: x = nan cm is outside"),
+        (["--target", "1"], 2, "Option '--target' requires 2 arguments"),
         (["--target", "1", "2", "--waypoints", "w.txt"], 2, "give one or the other"),
+        # calibration files: missing, malformed values, bad syntax, not a file
         (["--calibration", "missing.toml"], 1, "missing.toml: calibration file not found"),
+        (["--calibration", "badcal.toml"], 1,
+         "badcal.toml: robot.wheelbase_cm: must be a number in [5, 30], got 'x'"),
+        (["--calibration", "nancal.toml"], 1, "nancal.toml: robot.wheelbase_cm: must be a number"),
+        (["--calibration", "syntax.toml"], 1, "syntax.toml: not valid TOML"),
+        (["--calibration", "bad.json"], 1, "bad.json:1:11: not valid JSON"),
+        (["--calibration", "."], 2, "Invalid value for '--calibration': File '.' is a directory"),
+        # waypoint files: missing, malformed lines, empty, out of range, bad JSON, not text
         (["--waypoints", "missing.txt"], 1, "missing.txt: waypoint file not found"),
+        (["--waypoints", "badwp.txt"], 1, "badwp.txt:2: expected 'x y' in cm, got '50 abc'"),
+        (["--waypoints", "three.txt"], 1, "three.txt:1: expected 'x y' in cm, got '1 2 3'"),
+        (["--waypoints", "empty.txt"], 1, "empty.txt: no waypoints in the file"),
+        (["--waypoints", "far.txt"], 2, "far.txt: goal 2: x = 9999 cm is outside"),
+        (["--waypoints", "nan.txt"], 2, "nan.txt: goal 1: x = nan cm is outside"),
+        (["--waypoints", "badwp.json"], 1, "badwp.json: item 2: expected [x, y] in cm, got [3]"),
+        (["--waypoints", "syntax.json"], 1, "syntax.json:1:9: not valid JSON"),
+        (["--waypoints", "binary.txt"], 1, "binary.txt: cannot read waypoint file"),
+        # templates, names, options
+        (["--template", "nope"], 2, "unknown template 'nope' (choose from: ir_test, "
+                                    "obstacle_avoidance, path_following, servo_centering, "
+                                    "straight_run)"),
+        (["--template", "_header"], 2, "unknown template '_header'"),
+        (["--name", "../x"], 2, "--name '../x': use letters, digits, '_', '-' and '.'"),
+        (["--timing", "xx"], 2, "'xx' is not one of 'vm', 'model'"),
+        (["--nope"], 2, "No such option '--nope'"),
     ],
 )
 def test_cli_bad_input(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, args: list[str],
-                      code: int, needle: str) -> None:
+                       code: int, needle: str) -> None:
+    """One line on stderr naming the problem and what is allowed, exit 2 (usage) or 1, nothing
+    on stdout, no traceback, and no file written (not even the output folder)."""
     monkeypatch.chdir(tmp_path)
-    runner = CliRunner()
-    result = runner.invoke(main, ["build", *args])
-    assert result.exit_code == code
-    assert needle in result.output
-    assert "Traceback" not in result.output
-    assert not Path("firmware").exists()  # nothing written, not even the folder
+    for name, text in BAD_FILES.items():
+        (tmp_path / name).write_bytes(text if isinstance(text, bytes) else text.encode())
+    result = CliRunner().invoke(main, ["build", *args])
+    assert result.exit_code == code, result.output
+    assert result.stdout == ""
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("stampgen: error: "), result.stderr
+    assert needle in lines[0]
+    assert result.exception is None or isinstance(result.exception, SystemExit)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(BAD_FILES)
 
 
 def test_cli_unwritable_output_leaves_nothing(tmp_path: Path) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    result = CliRunner().invoke(main, ["build", "-o", str(blocker)])
+    for out, needle in ((blocker, "file: not a folder (-o/--output names the folder"),
+                        (blocker / "sub", "file/sub: cannot write here (Not a directory)")):
+        result = CliRunner().invoke(main, ["build", "-o", str(out)])
+        assert result.exit_code == 1 and result.stdout == ""
+        assert result.stderr.count("\n") == 1 and needle in result.stderr
+    # a folder where NAME.bs2 should go: refused before NAME.json is written either
+    taken = tmp_path / "out" / "path_k1_1_k2_10.bs2"
+    taken.mkdir(parents=True)
+    result = CliRunner().invoke(main, ["build", "-o", str(tmp_path / "out")])
     assert result.exit_code == 1
-    assert "stampgen: error:" in result.output and "not a folder" in result.output
-    result = CliRunner().invoke(main, ["build", "-o", str(blocker / "sub")])
-    assert result.exit_code == 1 and "cannot write" in result.output
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+    assert "path_k1_1_k2_10.bs2: exists and is not a file" in result.stderr
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["file", "out", "path_k1_1_k2_10.bs2"]
+
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0,
+                    reason="permissions do not stop root")
+def test_cli_read_only_output_folder(tmp_path: Path) -> None:
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o555)
+    try:
+        result = CliRunner().invoke(main, ["build", "-o", str(folder)])
+        assert result.exit_code == 1 and result.stderr.count("\n") == 1
+        assert "ro: cannot write here (Permission denied)" in result.stderr
+        assert list(folder.iterdir()) == []
+    finally:
+        folder.chmod(0o755)
+
+
+def test_a_failed_bs2_write_takes_the_json_back(tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    # a disk that fills up between the two files: the pair never disagrees
+    result = build(BuildOptions(timing="model"))
+    (tmp_path / f"{result.name}.json").write_text("old record\n")
+    real = plan.write_atomic
+
+    def full_disk(path: Path, data: str | bytes) -> Path:
+        if str(path).endswith(".bs2"):
+            raise StampgenError(f"{path}: cannot write (No space left on device)")
+        return real(path, data)
+
+    monkeypatch.setattr(plan, "write_atomic", full_disk)
+    with pytest.raises(StampgenError, match="No space left"):
+        plan.write_build(result, tmp_path)
+    assert [p.name for p in tmp_path.iterdir()] == [f"{result.name}.json"]
+    assert (tmp_path / f"{result.name}.json").read_text() == "old record\n"
+    (tmp_path / f"{result.name}.json").unlink()
+    with pytest.raises(StampgenError):
+        plan.write_build(result, tmp_path)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_templates_command_errors_are_one_line() -> None:
+    result = CliRunner().invoke(main, ["templates", "extra"])
+    assert result.exit_code == 2 and result.stderr.count("\n") == 1
+    assert result.stderr.startswith("stampgen: error: Got unexpected extra argument")
 
 
 def test_cli_help_texts() -> None:

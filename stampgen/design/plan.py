@@ -733,11 +733,27 @@ def _utility(opts: BuildOptions, base: dict[str, Any]) -> tuple[str, dict[str, A
 
 
 def write_build(result: Build, out_dir: str | Path) -> tuple[Path, Path]:
-    """Write NAME.bs2 and NAME.json into out_dir atomically (the .bs2 last, once both are ready)."""
+    """Write NAME.json and NAME.bs2 into out_dir, both or neither (each one atomically).
+
+    A target that cannot be a file is refused before anything is written; if the .bs2 still
+    fails (a full disk), the .json goes back to what it was, so the pair never disagrees.
+    """
     folder = Path(out_dir)
     if folder.exists() and not folder.is_dir():
-        raise StampgenError(f"{folder}: not a folder")
-    text = json.dumps(result.record, indent=2) + "\n"
-    json_path = write_atomic(folder / f"{result.name}.json", text)
-    bs2_path = write_atomic(folder / f"{result.name}.bs2", result.source)
+        raise StampgenError(f"{folder}: not a folder (-o/--output names the folder to write "
+                            "NAME.bs2 and NAME.json into; it is created if missing)")
+    json_path, bs2_path = folder / f"{result.name}.json", folder / f"{result.name}.bs2"
+    for target in (json_path, bs2_path):
+        if target.exists() and not target.is_file():
+            raise StampgenError(f"{target}: exists and is not a file; choose another --name or -o")
+    old_json = json_path.read_bytes() if json_path.is_file() else None
+    write_atomic(json_path, json.dumps(result.record, indent=2) + "\n")
+    try:
+        write_atomic(bs2_path, result.source)
+    except StampgenError:
+        if old_json is None:
+            json_path.unlink(missing_ok=True)
+        else:
+            write_atomic(json_path, old_json)
+        raise
     return bs2_path, json_path
