@@ -74,6 +74,12 @@ def test_emulate_bad_inputs_give_one_line_errors(tmp_path: Path) -> None:
     code, _, err = invoke("emulate", str(bad))
     assert code == 1 and err.startswith(f"stampgen: error: {bad}:3:")
     assert "Traceback" not in err
+    crash = tmp_path / "crash.bs2"  # overwrites its first instruction, then loops back to it
+    crash.write_text(HEAD + "DO\n WRITE 2046, 255\n WRITE 2045, 255\nLOOP\n")
+    code, _, err = invoke("emulate", str(crash), "--stats")
+    assert code == 1 and json.loads(err.splitlines()[0])["reason"] == "crash"
+    assert err.splitlines()[1].startswith("stampgen: error: the program wrote over its own code")
+    assert "bit address 14" in err
     corrupt = tmp_path / "corrupt.bin"
     corrupt.write_bytes(b"\xff" * 2048)
     code, _, err = invoke("emulate", str(corrupt))

@@ -119,6 +119,9 @@ def emulate_command(program: str, max_time: float, input_text: str | None,
               "--input-file)", file=sys.stderr)
     if stats:
         print(json.dumps(run_stats(m, wall, reason)), file=sys.stderr)
+    if reason is StopReason.CRASH:  # "the program will most likely crash" (M22 p.461)
+        raise StampgenError(f"the program wrote over its own code with WRITE and crashed at "
+                            f"{m.time_us / 1e6:.6f} s: {m.crash_message}")
 
 
 def disasm_command(program: str, items: bool = False) -> None:
