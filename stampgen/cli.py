@@ -260,6 +260,8 @@ def emulate_cmd(program: str, max_time: float, input_text: str | None, input_fil
     PROGRAM is PBASIC source (tokenized first), a 2048-byte EEPROM image, or a corpus JSON file.
     The program runs until END/STOP, until --max-time seconds of virtual time, or until it
     waits for more input than was given. Time is virtual: a PAUSE 1000 takes no wall time.
+    Exit status 0 in those cases (a note on stderr says which), 1 for a program that cannot
+    be decoded or tokenized or that crashes by WRITEing over its code, 2 for bad options.
 
     \b
     Examples:
