@@ -10,6 +10,7 @@
 * tables.py     - speed -> PULSOUT width, distance -> pulses, angle -> pulses
 * telemetry.py  - the firmware's DEBUG telemetry line, documented, with a decoder
 * render.py     - finding and rendering the Jinja2 templates (templates/*.bs2.j2)
+* inputs.py     - reading calibration and waypoint files, with one-line errors
 * plan.py       - the build pipeline: numbers -> PBASIC -> tokenized, checked, recorded
 * cli.py        - what `stampgen build` does once click has parsed the options
 """

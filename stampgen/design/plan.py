@@ -40,6 +40,7 @@ import numpy as np
 from stampgen import __version__
 from stampgen.design import control, tables, timing
 from stampgen.design.fixedpoint import FixedGain, fixed_multiplier, to_brads
+from stampgen.design.inputs import load_json, read_text
 from stampgen.design.render import render, template_info
 from stampgen.design.robot import DEFAULT_ROBOT, Robot
 from stampgen.errors import StampgenError, UsageError
@@ -180,18 +181,9 @@ def default_name(opts: BuildOptions) -> str:
 def load_waypoints(path: str | Path) -> tuple[tuple[float, float], ...]:
     """Goals from a text file (one `x y` or `x, y` per line, cm, '#' comments) or JSON [[x, y]]."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise StampgenError(f"{p}: waypoint file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise StampgenError(f"{p}: cannot read waypoint file ({exc})") from None
+    text = read_text(p, "waypoint file")
     if p.suffix.lower() == ".json":
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise StampgenError(f"{p}:{exc.lineno}:{exc.colno}: not valid JSON: {exc.msg}") \
-                from None
+        data = load_json(p, text)
         if not isinstance(data, list) or not data:
             raise StampgenError(f"{p}: must be a non-empty list of [x, y] pairs in cm")
         out = []

@@ -37,7 +37,6 @@ Calibration files (TOML or JSON, every key optional)::
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from collections.abc import Mapping
@@ -48,6 +47,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from stampgen.design.inputs import load_json, read_text
 from stampgen.errors import StampgenError
 
 if sys.version_info >= (3, 11):
@@ -261,21 +261,12 @@ def robot_from_mapping(data: Any, source: str = "<calibration>") -> Robot:
 def load_calibration(path: str | Path) -> Robot:
     """Read a TOML (.toml) or JSON (any other suffix) calibration file into a Robot."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise CalibrationError(f"{p}: calibration file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CalibrationError(f"{p}: cannot read calibration file ({exc})") from None
+    text = read_text(p, "calibration file", CalibrationError)
     if p.suffix.lower() == ".toml":
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise CalibrationError(f"{p}: not valid TOML: {exc}") from None
     else:
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise CalibrationError(
-                f"{p}:{exc.lineno}:{exc.colno}: not valid JSON: {exc.msg}") from None
+        data = load_json(p, text, CalibrationError)
     return robot_from_mapping(data, source=str(p))
