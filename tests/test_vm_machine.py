@@ -221,3 +221,15 @@ def test_corrupt_stream_names_the_bit_address() -> None:
     m = Machine(bytes(image))
     with pytest.raises(VMError, match="bit address 14: opcode 0x3f"):
         m.run()
+
+
+def test_top_level_api_as_the_issue_names_it() -> None:
+    # issue 4: `stampgen.emulate(source_or_image, max_time=..., input=b"") -> result`
+    import stampgen
+    import stampgen.vm
+
+    src = HEAD + "x VAR Byte\nDEBUGIN DEC x\nDEBUG DEC x + 1\n"
+    r = stampgen.emulate(src, max_time=1.0, input=b"41\r")
+    assert r.debug == b"42" and r.reason is StopReason.END
+    assert stampgen.emulate(tokenize(src).eeprom, input="9 ").debug == b"10"  # an image, str input
+    assert stampgen.Machine is stampgen.vm.Machine
