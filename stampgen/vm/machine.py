@@ -381,13 +381,12 @@ class Machine:
 
     def _make_env(self) -> dict:
         return {
-            "__builtins__": {"max": max, "min": min, "enumerate": enumerate, "bytes": bytes},
+            "__builtins__": {"max": max, "min": min},  # MIN / MAX; nothing else is reachable
             "r": self._words,
             "LIM": self._lim,
             "N": self._executed,
             "S": self._stack,
             "SP": self._sp,
-            "SL": self._slots,
             "EW": self.eeprom_writes,
             "ee": self.eeprom,
             "isqrt": math.isqrt,
