@@ -179,6 +179,7 @@ class Machine:
         self._rx16: list = [bytearray(), 0]  # DEBUGIN input fed so far, read position
         self._rx: dict[int, list] = {}  # the same for SERIN on pins 0..15, filled by devices
         self._resuming: int | None = None  # SERIN address being retried after a wait
+        self._serout_sent = 0  # bytes a flow-controlled SEROUT sent before it had to wait
         self._wait_deadline: float | None = None
         self._input_closed = False
         self._input_time = 0
