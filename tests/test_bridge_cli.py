@@ -355,3 +355,14 @@ def test_flash_source_refuses_a_stamp_that_is_not_its_target() -> None:
         code == 23 and "is a BS2e firmware 1.0, but" in err and "debug_20.bs2 is for the BS2" in err
     )
     assert protocol_bs2sim._SHARED["e"].packets_received == []
+
+
+def test_no_echo_adds_the_missing_dsr_rts_loopback(monkeypatch: pytest.MonkeyPatch) -> None:
+    """protocol.md 5's last row: no loopback as well = not a Parallax board / no cable."""
+    args = ["identify", "--port", "bs2sim://?instant&fault=noecho", "--retries", "1"]
+    code, _, err = run(*args, "--id-timeout", "0.02")
+    assert code == 20 and "DSR-RTS loopback of Parallax boards is missing too" in err
+    # A board whose loopback works but whose Stamp does not echo: the plain diagnosis.
+    monkeypatch.setattr(protocol_bs2sim.Serial, "dsr", property(lambda self: bool(self._rts_state)))
+    code, _, err = run(*args, "--id-timeout", "0.02")
+    assert code == 20 and "nothing echoed" in err and "loopback" not in err

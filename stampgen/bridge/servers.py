@@ -76,6 +76,7 @@ def serve_pty(
     announce(link or path)
     say(f"virtual {stamp.model.name} on {path}: Ctrl-C stops it")
     stop = _stop_on_signals()
+    tell = _LogTail(stamp, say)
     # We keep the slave open ourselves so the master does not see EIO between hosts.
     pending = bytearray()  # bytes for the host that the pty did not take yet
     try:
@@ -103,11 +104,11 @@ def serve_pty(
                         pending.clear()
                         stamp.reset(now)
             if stamp.closed:
-                _drain_log(stamp, say)
+                tell()
                 say("virtual Stamp: the port closes now (fault injection)")
                 return
             pending += stamp.poll(time.monotonic())
-            _drain_log(stamp, say)
+            tell()
             if pending:
                 try:
                     del pending[: os.write(master, bytes(pending))]
@@ -138,12 +139,17 @@ def _pty_baud(termios, fd: int) -> int | None:  # type: ignore[no-untyped-def]
     return None
 
 
-def _drain_log(stamp: VirtualStamp, say: Say) -> None:
-    """Tell the operator what the Stamp did (resets, runs, faults), as it happens."""
-    start = getattr(stamp, "_log_shown", 0)
-    for line in stamp.log[start:]:
-        say(f"virtual Stamp: {line}")
-    stamp._log_shown = len(stamp.log)  # type: ignore[attr-defined]
+class _LogTail:
+    """Tells the operator what the Stamp did (resets, runs, faults) as it happens: each call
+    says the log lines that are new since the last one."""
+
+    def __init__(self, stamp: VirtualStamp, say: Say) -> None:
+        self.stamp, self.say, self.shown = stamp, say, 0
+
+    def __call__(self) -> None:
+        for line in self.stamp.log[self.shown :]:
+            self.say(f"virtual Stamp: {line}")
+        self.shown = len(self.stamp.log)
 
 
 def parse_host_port(text: str) -> tuple[str, int]:
@@ -199,6 +205,7 @@ def serve_rfc2217(
     announce(f"rfc2217://{host}:{number}")
     say(f"virtual {port.stamp.model.name} at rfc2217://{host}:{number}: Ctrl-C stops it")
     stop = _stop_on_signals()
+    tell = _LogTail(port.stamp, say)
     try:
         while not stop[0] and not (until is not None and until()):
             readable, _, _ = select.select([server], [], [], 0.2)
@@ -207,12 +214,12 @@ def serve_rfc2217(
             client, peer = server.accept()
             say(f"client {peer[0]}:{peer[1]} connected")
             try:
-                _serve_client(port, client, rfc2217, stop, until, say)
+                _serve_client(port, client, rfc2217, stop, until, tell)
             finally:
                 client.close()
                 if not port.stamp.closed:
                     port.dtr = False  # the client hung up: its DTR drops
-            _drain_log(port.stamp, say)
+            tell()
             if port.stamp.closed:
                 say("virtual Stamp: the port closes now (fault injection)")
                 return
@@ -228,7 +235,7 @@ def _serve_client(
     rfc2217: Any,
     stop: list[bool],
     until: Callable[[], bool] | None,
-    say: Say,
+    tell: Callable[[], None],
 ) -> None:
     client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     manager = rfc2217.PortManager(port, _Conn(client))
@@ -253,7 +260,7 @@ def _serve_client(
         if stamp.closed:
             return
         out = stamp.poll(time.monotonic())
-        _drain_log(stamp, say)
+        tell()
         if out:
             port._rx += out  # keep pyserial semantics for anyone reading the port object
             data_out = bytes(port._rx)

@@ -75,9 +75,23 @@ def identify_on(
         if note is not None:
             note(f"identification attempt {attempt} failed ({failure.error.message}); retrying")
 
-    return protocol.identify(
-        link, target=target, attempts=timeouts.attempts, timeout=timeouts.id_s, on_retry=on_retry
-    )
+    try:
+        return protocol.identify(
+            link,
+            target=target,
+            attempts=timeouts.attempts,
+            timeout=timeouts.id_s,
+            on_retry=on_retry,
+        )
+    except errors.NoEcho as exc:
+        # protocol.md 5, last row: Parallax boards loop RTS back to DSR.  Unreliable on USB,
+        # so it only sharpens the diagnosis of a port where nothing echoes.
+        if link.loopback() is False:
+            raise errors.NoEcho(
+                f"{exc.message}; the DSR-RTS loopback of Parallax boards is missing too "
+                "(not a Parallax board, or a bad or unplugged cable)"
+            ) from None
+        raise
 
 
 def identify(

@@ -77,21 +77,20 @@ class MemLink:
         self.now += seconds
 
     def reset(self) -> None:
-        t = self.timing
-        if self.modem_lines:
-            self.stamp.set_dtr(False, self.now)
-            self._sleep(t.settle_s)
-            self.stamp.set_break(True, self.now)
-            self.stamp.set_dtr(True, self.now)
-            self._sleep(t.atn_pulse_s)
-            self.stamp.set_dtr(False, self.now)
-            self._sleep(t.break_hold_s)
-            self.stamp.set_break(False, self.now)
-            self._sleep(t.relax_s)
-            self.stamp.discard_output(self.now)
-        else:  # a pty: only the flush is seen, and it is the reset
-            self._sleep(t.settle_s + t.atn_pulse_s + t.break_hold_s + t.relax_s)
-            self.stamp.reset(self.now)
+        """SerialLink's steps on the virtual clock; without modem lines (a pty) only the flush
+        reaches the Stamp, and it is the reset (protocol.md 8)."""
+        for step, value in self.timing.steps():
+            if step == "sleep":
+                self._sleep(float(value))
+            elif step == "flush":
+                if self.modem_lines:
+                    self.stamp.discard_output(self.now)
+                else:
+                    self.stamp.reset(self.now)
+            elif self.modem_lines and step == "dtr":
+                self.stamp.set_dtr(bool(value), self.now)
+            elif self.modem_lines:
+                self.stamp.set_break(bool(value), self.now)
         self._rx.clear()
 
     def set_baud(self, baud: int) -> None:

@@ -41,6 +41,26 @@ class ResetTiming:
     break_hold_s: float = 0.040  # BREAK kept after DTR is released
     relax_s: float = 0.020  # after the BREAK, before the RX flush
 
+    def steps(self) -> list[tuple[str, bool | float]]:
+        """The attention sequence as data, so every link (this serial one, the in-memory one of
+        the tests) runs the same steps: ("dtr", level), ("break", on), ("sleep", s), ("flush",).
+
+        BREAK goes on before the DTR pulse: whichever ATN edge a Stamp (or a virtual one)
+        samples SIN on, the line is already in break (Parallax-IDE's order: setBreak, then DTR).
+        """
+        return [
+            ("dtr", False),
+            ("sleep", self.settle_s),
+            ("break", True),
+            ("dtr", True),
+            ("sleep", self.atn_pulse_s),
+            ("dtr", False),
+            ("sleep", self.break_hold_s),
+            ("break", False),
+            ("sleep", self.relax_s),
+            ("flush", True),
+        ]
+
 
 def open_error(exc: BaseException, port: str, platform: str = sys.platform) -> errors.BridgeError:
     """Turn pyserial's open failure into one line that names the fix."""
@@ -140,20 +160,16 @@ class SerialLink:
         """DTR pulse inside a BREAK, then flush RX (protocol.md 2).  Ports without modem lines
         (a pseudo-terminal) raise OSError on DTR: we carry on, and the flush is then the reset
         signal the virtual Stamp watches for (protocol.md 8)."""
-        t = self.timing
         self._trace("reset: DTR pulse inside BREAK, then flush")
-        self._lines(dtr=False)
-        time.sleep(t.settle_s)
-        # BREAK before DTR: whichever edge a Stamp (or a virtual one) samples SIN on, the line
-        # is already in break (Parallax-IDE's order: setBreak, then the DTR pulse).
-        self._lines(brk=True)
-        self._lines(dtr=True)
-        time.sleep(t.atn_pulse_s)
-        self._lines(dtr=False)
-        time.sleep(t.break_hold_s)
-        self._lines(brk=False)
-        time.sleep(t.relax_s)
-        self._io(self.ser.reset_input_buffer)
+        for step, value in self.timing.steps():
+            if step == "dtr":
+                self._lines(dtr=bool(value))
+            elif step == "break":
+                self._lines(brk=bool(value))
+            elif step == "sleep":
+                time.sleep(float(value))
+            else:
+                self._io(self.ser.reset_input_buffer)
 
     def pulse_reset(self) -> None:
         """Reset without BREAK: the Stamp restarts its program (monitor --reset)."""
@@ -183,6 +199,21 @@ class SerialLink:
                 break
         self._trace(f"read {len(buf)}/{n}: {hexb(buf)}")
         return bytes(buf)
+
+    def loopback(self) -> bool | None:
+        """Does DSR follow RTS (the Parallax boards' DSR-RTS link)?  None: no modem lines."""
+        if not self.modem_lines:
+            return None
+        try:
+            seen = []
+            for level in (True, False):
+                self.ser.rts = level
+                seen.append(bool(self.ser.dsr))
+        except (OSError, serial.SerialException, NotImplementedError):
+            return None
+        if seen == [True, True]:
+            return None  # DSR stuck high: a port that fakes it (socket://), not a loopback test
+        return seen == [True, False]
 
     # ---- for the monitor ---------------------------------------------------------------------
     def read_available(self, wait: float = POLL_S) -> bytes:

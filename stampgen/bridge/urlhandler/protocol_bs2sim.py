@@ -12,7 +12,8 @@ URL: ``bs2sim://[NAME][?option&option...]``
 * ``image=FILE``: start with a program already in EEPROM (any input `flash` accepts).
 
 Unlike a pseudo-terminal this port carries DTR and BREAK, so the Stamp sees the real reset
-sequence.  DSR follows RTS, like the DSR-RTS loopback on Parallax boards.
+sequence.  DSR follows RTS, like the DSR-RTS loopback on Parallax boards (not with the noecho
+fault, which stands for an unplugged cable).
 """
 
 from __future__ import annotations
@@ -195,7 +196,8 @@ class Serial(SerialBase):
 
     @property
     def dsr(self) -> bool:
-        return bool(self._rts_state)
+        """The board's DSR-RTS loopback; gone with the cable (the noecho fault)."""
+        return bool(self._rts_state) and not self.stamp.faults.no_echo
 
     @property
     def ri(self) -> bool:
