@@ -6,6 +6,7 @@ elements, and `DEBUG ? expr` copies the expression's source text into the image.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 from stampgen.pbasic.errors import PBasicError
@@ -50,6 +51,9 @@ _DIRECTIVES = frozenset(
 _DOLLAR_SYMBOLS = ("STAMP", "PBASIC", "PORT")
 _SYMBOL_START = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz_")
 _SYMBOL_CHARS = _SYMBOL_START | frozenset("0123456789")
+_SYMBOL_TAIL = re.compile(r"[A-Za-z0-9_]{0,32}")
+MAX_SYMBOL = 32
+MAX_DIGITS = 16
 _DIGITS = frozenset("0123456789")
 _HEX = frozenset("0123456789ABCDEFabcdef")
 _BIN = frozenset("01")
@@ -176,61 +180,67 @@ class _Lexer:
         self.enter_end(END_HARD)
 
     def symbol_end(self) -> int:
-        """Index after a symbol starting at self.start (its first character is consumed).
+        """Index after the symbol that starts at self.start (tokens.md §5: at most 32 chars).
 
-        Error 106 when the symbol would exceed 32 characters (Parallax stops at 33).
+        A 33rd character is error 106, marking the 33 characters.
         """
-        j = self.start + 1
-        count = 32
-        while count > 0 and self.char(j) in _SYMBOL_CHARS:
-            j += 1
-            count -= 1
-        if count == 0:
-            self.i = j
+        first = self.start + 1
+        stop = _SYMBOL_TAIL.match(self.norm, first).end()  # at most 32 more characters
+        if stop - first == MAX_SYMBOL:  # the first character and 32 more: one too many
+            self.i = stop
             raise self.error(106)
-        return j
+        return stop
 
     def number(self, base: int) -> None:
-        """A number; self.i points after its first character ($ and % prefixes included)."""
+        """A number: decimal at self.start, or hex/binary after its $ / % (self.i).
+
+        At most 16 digits and 16 bits (tokens.md §5). Overflow is noticed digit by digit, and
+        its error marks the digits read plus the character after them (109 beats 108); a 17th
+        digit is error 108.
+        """
         digits = _DIGITS if base == 10 else _HEX if base == 16 else _BIN
-        if base == 10:
-            cur = self.src[self.start]
-        else:
-            cur = self.char(self.i).upper()
-            self.i += 1
-            if cur not in digits:
-                self.start += 1
-                raise self.error(104 if base == 16 else 105)
+        first = self.start if base == 10 else self.i
+        if self.char(first).upper() not in digits:  # a lone $ or %: mark what follows it
+            self.start, self.i = first, first + 1
+            raise self.error(104 if base == 16 else 105)
         value = 0
-        count = 17
-        while cur in digits and value <= 0xFFFF and count > 0:
-            value = value * base + int(cur, 16)
-            cur = self.char(self.i).upper()
-            self.i += 1
-            count -= 1
-        if value > 0xFFFF:
-            raise self.error(109)
-        self.i -= 1
-        if count == 0:
-            raise self.error(108)
+        k = first
+        while True:
+            value = value * base + int(self.char(k), 16)
+            k += 1
+            if value > 0xFFFF:
+                self.i = k + 1
+                raise self.error(109)
+            if k - first == MAX_DIGITS + 1:
+                self.i = k
+                raise self.error(108)
+            if self.char(k).upper() not in digits:
+                break
+        self.i = k
         self.enter(CONST, value)
 
     def string(self) -> None:
-        """"text": one constant per character with commas between (Parallax's positions)."""
-        if self.char(self.i) == '"':
+        """"text": one constant per character with a comma element between characters.
+
+        The first character's element starts at the opening quote; every later character and
+        the comma before it both sit at that character. An unclosed string is error 102 at the
+        line end, an empty one 101.
+        """
+        k = self.i  # first character
+        if self.char(k) == '"':
             raise self.error(101, 1)
-        while self.char(self.i) != '"':
-            if self.char(self.i) == "\x03":
+        while True:
+            if self.char(k) == "\x03":
+                self.i = k
                 raise self.error(102)
-            value = _char_value(self.src[self.i])
-            self.i += 1
-            self.enter(CONST, value)
-            if self.char(self.i) != '"':
-                self.start = self.i
-                self.i += 1
-                self.enter(PUNCT, ",")
-                self.i -= 1
-        self.i += 1
+            self.i = k + 1
+            self.enter(CONST, _char_value(self.src[k]))
+            k += 1
+            if self.char(k) == '"':
+                break
+            self.start, self.i = k, k + 1
+            self.enter(PUNCT, ",")
+        self.i = k + 1
 
     def operator(self, ch: str) -> None:
         """One- or two-character operators and punctuation; blanks may sit inside a pair."""
