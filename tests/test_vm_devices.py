@@ -291,6 +291,12 @@ def test_shiftout_lsbfirst_sends_the_rightmost_bits() -> None:
     rec = Recorder()
     machine("SHIFTOUT 1, 2, LSBFIRST, [%1011\\4, 1\\1]", rec)
     assert _clocked_bits(rec.events) == [1, 1, 0, 1, 1]
+    # M22 p.435 (BS2): the clock is high 14 µs and low 46 µs per bit
+    edges = [(e[1], e[3]) for e in rec.events if e[0] == "level" and e[2] == 2]
+    rises = [t for t, v in edges if v == 1]
+    assert [b - a for a, b in zip(rises, rises[1:], strict=False)] == [60] * 4
+    assert all(t_fall - t_rise == 14 for (t_rise, _), (t_fall, _) in zip(edges[1::2], edges[2::2],
+                                                                        strict=False))
 
 
 def test_shiftin_post_clock_modes_land_in_the_low_bits() -> None:
