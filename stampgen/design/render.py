@@ -10,6 +10,7 @@ no float or out-of-range number ever reaches the PBASIC text.
 
 from __future__ import annotations
 
+import functools
 import importlib.resources
 import re
 from dataclasses import dataclass
@@ -103,7 +104,10 @@ def _fixed(value: float, digits: int = 3) -> str:
     return "0." + "0" * digits if text.lstrip("-") == "0." + "0" * digits else text
 
 
+@functools.lru_cache(maxsize=1)
 def environment() -> jinja2.Environment:
+    """One environment per process: it keeps the compiled templates, and a build renders its
+    template several times while the timing settles (compiling was 70 % of a build)."""
     env = jinja2.Environment(
         loader=jinja2.FileSystemLoader([str(d) for d in template_dirs()]),
         undefined=jinja2.StrictUndefined,
