@@ -136,3 +136,21 @@ def test_disasm_shows_serial_and_shift_arguments_in_source_order(tmp_path: Path)
         "SHIFTOUT 1, 2, MSBFIRST, [B0\\4]",
         "XOUT     1, 0, [2\\18\\3]",  # UNITON = %10010
     ]
+
+
+def test_trace_is_written_up_to_a_vm_error(tmp_path: Path) -> None:
+    from stampgen.pbasic import tokenize
+    from stampgen.vm.decode import reachable
+
+    image = bytearray(tokenize(HEAD + "HIGH 1\nLOW 2\nEND\n").eeprom)
+    end = max(reachable(bytes(image)))  # the END's bit address: '0' + opcode 000000
+    for k in range(1, 7):  # turn its opcode into the reserved $3F
+        bit = end + k
+        image[2047 - bit // 8] |= 0x80 >> (bit % 8)
+    path = tmp_path / "bad_end.bin"
+    path.write_bytes(bytes(image))
+    trace = tmp_path / "t.csv"
+    code, _, err = invoke("emulate", str(path), "--trace", str(trace))
+    assert code == 1 and f"bit address {end}: opcode 0x3f" in err
+    rows = trace.read_text().splitlines()
+    assert [r.split(",")[1:4] for r in rows[1:]] == [["1", "level", "1"], ["2", "level", "0"]]

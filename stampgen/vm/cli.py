@@ -107,9 +107,9 @@ def emulate_command(program: str, max_time: float, input_text: str | None,
         reason = m.run(until_us=max_time * 1e6)
     finally:
         sys.stdout.buffer.flush()
+        if trace is not None:  # also when the VM stops with an error: the events up to it
+            write_atomic(trace_path, trace.csv_text())
     wall = time.perf_counter() - start
-    if trace is not None:
-        write_atomic(trace_path, trace.csv_text())
     if reason is StopReason.TIME:
         print(f"stampgen: note: stopped at the virtual time limit ({max_time:g} s); "
               "the program had not ended (use --max-time to run longer)", file=sys.stderr)
