@@ -13,7 +13,10 @@ serial bytes on pin 16.
 Event order inside one instruction: a pin that an instruction makes an output reports `level`
 first, then the instruction's own event (`pulse`, `tone`, `serial`, `pwm`). A PULSOUT is only a
 `pulse` (the pin returns to its level), not two `level` events. DEBUG bytes are `serial(t, 16,
-byte, 9600)`, one per byte, 1.04 ms apart.
+byte, 9600)`, one per byte, 1.04 ms apart. In 7E1 baud modes `byte` is the 8-bit frame (even
+parity in bit 7). A NAP, and each 2.304 s of a SLEEP, ends with every output reported as an input
+(`level(..., output=False)`) for 18 ms and then as an output again: the watchdog reset's glitch.
+Flow-control pins of SERIN/SEROUT are plain `level` events (SERIN) and `sample` reads (SEROUT).
 """
 
 from __future__ import annotations
