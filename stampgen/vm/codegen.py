@@ -462,10 +462,9 @@ class BlockCompiler:
             parts.append(piece)
         if lit:
             parts.append(repr(bytes(lit)))
-        data = " + ".join(parts) if parts else "b''"
-        if len(parts) > 1 and not all(p.startswith("b") for p in parts):
-            data = f"b''.join(({', '.join(parts)},))"
-        return data
+        if len(parts) <= 1:  # adjacent literal bytes were merged into one part above
+            return parts[0] if parts else "b''"
+        return f"b''.join(({', '.join(parts)},))"
 
     # ---- blocks ---------------------------------------------------------------------------
 
