@@ -192,3 +192,21 @@ def test_symbol_table_fills_up() -> None:
     err = info.value
     assert err.code == 128 and err.message == "Symbol table full"
     assert consts(700)[err.start : err.start + err.length].startswith("K")
+
+
+@pytest.mark.parametrize(
+    ("source", "code", "marked"),
+    [  # a quoted name in a directive: its element is the text between the quotes, so errors
+       # about it mark that text; an empty one marks the character after the opening quote
+        ("' {$STAMP BS2}\n' {$PBASIC \"2.5\"}\nEND\n", 112, "2.5"),
+        ("' {$STAMP BS2}\n' {$PBASIC 2.5 \"x\"}\nEND\n", 201, "x"),
+        ("' {$STAMP BS2, \"\"}\nEND\n", 101, '"'),
+        ("' {$STAMP BS2, \"abc\nEND\n", 102, "abc"),
+    ],
+)
+def test_directive_file_name_errors(source: str, code: int, marked: str) -> None:
+    with pytest.raises(PBasicError) as info:
+        tokenize(source)
+    err = info.value
+    assert err.code == code
+    assert source[err.start : err.start + err.length] == marked

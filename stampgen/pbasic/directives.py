@@ -1,13 +1,14 @@
 """Editor directives in comments: ``' {$STAMP BS2}``, ``' {$PBASIC 2.5}``, ``' {$PORT COM1}``.
 
 They are read in a first pass over the raw text (tokens.md §5.1), before the source is split into
-elements, because the language version changes how the rest is lexed. As in the editor,
-every ``'`` starts a comment (strings are not recognised here), and the directive words are split
-into small elements that are then checked $STAMP first, then $PORT, then $PBASIC.
+elements, because the language version changes how the rest is lexed: :func:`_scan` splits the
+directive comments into items, then :func:`read_directives` checks $STAMP first, then $PORT,
+then $PBASIC.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 from stampgen.pbasic.errors import PBasicError
@@ -39,134 +40,142 @@ def _is_file_char(ch: str) -> bool:
     return ch not in (_ETX, " ", "\t", ",", "}", '"') and ord(ch) >= 32
 
 
-class _Scanner:
-    def __init__(self, source: str) -> None:
-        self.src = source.translate(_TO_ETX) + _ETX * 2
-        self.n = len(source)
-        self.items: list[_Item] = []
-        self.i = 0
+_NAME_TAIL = re.compile(r"[A-Za-z0-9_]{0,32}")
 
-    def error(self, code: int, start: int) -> PBasicError:
-        return PBasicError(code, start, self.i - start)
 
-    def skip_to_end(self) -> None:
-        """Move to just after the next line end."""
-        k = self.src.find(_ETX, self.i)
-        self.i = (k if k >= 0 else len(self.src)) + 1
+def _scan(source: str) -> list[_Item]:
+    """The items of every directive comment, in source order.
 
-    def run(self) -> list[_Item]:
-        src = self.src
-        while self.i < self.n:
-            ch = src[self.i]
-            self.i += 1
-            if ch == "'":
-                self.directive()
-        return self.items
+    Every ``'`` starts a comment here (strings are not recognised). A comment is a directive
+    when its first non-blank character is ``{`` followed, after blanks, by ``$``. A comment that
+    is not a directive is skipped up to the next line end *after* the character that told it
+    apart, so a bare ``'`` at the end of a line also hides the next line, as in the editor.
+    """
+    text = source.translate(_TO_ETX) + _ETX * 2
+    n = len(source)
+    items: list[_Item] = []
+    pos = text.find("'", 0, n)
+    while pos >= 0:
+        pos = _scan_comment(text, n, pos + 1, items)
+        pos = text.find("'", pos, n) if pos < n else -1
+    return items
 
-    def directive(self) -> None:
-        src = self.src
-        while self.i < self.n and src[self.i] in " \t":
-            self.i += 1
-        self.i += 1
-        if src[self.i - 1] != "{":
-            self.skip_to_end()
-            return
-        while self.i < self.n and src[self.i] in " \t":
-            self.i += 1
-        if src[self.i] != "$":
-            self.i += 1
-            self.skip_to_end()
-            return
-        count = 1
-        while self.i <= self.n:
-            start = self.i
-            ch = src[self.i]
-            self.i += 1
-            if ch == _ETX:
-                self.items.append(_Item("end", 0, start, 1))
-                return
-            if ch in " \t":
-                continue
-            if ch == ",":
-                self.items.append(_Item("comma", 0, start, 1))
-            elif ch == "}":
-                self.items.append(_Item("close", 0, start, 1))
-                self.skip_to_end()
-                return
-            elif ch == '"':
-                self.quoted_file(start)
-            elif ch == "$":
-                name = self.symbol(start)
-                count += 1
+
+def _after_blanks(text: str, n: int, i: int) -> int:
+    while i < n and text[i] in " \t":
+        i += 1
+    return i
+
+
+def _next_line(text: str, i: int) -> int:
+    """The position after the first line end at or after *i*."""
+    k = text.find(_ETX, i)
+    return (k if k >= 0 else len(text)) + 1
+
+
+def _scan_comment(text: str, n: int, i: int, items: list[_Item]) -> int:
+    """Items of the comment whose text starts at *i*; returns where scanning goes on.
+
+    Inside a directive the first two words are names (the ``$NAME`` and its argument, such as
+    ``BS2`` or ``COM1``); everything after them that is not a number, comma or quote is a file
+    name (the multi-slot modules list project files).
+    """
+    i = _after_blanks(text, n, i)
+    if text[i] != "{":
+        return _next_line(text, i + 1)
+    i = _after_blanks(text, n, i + 1)
+    if text[i] != "$":
+        return _next_line(text, i + 1)
+    names = 0
+    while True:
+        start = i
+        ch = text[i]
+        i += 1
+        if ch == _ETX:
+            items.append(_Item("end", 0, start, 1))
+            return i
+        if ch in " \t":
+            continue
+        if ch == ",":
+            items.append(_Item("comma", 0, start, 1))
+        elif ch == "}":
+            items.append(_Item("close", 0, start, 1))
+            return _next_line(text, i)
+        elif ch == '"':
+            i = _quoted_file(text, i, items)
+        elif ch == "$" or (ch in _SYMBOL_CHARS and not ch.isdigit() and names < 2):
+            i = _name_end(text, start)
+            name = text[start:i].upper()
+            names += 1
+            if ch == "$":
                 if name not in _DIRECTIVES:
-                    raise self.error(154, start)
-                self.items.append(_Item("dir", name, start, self.i - start))
-            elif ch.isdigit() and ch.isascii():
-                self.items.append(_Item("number", self.number(start), start, self.i - start))
-            elif ch in _SYMBOL_CHARS and count < 3:
-                name = self.symbol(start)
-                count += 1
-                kind = "module" if name in MODULES else "word"
-                self.items.append(_Item(kind, name, start, self.i - start))
-            elif _is_file_char(ch) and count >= 3:
-                while _is_file_char(src[self.i]):
-                    self.i += 1
-                self.items.append(_Item("file", src[start : self.i], start, self.i - start))
+                    raise PBasicError(154, start, i - start)
+                kind = "dir"
             else:
-                raise PBasicError(103, start, 1)
+                kind = "module" if name in MODULES else "word"
+            items.append(_Item(kind, name, start, i - start))
+        elif "0" <= ch <= "9":
+            value, i = _version_number(text, start)
+            items.append(_Item("number", value, start, i - start))
+        elif _is_file_char(ch) and names >= 2:
+            while _is_file_char(text[i]):
+                i += 1
+            items.append(_Item("file", text[start:i], start, i - start))
+        else:
+            raise PBasicError(103, start, 1)
 
-    def symbol(self, start: int) -> str:
-        count = 32
-        while count > 0 and self.src[self.i] in _SYMBOL_CHARS:
-            self.i += 1
-            count -= 1
-        if count == 0:
-            raise self.error(106, start)
-        return self.src[start : self.i].upper()
 
-    def quoted_file(self, start: int) -> None:
-        if self.src[self.i] == '"':
-            self.i += 1
-            raise self.error(101, start)
-        while self.src[self.i] not in ('"', _ETX):
-            self.i += 1
-        if self.src[self.i] != '"':
-            raise self.error(102, self.i)
-        self.items.append(_Item("file", self.src[start + 1 : self.i], start, self.i - start))
-        self.i += 1
+def _name_end(text: str, start: int) -> int:
+    """End of the name whose first character is at *start*; a 33rd character is error 106."""
+    end = _NAME_TAIL.match(text, start + 1).end()  # type: ignore[union-attr]
+    if end - (start + 1) == 32:
+        raise PBasicError(106, start, end - start)
+    return end
 
-    def number(self, start: int) -> int:
-        """A decimal number that may hold a point: "2.5" reads as 250 (two fraction digits)."""
-        src = self.src
-        value = 0
-        count = 17
-        fraction = 0
-        cur = src[start]
-        while (cur.isdigit() or cur == ".") and value <= 0xFFFF and count > 0:
-            if cur != ".":
-                value = value * 10 + int(cur)
-            if cur == "." or fraction:
-                fraction += 1
-            if fraction and value == 0:
-                raise self.error(186, start)
-            cur = src[self.i]
-            self.i += 1
-            count -= 1
-        fraction = max(fraction, 1)
-        while fraction < 3:
-            value *= 10
+
+def _quoted_file(text: str, first: int, items: list[_Item]) -> int:
+    """A quoted file name whose text starts at *first*; returns the position after its quote."""
+    if text[first] == '"':
+        raise PBasicError(101, first, 1)
+    close = first
+    while text[close] not in ('"', _ETX):
+        close += 1
+    if text[close] != '"':
+        raise PBasicError(102, first, close - first)
+    items.append(_Item("file", text[first:close], first, close - first))
+    return close + 1
+
+
+def _version_number(text: str, start: int) -> tuple[int, int]:
+    """A decimal number that may hold a point, in hundredths: "2.5" and "2.50" read as 250.
+
+    As for program numbers, at most 16 characters and 16 bits; a point after a zero integer
+    part is error 186. Returns the value and the position after the number.
+    """
+    value = fraction = consumed = 0
+    k = start
+    while consumed < 17 and value <= 0xFFFF and ("0" <= text[k] <= "9" or text[k] == "."):
+        ch = text[k]
+        k += 1
+        consumed += 1
+        if ch != ".":
+            value = value * 10 + int(ch)
+        if ch == "." or fraction:
             fraction += 1
-        if value > 0xFFFF:
-            raise self.error(109, start)
-        self.i -= 1
-        if count == 0:
-            raise self.error(108, start)
-        return value
+        if fraction and value == 0:
+            raise PBasicError(186, start, k - start)
+    if fraction < 3:
+        value *= 10 ** (3 - max(fraction, 1))
+    if value > 0xFFFF:
+        raise PBasicError(109, start, k + 1 - start)  # the digits and the character after
+    if consumed == 17:
+        raise PBasicError(108, start, k - start)
+    return value, k
 
 
 def read_directives(source: str) -> Directives:
     """Find the $STAMP, $PBASIC and $PORT directives; error 156 if there is no $STAMP."""
-    items = _Scanner(source).run()
+    items = _scan(source)
 
     def after(k: int) -> _Item:
         return items[k + 1] if k + 1 < len(items) else _Item("end", 0, len(source), 0)
