@@ -293,6 +293,8 @@ BAD_FILES = {
     "badwp.json": "[[1, 2], [3]]",
     "syntax.json": "[[1, 2],",
     "binary.txt": b"\xff\xfe\x00",
+    "many.txt": "".join(f"{i} 0\n" for i in range(17)),
+    "bool.json": "[[true, 1]]",
 }
 
 
@@ -336,8 +338,11 @@ BAD_FILES = {
         (["--waypoints", "badwp.txt"], 1, "badwp.txt:2: expected 'x y' in cm, got '50 abc'"),
         (["--waypoints", "three.txt"], 1, "three.txt:1: expected 'x y' in cm, got '1 2 3'"),
         (["--waypoints", "empty.txt"], 1, "empty.txt: no waypoints in the file"),
-        (["--waypoints", "far.txt"], 2, "far.txt: goal 2: x = 9999 cm is outside"),
-        (["--waypoints", "nan.txt"], 2, "nan.txt: goal 1: x = nan cm is outside"),
+        (["--waypoints", "far.txt"], 1, "far.txt: goal 2: x = 9999 cm is outside"),
+        (["--waypoints", "nan.txt"], 1, "nan.txt: goal 1: x = nan cm is outside"),
+        (["--waypoints", "many.txt"], 1, "many.txt: 17 goals, at most 16 fit"),
+        (["--waypoints", "bool.json"], 1, "bool.json: item 1: expected [x, y] in cm, "
+                                          "got [true, 1]"),
         (["--waypoints", "badwp.json"], 1, "badwp.json: item 2: expected [x, y] in cm, got [3]"),
         (["--waypoints", "syntax.json"], 1, "syntax.json:1:9: not valid JSON"),
         (["--waypoints", "binary.txt"], 1, "binary.txt: cannot read waypoint file"),

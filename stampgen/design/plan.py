@@ -113,14 +113,18 @@ def validate(opts: BuildOptions) -> None:
         raise UsageError(f"--telemetry = {opts.telemetry}: must be 0 (off) or 1..255 loops")
     if not opts.targets:
         raise UsageError("--target/--waypoints: at least one goal is needed")
+    # a bad --target is a usage error (exit 2); bad contents of a waypoint file are not (exit 1,
+    # like a calibration file's)
+    from_file = opts.waypoints_file is not None
+    bad_goal = StampgenError if from_file else UsageError
     if len(opts.targets) > MAX_WAYPOINTS:
-        raise UsageError(f"--waypoints: {len(opts.targets)} goals, at most {MAX_WAYPOINTS} fit")
+        raise bad_goal(f"{opts.waypoints_file or '--waypoints'}: {len(opts.targets)} goals, "
+                       f"at most {MAX_WAYPOINTS} fit")
     for i, (x, y) in enumerate(opts.targets):
-        where = ("--target" if opts.waypoints_file is None
-                 else f"{opts.waypoints_file}: goal {i + 1}")
+        where = f"{opts.waypoints_file}: goal {i + 1}" if from_file else "--target"
         for axis, v in (("x", x), ("y", y)):
             if not math.isfinite(v) or abs(v) > COORD_LIMIT_CM:
-                raise UsageError(
+                raise bad_goal(
                     f"{where}: {axis} = {v:g} cm is outside what 16-bit fixed point holds "
                     f"at 1/{POS_PER_CM} cm (allowed -{COORD_LIMIT_CM:g}..{COORD_LIMIT_CM:g} cm)")
     if not 1 <= opts.hold_cycles <= 15:
@@ -191,7 +195,8 @@ def load_waypoints(path: str | Path) -> tuple[tuple[float, float], ...]:
             ok = isinstance(pair, list) and len(pair) == 2 and all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in pair)
             if not ok:
-                raise StampgenError(f"{p}: item {i + 1}: expected [x, y] in cm, got {pair!r}")
+                raise StampgenError(f"{p}: item {i + 1}: expected [x, y] in cm, "
+                                    f"got {json.dumps(pair)}")
             out.append((float(pair[0]), float(pair[1])))
         return tuple(out)
     goals = []
