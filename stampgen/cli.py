@@ -369,14 +369,15 @@ class OneLineErrors(click.Command):
 @click.option("--k2", type=float, default=10.0, show_default=True, metavar="GAIN",
               help="Bearing gain of eq. (4), 1/s: w = k2 alpha + k1 sin cos. Allowed [0, 100].")
 @click.option("--fr", type=float, default=100.0, show_default=True, metavar="CM",
-              help="Eq. (5) virtual goal distance f_r (obstacle_avoidance).")
+              help="Eq. (5) virtual goal distance f_r (obstacle_avoidance). Allowed (0, 500].")
 @click.option("--d", "d", type=float, default=5.0, show_default=True, metavar="CM",
-              help="Eq. (5) obstacle distance d (obstacle_avoidance).")
+              help="Eq. (5) obstacle distance d (obstacle_avoidance). Allowed [0, 500].")
 @click.option("--hold", type=int, default=4, show_default=True, metavar="CYCLES",
               help="obstacle_avoidance: keep steering away for this many control cycles "
                    "(~46 ms each) after the IR last saw something, 1..15.")
 @click.option("--target", type=(float, float), default=None, metavar="X Y",
-              help="Goal in cm from the start pose (x ahead, y left). Default: 100 50.")
+              help="Goal in cm from the start pose (x ahead, y left), each within "
+                   "-500..500. Default: 100 50.")
 @click.option("--waypoints", type=click.Path(dir_okay=False), metavar="FILE",
               help="Goals to visit in order: lines of 'x y' in cm ('#' comments) or JSON "
                    "[[x, y], ...]. Instead of --target.")
@@ -389,9 +390,9 @@ class OneLineErrors(click.Command):
               metavar="N", help="Send one telemetry line over DEBUG every N control cycles "
                                 "(~46 ms each; 0 = off). Format: stampgen/design/telemetry.py.")
 @click.option("--stop-radius", type=float, default=1.0, show_default=True, metavar="CM",
-              help="Stop within this distance of the last goal.")
+              help="Stop within this distance of the last goal. Allowed [0.5, 50].")
 @click.option("--distance", type=float, default=100.0, show_default=True, metavar="CM",
-              help="Run length of the straight_run utility.")
+              help="Run length of the straight_run utility. Allowed [1, 1000].")
 @click.option("--name", default=None, metavar="NAME",
               help="Base name of the output files. Default: one made of the parameters, "
                    "so different designs never overwrite each other: path_k1_1_k2_10, "
