@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from stampgen.pbasic.errors import PBasicError
 from stampgen.pbasic.symbols import MODULES
 
-SUPPORTED_MODULES = {"BS2"}
 _ETX = "\x03"
 _SYMBOL_CHARS = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz_0123456789")
 _TO_ETX = {c: 3 for c in list(range(0, 9)) + list(range(10, 32))}

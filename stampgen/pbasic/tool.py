@@ -57,7 +57,7 @@ def memory_map(program: Program) -> str:
     """A text memory map in the spirit of the BASIC Stamp Editor's Memory Map window."""
     symbol = {FLAG_PROGRAM: "P", FLAG_DATA: "D", FLAG_UNDEFINED_DATA: "d"}
     lines = [
-        f"EEPROM map ({program.module and MODULE_NAMES.get(program.module, 'BS2')}, "
+        f"EEPROM map ({MODULE_NAMES.get(program.module, 'BS2')}, "
         f"PBASIC {program.language / 100:.1f}): "
         "P program, D data, d reserved data, . unused; * block is downloaded",
     ]
