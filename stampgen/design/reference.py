@@ -29,6 +29,9 @@ sighting remember which side(s) saw it and steer for `Avoidance.hold` periods by
 with d = d_r and alpha = +beta (seen on the right: turn left), -beta (seen on the left) or
 180 deg - beta (both: back away, turning) -- instead of at the goal, neither passing waypoints nor
 stopping meanwhile. Without obstacles nothing changes (and nothing is computed for them).
+`dt` should then be the firmware's control period (passes A + B), so `hold` counts what its
+HoldCycles counts; `Trajectories.avoid_steps` says how many periods each run spent in eq. (5),
+and `ir_sees(x, y, theta, obstacles)` is the detector model on its own, for any poses.
 
 Behaviour worth knowing (robot.md 2.2, and tested): with k2 > 0 the bearing decays as
 alpha0 e^(-k2 t); with k2 = 0 it stays at alpha0 for ever and the robot spirals in
