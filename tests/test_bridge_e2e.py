@@ -121,6 +121,7 @@ def test_pty_paced_flash_with_monitor_and_debugin(tmp_path: Path) -> None:
             stdin=b"21\r",
         )
         assert result.returncode == 0, result.stderr.decode()
+        assert b"sign-off byte 0x00 was not echoed" not in result.stderr  # not late either
         assert text(result) == "21\ngot 42\n"  # the hardware echo of "21" CR, then the answer
         hidden = stampgen(
             "flash",

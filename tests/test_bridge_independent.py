@@ -123,8 +123,9 @@ class IndependentDownloader:
                 raise DownloadFailed(f"line error in packet {i // 18 + 1}: {got.hex()}")
             if got[18:] != b"\x00":
                 raise DownloadFailed(f"packet {i // 18 + 1} not acknowledged: {got[18:].hex()}")
-        self.ser.write(b"\x00")  # section 4.3: sign-off
-        self.ser.read(1)
+        self.ser.write(b"\x00")  # section 4.3: sign-off; its echo is hardware, so insist on it
+        if self.ser.read(1) != b"\x00":
+            raise DownloadFailed("sign-off not echoed")
         return model
 
     def listen(self, seconds: float) -> bytes:

@@ -268,3 +268,19 @@ def test_break_is_reflected_as_one_zero_byte_a_character_into_it() -> None:
     assert stamp.poll(0.058) == b""  # nothing at the break's end
     stamp.receive(b"B", 0.06)
     assert stamp.poll(0.07) == b"B\xbe"
+
+
+def test_sign_off_echo_is_handed_over_before_the_program_is_built() -> None:
+    """Building the virtual BS2 takes real time; the echo (a resistor) must not wait for it,
+    or a host reading the sign-off echo within 250 ms times out (seen: 0.5 s on a pty)."""
+    built: list[bytes] = []
+    stamp = VirtualStamp(paced=False, runner_factory=lambda image: built.append(image))
+    link = MemLink(stamp)
+    identity = protocol.identify(link, target=protocol.BS2)
+    protocol.download(
+        link, identity, split_packets(bytes.fromhex(golden("debug_20")["packet_bytes"]))
+    )
+    stamp.receive(b"\x00", link.now)
+    assert stamp.poll(link.now) == b"\x00" and built == []
+    stamp.poll(link.now)
+    assert len(built) == 1 and stamp.state is State.RUNNING

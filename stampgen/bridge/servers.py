@@ -109,14 +109,7 @@ def serve_pty(
                 return
             pending += stamp.poll(time.monotonic())
             tell()
-            if pending:
-                try:
-                    del pending[: os.write(master, bytes(pending))]
-                except BlockingIOError:
-                    pass
-                if len(pending) > PTY_BACKLOG:
-                    # Nobody is reading: the bytes are lost, as they would be on a wire.
-                    del pending[: len(pending) - PTY_BACKLOG]
+            _write_some(master, pending)
     finally:
         for fd in (master, slave):
             try:
@@ -125,6 +118,19 @@ def serve_pty(
                 pass
         if link and os.path.islink(link):
             os.unlink(link)
+
+
+def _write_some(master: int, pending: bytearray) -> None:
+    """Hand the host what the pty takes now; keep the rest (bounded) for the next round."""
+    if not pending:
+        return
+    try:
+        del pending[: os.write(master, bytes(pending))]
+    except BlockingIOError:
+        pass
+    if len(pending) > PTY_BACKLOG:
+        # Nobody is reading: the bytes are lost, as they would be on a wire.
+        del pending[: len(pending) - PTY_BACKLOG]
 
 
 def _pty_baud(termios, fd: int) -> int | None:  # type: ignore[no-untyped-def]

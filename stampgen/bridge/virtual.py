@@ -203,6 +203,7 @@ class VirtualStamp:
         self.runner: ProgramRunner | None = None
         self.program_start = 0.0
         self.runner_error: str | None = None
+        self._to_run: bytes | None = None  # image whose machine starts at the next _update
         self._t0 = now
         self.host_baud: int | None = None  # the host's line speed, when the front end knows it
         self._dirty = False
@@ -218,6 +219,7 @@ class VirtualStamp:
         self._out.clear()
         self.runner = None
         self.runner_error = None
+        self._to_run = None
         self.state = State.WAIT_ID
         self.reset_time = now
         self.break_seen = self.break_on
@@ -266,6 +268,10 @@ class VirtualStamp:
     def poll(self, now: float) -> bytes:
         """Everything due for the host by `now` (runs the program up to `now` first)."""
         self._update(now)
+        return self.take_due(now)
+
+    def take_due(self, now: float) -> bytes:
+        """What is due by `now`, without running the program."""
         out = bytearray()
         while self._out and self._out[0][0] <= now:
             out.append(heapq.heappop(self._out)[2])
@@ -292,6 +298,8 @@ class VirtualStamp:
             times.append(self.reset_time + self.boot_window_s)
         if self.state is State.WAIT_PKT and self._download_count:
             times.append(self._last_rx + SIGNOFF_IDLE_S)
+        if self.state is State.RUNNING and self._to_run is not None and self._echo_sent():
+            times.append(now)
         runner = self.runner
         if self.state is State.RUNNING and runner is not None and runner.error is None:
             if not getattr(runner, "halted", False):
@@ -325,6 +333,8 @@ class VirtualStamp:
         elif self.state is State.WAIT_PKT and self._download_count:
             if not self._packet and now >= self._last_rx + SIGNOFF_IDLE_S:
                 self._start_program(self._last_rx + SIGNOFF_IDLE_S)
+        if self.state is State.RUNNING and self._to_run is not None and self._echo_sent():
+            self._build_runner(now)
         if self.state is State.RUNNING and self.runner is not None:
             for t_rel, byte in self.runner.advance(now - self.program_start):
                 self._emit(self.program_start + t_rel, byte)
@@ -460,15 +470,25 @@ class VirtualStamp:
         image = bytes(self.eeprom[base : base + self.model.eeprom_size])
         self.runner = None
         self.runner_error = None
-        if any(image):
-            try:
-                self.runner = self.runner_factory(image)
-            except Exception as exc:  # noqa: BLE001 - a real Stamp runs garbage too, silently
-                self.runner_error = f"{type(exc).__name__}: {exc}"
-                self.log.append(
-                    f"{t - self._t0:.3f} the program cannot run on the virtual BS2: {exc}"
-                )
+        # Built by _update once the host has the sign-off's echo: building the machine takes a
+        # while (~0.1-0.5 s), and the echo is a resistor, it must not wait for the firmware.
+        self._to_run = image if any(image) else None
         self.log.append(f"{t - self._t0:.3f} run")
+
+    def _echo_sent(self) -> bool:
+        """Has the host been given everything up to the program's start (the sign-off echo)?"""
+        return not self._out or self._out[0][0] > self.program_start
+
+    def _build_runner(self, now: float) -> None:
+        image, self._to_run = self._to_run, None
+        assert image is not None
+        try:
+            self.runner = self.runner_factory(image)
+        except Exception as exc:  # noqa: BLE001 - a real Stamp runs garbage too, silently
+            self.runner_error = f"{type(exc).__name__}: {exc}"
+            self.log.append(
+                f"{now - self._t0:.3f} the program cannot run on the virtual BS2: {exc}"
+            )
 
 
 def eeprom_from_packets(packets: Iterable[bytes], size: int = 2048) -> bytes:
