@@ -196,6 +196,31 @@ class Compiler(DeclarationMixin, ConditionalMixin):
     def nesting_error(self) -> PBasicError:
         return self.fail(_MISMATCH[self.blocks[-1].kind])
 
+    def innermost(self, kind: str, none_code: int) -> Block:
+        """The open block a closer (NEXT, LOOP, CASE, ENDSELECT) belongs to.
+
+        *none_code* when no block of that kind is open; when another kind is innermost, the
+        error asks for that block's own closer.
+        """
+        if self.counts[kind] == 0:
+            raise self.fail(none_code)
+        block = self.blocks[-1]
+        if block.kind != kind:
+            raise self.nesting_error()
+        return block
+
+    def skip_unless_true(self) -> int:
+        """After ``OP(If)``: ``A(M) OP(Goto) A(S)`` with M right after A(S) (tokens.md §4.4).
+
+        The IF jumps over the GOTO when its condition holds; otherwise the GOTO skips the
+        branch. Returns the position of S, patched when the branch's end is known.
+        """
+        taken = self.reserve()
+        self.op(oc.OP_GOTO)
+        skip = self.reserve()
+        self.patch_here(taken)
+        return skip
+
     # ---- the program ---------------------------------------------------------------------------
     def compile(self) -> None:
         """All passes after the editor directives (tokens.md §6.1)."""
@@ -738,10 +763,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
             block.single = block.fresh = self.peek().kind != END
         elif block.single and not block.in_else:
             block.fresh = True
-        m = self.reserve()
-        self.op(oc.OP_GOTO)
-        block.skip = self.reserve()
-        self.patch_here(m)
+        block.skip = self.skip_unless_true()
         if not elseif:
             self.blocks.append(block)
             self.counts["IF"] += 1
@@ -790,11 +812,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
             self.unget()
 
     def _st_next(self, e: Element) -> None:
-        if self.counts["FOR"] == 0:
-            raise self.fail(132)
-        block = self.blocks[-1]
-        if block.kind != "FOR":
-            raise self.nesting_error()
+        block = self.innermost("FOR", 132)
         saved = self.pos
         self.pos = block.element + 1
         var_start = self.pos
@@ -838,17 +856,10 @@ class Compiler(DeclarationMixin, ConditionalMixin):
             if kw == "UNTIL":
                 block.skip = self.reserve()
             else:
-                m = self.reserve()
-                self.op(oc.OP_GOTO)
-                block.skip = self.reserve()
-                self.patch_here(m)
+                block.skip = self.skip_unless_true()
 
     def _st_loop(self, e: Element) -> None:
-        if self.counts["DO"] == 0:
-            raise self.fail(164)
-        block = self.blocks[-1]
-        if block.kind != "DO":
-            raise self.nesting_error()
+        block = self.innermost("DO", 164)
         if self.peek().kind == END:
             self.op(oc.OP_GOTO)
             self.bits.address(block.jump)
@@ -915,11 +926,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
 
     def _st_case(self, e: Element) -> None:
         self.stack_idx = 0
-        if self.counts["SELECT"] == 0:
-            raise self.fail(180)
-        block = self.blocks[-1]
-        if block.kind != "SELECT":
-            raise self.nesting_error()
+        block = self.innermost("SELECT", 180)
         if block.skip:
             if block.skip == self.bits.length - 14:
                 raise self.fail(226)
@@ -960,17 +967,10 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         self.unget()
         self.push(cond)
         self.op(oc.OP_IF)
-        m = self.reserve()
-        self.op(oc.OP_GOTO)
-        block.skip = self.reserve()
-        self.patch_here(m)
+        block.skip = self.skip_unless_true()
 
     def _st_endselect(self, e: Element) -> None:
-        if self.counts["SELECT"] == 0:
-            raise self.fail(183)
-        block = self.blocks[-1]
-        if block.kind != "SELECT":
-            raise self.nesting_error()
+        block = self.innermost("SELECT", 183)
         if block.skip == self.bits.length - 14:
             raise self.fail(226)
         if block.skip:
