@@ -14,8 +14,10 @@ import time
 
 import numpy as np
 
+from stampgen.design import plan
 from stampgen.design.plan import BuildOptions, build
 from stampgen.design.reference import simulate
+from stampgen.design.render import environment
 from stampgen.design.robot import DEFAULT_ROBOT
 
 
@@ -49,13 +51,16 @@ def main() -> None:
                                        v_max=DEFAULT_ROBOT.v_max_cm_s, stop_radius=1.0,
                                        obstacles=[(50.0, 25.0, 8.0)]))
     print(f"  with IR and eq. (5) past a can: {can:.3f} s ({can / sat:.1f} x without)")
-    t0 = time.perf_counter()
-    build(BuildOptions(timing="model"))  # first in the process: compiles the templates
-    print(f"first build in a process (--timing model): {1000 * (time.perf_counter() - t0):6.1f} ms")
+    def cold_build(opts: BuildOptions) -> None:
+        """What `stampgen build` does in its process: nothing compiled or tokenized yet."""
+        environment.cache_clear()
+        plan._compile.cache_clear()
+        build(opts)
+
     for timing in ("model", "vm"):
         for template in ("path_following", "obstacle_avoidance"):
             opts = BuildOptions(template=template, telemetry=10, timing=timing)
-            t = median_time(lambda opts=opts: build(opts))
+            t = median_time(lambda opts=opts: cold_build(opts))
             print(f"build {template:18s} --telemetry 10 --timing {timing:5s}: {t * 1000:6.1f} ms "
                   f"({t / GOAL_BUILD_S:.3f} x the {GOAL_BUILD_S:g} s goal)")
 

@@ -146,7 +146,6 @@ def test_bad_options_are_usage_errors(opts: BuildOptions, needle: str) -> None:
 def test_ram_and_eeprom_limits_are_enforced() -> None:
     words = "".join(f"big{i} VAR Word\n" for i in range(14))
     src = "' {$STAMP BS2}\n' {$PBASIC 2.5}\n" + words + "END\n"
-    assert plan.estimate_ram(src) == 28  # 14 words, the BS2 has 13
     with pytest.raises(StampgenError, match="does not fit the BS2 .Out of variable space"):
         plan._usage("big", src)
     with pytest.raises(StampgenError, match="needs 28 bytes of variable RAM, the BS2 has 26"):

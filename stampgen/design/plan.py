@@ -3,7 +3,7 @@
 The pipeline is: validate the options -> compute every number the firmware needs (fixed-point
 gains, tables, eq. (3) timing) -> render the template -> time its servo loop with the statement
 model and pick the PAUSE that gives the target period (re-render until the numbers agree) ->
-tokenize it (when stampgen.pbasic is available) and check RAM and EEPROM -> the record.
+tokenize it with stampgen.pbasic and check RAM and EEPROM -> the record.
 Nothing here writes files; `write_build` does, atomically, after everything has succeeded.
 
 The record (NAME.json, and `build --json`): `parameters` (what was asked), `units` (the
@@ -28,6 +28,7 @@ Fixed-point design of the navigation templates (see templates/_navigate.bs2.j2):
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import re
@@ -43,8 +44,10 @@ from stampgen.design.fixedpoint import FixedGain, fixed_multiplier, to_brads
 from stampgen.design.inputs import load_json, read_text
 from stampgen.design.render import render, template_info
 from stampgen.design.robot import DEFAULT_ROBOT, Robot
+from stampgen.design.vmtiming import measure_passes
 from stampgen.errors import StampgenError, UsageError
 from stampgen.files import write_atomic
+from stampgen.pbasic import PBasicError, Program, tokenize
 
 POS_PER_CM = 32
 SPEED_UNIT = 0.25  # cm/s per wheel speed level
@@ -419,81 +422,31 @@ def _round_floats(obj: Any, digits: int = 6) -> Any:
 
 # ---- RAM / EEPROM ------------------------------------------------------------------------------
 
-_VAR = re.compile(r"^\s*[A-Za-z_]\w*\s+VAR\s+(Word|Byte|Nib|Bit)\s*(?:\(\s*(\d+)\s*\))?", re.I)
-
-
-def estimate_ram(source: str) -> int:
-    """Bytes of variable RAM the declarations take (aliases of other variables take none)."""
-    bits = 0
-    for raw in source.splitlines():
-        m = _VAR.match(timing._strip_comment(raw))
-        if m:
-            size = {"word": 16, "byte": 8, "nib": 4, "bit": 1}[m.group(1).lower()]
-            bits += size * int(m.group(2) or 1)
-    return (bits + 7) // 8
-
-
-def estimate_eeprom(source: str) -> int:
-    """Rough EEPROM bytes: program (fit to the golden corpus, +-30 %) plus DATA bytes."""
-    statements = elements = text = data = 0
-    for raw in source.splitlines():
-        line = timing._strip_comment(raw)
-        if not line:
-            continue
-        if re.search(r"\bDATA\b", line, re.I):
-            for item in timing._split_top_level(line.split(None, 2)[-1] if not line.upper()
-                                                .startswith("DATA") else line[4:]):
-                data += 2 if item.strip().upper().startswith("WORD") else 1
-            continue
-        if re.search(r"\b(VAR|CON|PIN)\b", line, re.I):
-            continue
-        for stmt in timing._split_statements(line):
-            if re.fullmatch(r"\w+:", stmt):
-                continue
-            toks = timing._tokens(stmt)
-            statements += 1
-            elements += timing._elements(toks[1:])
-            text += sum(len(t) - 2 for t in toks if t.startswith('"'))
-    program = 3.44 * statements + 1.16 * elements + text + 16
-    return int(math.ceil(program)) + data
+@functools.lru_cache(maxsize=4)
+def _compile(source: str) -> Program:
+    """The tokenizer's image of `source`, once: the VM timing and the usage check both need it."""
+    return tokenize(source)
 
 
 def _usage(name: str, source: str) -> dict[str, Any]:
-    """RAM/EEPROM from the tokenizer when it is there, else estimated; refuse what does not fit."""
+    """RAM and EEPROM use from the tokenizer; refuse what does not compile or does not fit."""
     try:
-        from stampgen.pbasic import PBasicError, tokenize  # type: ignore[attr-defined]
-    except ImportError:
-        tokenize = None  # type: ignore[assignment]
-    usage: dict[str, Any]
-    if tokenize is not None:
-        try:
-            program = tokenize(source)
-        except PBasicError as exc:
-            if exc.code in (126, 127):  # Out of variable space / EEPROM full
-                raise StampgenError(f"{name}: does not fit the BS2 ({exc.message}): it has "
-                                    f"{RAM_LIMIT} bytes of RAM and {EEPROM_LIMIT} of EEPROM; "
-                                    "use fewer waypoints") from None
-            raise StampgenError(
-                f"{name}.bs2:{exc.line}:{exc.column}: the generated program does not compile "
-                f"({exc.message}); this is a stampgen template bug, please report it") from None
-        except NotImplementedError:
-            program = None
-        if program is not None:
-            flags = bytes(program.flags)
-            counts = list(program.var_counts)
-            ram = (counts[0] + 4 * counts[1] + 8 * counts[2] + 16 * counts[3] + 7) // 8
-            usage = {"source": "tokenizer",
-                     "eeprom_bytes": sum(1 for f in flags if f & 3),
-                     "program_bytes": sum(1 for f in flags if f & 3 == 3),
-                     "ram_bytes": ram, "var_counts": counts}
-        else:
-            usage = {}
-    else:
-        usage = {}
-    if not usage:
-        usage = {"source": "estimate (tokenizer not available)",
-                 "eeprom_bytes": estimate_eeprom(source), "ram_bytes": estimate_ram(source)}
-    usage["ram_limit"], usage["eeprom_limit"] = RAM_LIMIT, EEPROM_LIMIT
+        program = _compile(source)
+    except PBasicError as exc:
+        if exc.code in (126, 127):  # Out of variable space / EEPROM full
+            raise StampgenError(f"{name}: does not fit the BS2 ({exc.message}): it has "
+                                f"{RAM_LIMIT} bytes of RAM and {EEPROM_LIMIT} of EEPROM; "
+                                "use fewer waypoints") from None
+        raise StampgenError(
+            f"{name}.bs2:{exc.line}:{exc.column}: the generated program does not compile "
+            f"({exc.message}); this is a stampgen template bug, please report it") from None
+    flags = bytes(program.flags)
+    counts = list(program.var_counts)
+    usage = {"source": "tokenizer",
+             "eeprom_bytes": sum(1 for f in flags if f & 3),
+             "program_bytes": sum(1 for f in flags if f & 3 == 3),
+             "ram_bytes": (counts[0] + 4 * counts[1] + 8 * counts[2] + 16 * counts[3] + 7) // 8,
+             "var_counts": counts, "ram_limit": RAM_LIMIT, "eeprom_limit": EEPROM_LIMIT}
     check_fit(name, usage)
     return usage
 
@@ -646,11 +599,8 @@ def _measure_on_vm(source: str, names: list[str], telemetry: int, pauses: dict[s
     """T_exe of each pass on the virtual BS2, or None (with a warning) if it cannot be seen."""
     sequence = ["A", "B"] * max(telemetry, 1) + (["T1", "T2"] if telemetry else [])
     try:
-        from stampgen.design.vmtiming import measure_passes
-        from stampgen.pbasic import tokenize  # type: ignore[attr-defined]
-
-        got = measure_passes(tokenize(source).eeprom, sequence, pauses, ir_level=ir_level)
-    except (ImportError, StampgenError) as exc:  # a broken tokenizer or VM: say so, go on
+        got = measure_passes(_compile(source).eeprom, sequence, pauses, ir_level=ir_level)
+    except StampgenError as exc:  # a program the tokenizer or the VM refuses: say so, go on
         warnings.append(f"--timing vm: the virtual BS2 could not run the program ({exc}); "
                         "kept the statement model")
         return None
