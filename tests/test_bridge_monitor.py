@@ -200,3 +200,14 @@ def test_rfc2217_address_parsing() -> None:
     with pytest.raises(errors.BridgeError, match=r"expected \[HOST:\]PORT") as exc:
         parse_host_port("localhost:http")
     assert exc.value.exit_code == 2
+
+
+def test_run_monitor_reraises_a_failed_keystroke_write() -> None:
+    """The keyboard thread's write fails (port gone): the monitor must not end as a success."""
+
+    class _Gone(_FakeLink):
+        def write(self, data: bytes) -> None:
+            raise errors.PortLost("PORT vanished while in use")
+
+    with pytest.raises(errors.PortLost):
+        run_monitor(_Gone([]), out=io.BytesIO(), duration=5, stdin=io.BytesIO(b"x"))

@@ -74,7 +74,7 @@ class UnknownFirmware(BridgeError):
 
 # ---- download -----------------------------------------------------------------------------
 class LineError(BridgeError):
-    """A packet's echo differs from what was sent (noise, wrong baud, a second talker)."""
+    """A packet's echo differs from what was sent, or bytes follow its ACK (noise, 2nd talker)."""
 
     exit_code = 30
 

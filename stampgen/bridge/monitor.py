@@ -245,13 +245,15 @@ def run_monitor(
     renderer = DebugRenderer("ansi" if ansi else "text")
     echo_filter = None if echo else EchoFilter()
     quit_flag = threading.Event()
+    failed: list[Exception] = []  # a write error in the keyboard thread, raised by this one
 
     def send(data: bytes) -> None:
         if echo_filter is not None:
             echo_filter.sent(data)
         try:
             link.write(data)
-        except Exception:  # noqa: BLE001 - the reader loop reports a lost port
+        except Exception as exc:  # noqa: BLE001 - re-raised below, in the caller's thread
+            failed.append(exc)
             quit_flag.set()
 
     keyboard = _Keyboard(stdin, send, quit_flag.set)
@@ -280,4 +282,6 @@ def run_monitor(
                 show(data)
     finally:
         keyboard.stop()
+    if failed:
+        raise failed[0]  # e.g. PortLost: the user must not see a clean exit
     return received
