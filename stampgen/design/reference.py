@@ -112,18 +112,24 @@ def _in_reach(ax: FloatArray, ay: FloatArray, kind: str, geo: Any,
     return gap_x * gap_x + gap_y * gap_y <= reach * reach
 
 
-def _circle_seen(ax: FloatArray, ay: FloatArray, h: FloatArray, half: float,
+def _rotate(ux: FloatArray, uy: FloatArray, c: float, s: float) -> tuple[FloatArray, FloatArray]:
+    """The unit vectors (ux, uy) turned by the angle whose cosine and sine are c, s."""
+    return ux * c - uy * s, uy * c + ux * s
+
+
+def _circle_seen(ax: FloatArray, ay: FloatArray, ux: FloatArray, uy: FloatArray, half: float,
                  circle: tuple[float, float, float], reach: float) -> npt.NDArray[np.bool_]:
-    """Does the cone (apex a, axis h, half-angle `half`) reach the disk within `reach`?"""
+    """Does the cone (apex a, unit axis u, half-angle `half`) reach the disk within `reach`?"""
     cx, cy, r = circle
     dx, dy = cx - ax, cy - ay
     dist = np.hypot(dx, dy)
     # the nearest point of the disk is straight towards its centre when that lies in the cone
     # (within `reach`: `_in_reach` checked), otherwise where a boundary ray enters the disk
-    hit = (dx * np.cos(h) + dy * np.sin(h) >= dist * math.cos(half)) | (dist <= r)
+    ch, sh = math.cos(half), math.sin(half)
+    hit = (dx * ux + dy * uy >= dist * ch) | (dist <= r)
     r2 = r * r
     for s in (-1.0, 1.0):
-        ex, ey = np.cos(h + s * half), np.sin(h + s * half)
+        ex, ey = _rotate(ux, uy, ch, s * sh)
         t = np.maximum(dx * ex + dy * ey, 0.0)
         q2 = (t * ex - dx) ** 2 + (t * ey - dy) ** 2
         entry = t - np.sqrt(np.maximum(r2 - q2, 0.0))
@@ -131,7 +137,7 @@ def _circle_seen(ax: FloatArray, ay: FloatArray, h: FloatArray, half: float,
     return hit
 
 
-def _polygon_seen(ax: FloatArray, ay: FloatArray, h: FloatArray, half: float,
+def _polygon_seen(ax: FloatArray, ay: FloatArray, ux: FloatArray, uy: FloatArray, half: float,
                   corners: FloatArray, reach: float) -> npt.NDArray[np.bool_]:
     """Does any polygon edge, clipped to the cone (two half-planes), come within `reach`?"""
     px, py = ax[:, None], ay[:, None]
@@ -141,8 +147,9 @@ def _polygon_seen(ax: FloatArray, ay: FloatArray, h: FloatArray, half: float,
     t0 = np.zeros_like(a_x)
     t1 = np.ones_like(a_x)
     # inside the cone: left of the right-hand boundary ray and right of the left-hand one
-    a1, a2 = h - half, h + half
-    for nx, ny in ((-np.sin(a1), np.cos(a1)), (np.sin(a2), -np.cos(a2))):
+    (r1x, r1y), (r2x, r2y) = (_rotate(ux, uy, math.cos(half), s * math.sin(half))
+                              for s in (-1.0, 1.0))
+    for nx, ny in ((-r1y, r1x), (r2y, -r2x)):
         fa = nx[:, None] * a_x + ny[:, None] * a_y
         fb = nx[:, None] * b_x + ny[:, None] * b_y
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -174,15 +181,17 @@ def ir_sees(x: npt.ArrayLike, y: npt.ArrayLike, theta: npt.ArrayLike, obstacles:
     Vectorised over the poses; `obstacles` as `simulate` takes them. The same geometry as the
     simulator's IR model, in float and without its noise or timing: the yardstick for it.
     """
-    return _ir_sees(x, y, theta, _shapes(obstacles), ir)
+    th = np.asarray(theta, dtype=np.float64).reshape(-1)
+    xs, ys = (np.asarray(v, dtype=np.float64).reshape(-1) for v in (x, y))
+    return _ir_sees(xs, ys, np.cos(th), np.sin(th), _shapes(obstacles), ir)
 
 
-def _ir_sees(x: npt.ArrayLike, y: npt.ArrayLike, theta: npt.ArrayLike,
+def _ir_sees(xs: FloatArray, ys: FloatArray, ct: FloatArray, st: FloatArray,
              shapes: list[tuple[str, Any, float]],
              ir: IrHeadlights) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
-    xs, ys, ths = (np.asarray(v, dtype=np.float64).reshape(-1) for v in (x, y, theta))
-    ct, st = np.cos(ths), np.sin(ths)
+    """`ir_sees` for poses given by (cos theta, sin theta), which the closed loop has already."""
     half = math.radians(ir.half_angle_deg)
+    yaw_c, yaw_s = math.cos(math.radians(ir.yaw_deg)), math.sin(math.radians(ir.yaw_deg))
     out = []
     for side in (1.0, -1.0):  # left, right
         ox, oy = ir.offset_cm[0], side * ir.offset_cm[1]
@@ -193,9 +202,9 @@ def _ir_sees(x: npt.ArrayLike, y: npt.ArrayLike, theta: npt.ArrayLike,
             idx = np.flatnonzero(_in_reach(ax, ay, kind, geo, reach))  # exact work only there
             if idx.size == 0:
                 continue
-            h = ths[idx] + side * math.radians(ir.yaw_deg)
+            ux, uy = _rotate(ct[idx], st[idx], yaw_c, side * yaw_s)  # the detector's axis
             exact = _circle_seen if kind == "circle" else _polygon_seen
-            seen[idx] |= exact(ax[idx], ay[idx], h, half, geo, reach)
+            seen[idx] |= exact(ax[idx], ay[idx], ux, uy, half, geo, reach)
         out.append(seen)
     return out[0], out[1]
 
@@ -276,7 +285,7 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
     record(0)
     for i in range(steps + 1):
         if shapes and i < steps:  # the headlights, before the control step as in the firmware
-            see_l, see_r = _ir_sees(x, y, th, shapes, av.ir)
+            see_l, see_r = _ir_sees(x, y, ct, st, shapes, av.ir)
             sighting = see_l | see_r
             if sighting.any():
                 seen_l = np.where(sighting, see_l, seen_l)
