@@ -39,11 +39,18 @@ class Polygon:
     name: str = ""
     reflectance: float = 1.0
     bbox: tuple[float, float, float, float] = field(init=False, compare=False, repr=False)
+    #: (ax, ay, bx, by) per edge, closing edge included: what the per-read sensor loops walk
+    edges: tuple[tuple[float, float, float, float], ...] = field(
+        init=False, compare=False, repr=False
+    )
 
     def __post_init__(self) -> None:
         xs = [p[0] for p in self.points]
         ys = [p[1] for p in self.points]
         object.__setattr__(self, "bbox", (min(xs), min(ys), max(xs), max(ys)))
+        pts = self.points
+        edges = tuple((*pts[i], *pts[(i + 1) % len(pts)]) for i in range(len(pts)))
+        object.__setattr__(self, "edges", edges)
 
 
 Shape = Circle | Polygon
@@ -175,35 +182,44 @@ def cone_distance(px: float, py: float, heading: float, half_angle: float, shape
             )
             for s in (-1.0, 1.0)
         )
-    pts = shape.points
-    if point_in_polygon(px, py, pts):
+    x0, y0, x1, y1 = shape.bbox
+    if x0 <= px <= x1 and y0 <= py <= y1 and point_in_polygon(px, py, shape.points):
         return 0.0
     # half-plane normals: inside the cone means n1·(q−p) ≥ 0 and n2·(q−p) ≥ 0
     a1, a2 = heading - half_angle, heading + half_angle
     n1x, n1y = -math.sin(a1), math.cos(a1)  # left of the right-hand boundary ray
     n2x, n2y = math.sin(a2), -math.cos(a2)  # right of the left-hand boundary ray
-    best = math.inf
-    n = len(pts)
-    for i in range(n):
-        ax, ay = pts[i][0] - px, pts[i][1] - py
-        bx, by = pts[(i + 1) % n][0] - px, pts[(i + 1) % n][1] - py
+    best2 = math.inf  # squared distance of the nearest edge point inside the cone
+    for ex0, ey0, ex1, ey1 in shape.edges:
+        ax, ay, bx, by = ex0 - px, ey0 - py, ex1 - px, ey1 - py
+        # clip the edge a + t (b - a), t in [t0, t1], to both half-planes
         t0, t1 = 0.0, 1.0
-        for nx, ny in ((n1x, n1y), (n2x, n2y)):
-            fa = nx * ax + ny * ay
-            fb = nx * bx + ny * by
-            if fa < 0.0 and fb < 0.0:
-                t0, t1 = 1.0, 0.0
-                break
-            if fa < 0.0:
-                t0 = max(t0, fa / (fa - fb))
-            elif fb < 0.0:
-                t1 = min(t1, fa / (fa - fb))
+        fa, fb = n1x * ax + n1y * ay, n1x * bx + n1y * by
+        if fa < 0.0:
+            if fb < 0.0:
+                continue
+            t0 = fa / (fa - fb)
+        elif fb < 0.0:
+            t1 = fa / (fa - fb)
+        fa, fb = n2x * ax + n2y * ay, n2x * bx + n2y * by
+        if fa < 0.0:
+            if fb < 0.0:
+                continue
+            t0 = max(t0, fa / (fa - fb))
+        elif fb < 0.0:
+            t1 = min(t1, fa / (fa - fb))
         if t0 > t1:
             continue
-        sx, sy = ax + t0 * (bx - ax), ay + t0 * (by - ay)
-        ex, ey = ax + t1 * (bx - ax), ay + t1 * (by - ay)
-        best = min(best, _point_segment_distance(0.0, 0.0, sx, sy, ex, ey))
-    return best
+        # nearest point of the clipped piece to the apex (the origin here)
+        dx, dy = bx - ax, by - ay
+        den = dx * dx + dy * dy
+        t = -(ax * dx + ay * dy) / den if den > 0.0 else t0
+        t = t0 if t < t0 else (t1 if t > t1 else t)
+        qx, qy = ax + t * dx, ay + t * dy
+        d2 = qx * qx + qy * qy
+        if d2 < best2:
+            best2 = d2
+    return math.sqrt(best2)
 
 
 # ---- vectorised clearance ---------------------------------------------------------------------

@@ -36,6 +36,7 @@ Model (numbers from ../shared/spec/robot.md §4; each is a field of `RobotParams
 
 from __future__ import annotations
 
+import bisect
 import math
 import random
 from dataclasses import dataclass, field, replace
@@ -44,7 +45,13 @@ from typing import NamedTuple
 import numpy as np
 
 from stampgen.design.robot import DEFAULT_ROBOT, Robot
-from stampgen.sim.geometry import cone_distance, lower_bound_distance, segment_hits_shape
+from stampgen.sim.geometry import (
+    Circle,
+    Shape,
+    cone_distance,
+    lower_bound_distance,
+    segment_hits_shape,
+)
 from stampgen.sim.world import Pose, World
 from stampgen.vm.devices import Device
 
@@ -79,8 +86,9 @@ _GL4 = (
     ((1.0 + _GL_A) / 2.0, _GL_WA),
     ((1.0 + _GL_B) / 2.0, _GL_WB),
 )
+_N4 = tuple(node for node, _ in _GL4)
 # 2-point rule for short steps (h ≤ τ/16: relative error below (1/16)^4 / 4320 ≈ 4e-9)
-_GL2 = ((0.5 - 0.5 / math.sqrt(3.0), 0.5), (0.5 + 0.5 / math.sqrt(3.0), 0.5))
+_N2A, _N2B = 0.5 - 0.5 / math.sqrt(3.0), 0.5 + 0.5 / math.sqrt(3.0)
 
 
 def ir_sensitivity(freq_hz: float) -> float:
@@ -145,6 +153,10 @@ class Sample(NamedTuple):
     ir_right: int
 
 
+#: a sensed shape's bounding box grown by the IR range (x0, y0, x1, y1), the range, the shape
+_Reach = tuple[float, float, float, float, float, Shape]
+
+
 @dataclass
 class _Beam:
     until_us: float = -1.0
@@ -192,30 +204,39 @@ class BoeBot(Device):
         self._ir_half = math.radians(p.ir_half_angle_deg)
         self._wh_yaw = math.radians(p.whisker_yaw_deg)
         self._sens_cache: dict[tuple[int, int], float] = {}
+        self._reach_cache: dict[float, tuple[_Reach, ...]] = {}
 
     # ---- the device interface ----------------------------------------------------------------
 
     def pulse(self, t_us: float, pin: int, width_us: float) -> None:
-        if pin != LEFT_SERVO and pin != RIGHT_SERVO:
-            return
-        self.advance(t_us)
-        side = 0 if pin == LEFT_SERVO else 1
-        width = width_us / 2.0
-        self.widths[side] = width
-        if side == 0:
+        if pin == LEFT_SERVO:
+            side = 0
+            # the trace row needs the pose at the pulse's start: the only reason to move now
+            self.advance(t_us)
             self._last_left_pulse = t_us
+            self.widths[0] = width_us / 2.0
             self._record(t_us)
-        elif t_us - self._last_left_pulse > 100_000.0:
-            self._record(t_us)  # a program that only drives the right wheel still leaves a trace
+        elif pin == RIGHT_SERVO:
+            side = 1
+            self.widths[1] = width_us / 2.0
+            if t_us - self._last_left_pulse > 100_000.0:
+                self.advance(t_us)  # a program that only drives the right wheel still leaves
+                self._record(t_us)  # a trace
+        else:
+            return
+        width = width_us / 2.0
         table = self._speed_tables[side]
         n = int(width)
         if n == width and 0 <= n < len(table):
             speed = table[n]
         else:  # beyond the table (a runaway width): ask the curve itself
             speed = self._speed_table_value("left" if side == 0 else "right", width)
-        self._pending.append((t_us + width_us, side, speed * self._gain[side]))
-        if len(self._pending) > 1:
-            self._pending.sort()
+        event = (t_us + width_us, side, speed * self._gain[side])
+        pend = self._pending
+        if pend and pend[-1] > event:  # never on a BS2 (PULSOUT blocks), but keep the order
+            bisect.insort(pend, event)
+        else:
+            pend.append(event)
 
     def tone(self, t_us: float, pin: int, duration_us: float, freq1: int, freq2: int) -> None:
         if pin == PIEZO:
@@ -282,13 +303,30 @@ class BoeBot(Device):
         ox, oy = p.ir_offset_cm[0], side * p.ir_offset_cm[1]
         ax, ay = self.x + c * ox - s * oy, self.y + s * ox + c * oy
         heading = self.theta + side * self._ir_yaw
-        for shape in self.world.sensed:
-            reach = p.ir_range_cm * math.sqrt(sensitivity * shape.reflectance)
-            if lower_bound_distance(ax, ay, shape) > reach:
-                continue
-            if cone_distance(ax, ay, heading, self._ir_half, shape) <= reach:
-                return True
+        for x0, y0, x1, y1, reach, shape in self._in_reach(sensitivity):
+            if x0 <= ax <= x1 and y0 <= ay <= y1:  # the sensor is near enough to look closer
+                if cone_distance(ax, ay, heading, self._ir_half, shape) <= reach:
+                    return True
         return False
+
+    def _in_reach(self, sensitivity: float) -> tuple[_Reach, ...]:
+        """Per shape: its bounding box grown by the IR range at this sensitivity, the range, it.
+
+        A sensor outside the grown box cannot see the shape; computed once per frequency.
+        """
+        boxes = self._reach_cache.get(sensitivity)
+        if boxes is None:
+            grown = []
+            for shape in self.world.sensed:
+                reach = self.params.ir_range_cm * math.sqrt(sensitivity * shape.reflectance)
+                if isinstance(shape, Circle):
+                    x0, y0 = shape.cx - shape.r, shape.cy - shape.r
+                    x1, y1 = shape.cx + shape.r, shape.cy + shape.r
+                else:
+                    x0, y0, x1, y1 = shape.bbox
+                grown.append((x0 - reach, y0 - reach, x1 + reach, y1 + reach, reach, shape))
+            boxes = self._reach_cache[sensitivity] = tuple(grown)
+        return boxes
 
     def whisker_pressed(self, side: float) -> bool:
         """Does the left (+1) or right (−1) whisker touch anything at the current pose?"""
@@ -322,81 +360,121 @@ class BoeBot(Device):
 
     def advance(self, t_us: float) -> None:
         """Move the robot forward in virtual time to `t_us` (never backwards)."""
-        pend = self._pending
+        t = self.t_us
+        if t >= t_us:
+            return
+        pend, cmd, until, hold = self._pending, self._cmd, self._drive_until, self._hold_us
         # a pulse that repeats the running command only extends the drive: no breakpoint needed
         while pend:
             t_end, side, speed = pend[0]
-            if speed != self._cmd[side] or self._drive_until[side] < t_end:
+            if speed != cmd[side] or until[side] < t_end:
                 break
-            self._drive_until[side] = t_end + self._hold_us
+            until[side] = t_end + hold
             pend.pop(0)
-        while self.t_us < t_us:
-            while pend and pend[0][0] <= self.t_us:  # a pulse has ended: new wheel target
+        # the pose on locals: one segment per stretch of constant wheel targets
+        x, y, th, vl, vr = self.x, self.y, self.theta, self.v_left, self.v_right
+        tau, half_l, walk = self._tau_us, self._half_l, self._walk
+        while t < t_us:
+            while pend and pend[0][0] <= t:  # a pulse has ended: new wheel target
                 _, side, speed = pend.pop(0)
-                self._cmd[side] = speed
-                self._drive_until[side] = self.t_us + self._hold_us
+                cmd[side] = speed
+                until[side] = t + hold
             t_next = t_us
             if pend and pend[0][0] < t_next:
                 t_next = pend[0][0]
-            for until in self._drive_until:
-                if self.t_us < until < t_next:
-                    t_next = until
-            target_l = self._cmd[0] if self.t_us < self._drive_until[0] else 0.0
-            target_r = self._cmd[1] if self.t_us < self._drive_until[1] else 0.0
-            self._move(t_next - self.t_us, target_l, target_r)
-            self.t_us = t_next
+            u0, u1 = until
+            if t < u0 < t_next:
+                t_next = u0
+            if t < u1 < t_next:
+                t_next = u1
+            h = t_next - t
+            target_l = cmd[0] if t < u0 else 0.0
+            target_r = cmd[1] if t < u1 else 0.0
+            x, y, th, vl, vr = _segment(x, y, th, vl, vr, h, target_l, target_r, tau, half_l)
+            if walk:
+                th += self._rng.gauss(0.0, walk * math.sqrt(h))
+            t = t_next
+        self.t_us = t
+        self.x, self.y, self.theta, self.v_left, self.v_right = x, y, th, vl, vr
 
-    def _move(self, h: float, target_l: float, target_r: float) -> None:
-        """Integrate h µs with both wheels relaxing towards the given targets (cm/s)."""
-        half_l = self._half_l
-        cv = (target_r + target_l) / 2.0 * 1e-6  # cm/µs
-        cw = (target_r - target_l) / (2.0 * half_l) * 1e-6  # rad/µs
-        dl, dr = self.v_left - target_l, self.v_right - target_r
-        tau = self._tau_us
-        # settled: a speed gap under 1e-6 cm/s moves the robot < 1e-7 cm (1e-6 · τ) in all
-        if (-1e-6 < dl < 1e-6 and -1e-6 < dr < 1e-6) or tau <= 0.0:
-            self.v_left, self.v_right = target_l, target_r
-            self._arc(h, cv, cw)
-        else:
-            dv = (dr + dl) / 2.0 * 1e-6
-            dw = (dr - dl) / (2.0 * half_l) * 1e-6
-            lag_h = min(h, 30.0 * tau)  # after 30 τ the lag is below 1e-13 of its start
-            n = max(1, math.ceil(2.0 * lag_h / tau))
-            step = lag_h / n
-            rule = _GL2 if step * 16.0 <= tau else _GL4
-            x, y, th0 = self.x, self.y, self.theta
-            exp, cos, sin = math.exp, math.cos, math.sin
-            lag_w = dw * tau
-            inv_tau = 1.0 / tau
-            for k in range(n):
-                s0 = k * step
-                for node, weight in rule:
-                    s = s0 + node * step
-                    e = exp(-s * inv_tau)
-                    th = th0 + cw * s + lag_w * (1.0 - e)
-                    ds = weight * step * (cv + dv * e)
-                    x += ds * cos(th)
-                    y += ds * sin(th)
-            e = math.exp(-lag_h / tau)
-            self.x, self.y = x, y
-            self.theta = th0 + cw * lag_h + dw * tau * (1.0 - e)
-            self.v_left, self.v_right = target_l + dl * e, target_r + dr * e
-            if lag_h < h:
-                self.v_left, self.v_right = target_l, target_r
-                self._arc(h - lag_h, cv, cw)
-        if self._walk:
-            self.theta += self._rng.gauss(0.0, self._walk * math.sqrt(h))
 
-    def _arc(self, h: float, v: float, w: float) -> None:
-        """Exact constant-speed motion: a circular arc (a straight line when ω ≈ 0)."""
-        th = self.theta
-        dth = w * h
-        if abs(dth) < 1e-7:
-            mid = th + dth / 2.0
-            self.x += v * h * math.cos(mid)
-            self.y += v * h * math.sin(mid)
-        else:
-            r = v / w
-            self.x += r * (math.sin(th + dth) - math.sin(th))
-            self.y -= r * (math.cos(th + dth) - math.cos(th))
-        self.theta = th + dth
+def _segment(
+    x: float,
+    y: float,
+    th: float,
+    vl: float,
+    vr: float,
+    h: float,
+    target_l: float,
+    target_r: float,
+    tau: float,
+    half_l: float,
+) -> tuple[float, float, float, float, float]:
+    """Pose and wheel speeds after h µs with both wheels relaxing towards constant targets.
+
+    Speeds in cm/s, τ and h in µs. A pure function of the segment, called once per breakpoint
+    interval (the closed loop's hot path: everything on locals, the common cases unrolled).
+    """
+    cv = (target_r + target_l) * 0.5e-6  # cm/µs
+    cw = (target_r - target_l) / (2.0 * half_l) * 1e-6  # rad/µs
+    dl, dr = vl - target_l, vr - target_r
+    # settled: a speed gap under 1e-6 cm/s moves the robot < 1e-7 cm (1e-6 · τ) in all
+    if (-1e-6 < dl < 1e-6 and -1e-6 < dr < 1e-6) or tau <= 0.0:
+        return (*_arc(x, y, th, h, cv, cw), target_l, target_r)
+    # v(s) = cv + dv e^(-s/τ), θ(s) = θ0 + cw s + dw τ (1 - e^(-s/τ))
+    dv = (dr + dl) * 0.5e-6
+    lag_w = (dr - dl) / (2.0 * half_l) * 1e-6 * tau
+    lag_h = h if h < 30.0 * tau else 30.0 * tau  # after 30 τ the lag is below 1e-13 of its start
+    exp, cos, sin = math.exp, math.cos, math.sin
+    q = -lag_h / tau
+    b = cw * lag_h
+    if lag_h * 16.0 <= tau:  # the usual short step (between two pulses): 2 nodes
+        e0, e1 = exp(_N2A * q), exp(_N2B * q)
+        t0 = th + b * _N2A + lag_w * (1.0 - e0)
+        t1 = th + b * _N2B + lag_w * (1.0 - e1)
+        f0, f1 = cv + dv * e0, cv + dv * e1
+        hw = 0.5 * lag_h
+        x += hw * (f0 * cos(t0) + f1 * cos(t1))
+        y += hw * (f0 * sin(t0) + f1 * sin(t1))
+    elif lag_h * 2.0 <= tau:  # one 4-node step (a pause between loops)
+        n0, n1, n2, n3 = _N4
+        e0, e1, e2, e3 = exp(n0 * q), exp(n1 * q), exp(n2 * q), exp(n3 * q)
+        t0 = th + b * n0 + lag_w * (1.0 - e0)
+        t1 = th + b * n1 + lag_w * (1.0 - e1)
+        t2 = th + b * n2 + lag_w * (1.0 - e2)
+        t3 = th + b * n3 + lag_w * (1.0 - e3)
+        f0, f3 = _GL_WB * (cv + dv * e0), _GL_WB * (cv + dv * e3)
+        f1, f2 = _GL_WA * (cv + dv * e1), _GL_WA * (cv + dv * e2)
+        x += lag_h * (f0 * cos(t0) + f1 * cos(t1) + f2 * cos(t2) + f3 * cos(t3))
+        y += lag_h * (f0 * sin(t0) + f1 * sin(t1) + f2 * sin(t2) + f3 * sin(t3))
+    else:  # a long step: the 4-node rule on sub-intervals of at most τ/2
+        n = math.ceil(2.0 * lag_h / tau)
+        step = lag_h / n
+        for k in range(n):
+            s0 = k * step
+            for node, weight in _GL4:
+                s = s0 + node * step
+                e = exp(-s / tau)
+                ds = weight * step * (cv + dv * e)
+                a = th + cw * s + lag_w * (1.0 - e)
+                x += ds * cos(a)
+                y += ds * sin(a)
+    e = exp(q)
+    th = th + b + lag_w * (1.0 - e)
+    if lag_h < h:
+        return (*_arc(x, y, th, h - lag_h, cv, cw), target_l, target_r)
+    return x, y, th, target_l + dl * e, target_r + dr * e
+
+
+def _arc(x: float, y: float, th: float, h: float, v: float, w: float) -> tuple[float, float, float]:
+    """Exact constant-speed motion: a circular arc (a straight line when ω ≈ 0)."""
+    dth = w * h
+    if -1e-7 < dth < 1e-7:
+        mid = th + dth / 2.0
+        return x + v * h * math.cos(mid), y + v * h * math.sin(mid), th + dth
+    r = v / w
+    return (
+        x + r * (math.sin(th + dth) - math.sin(th)),
+        y - r * (math.cos(th + dth) - math.cos(th)),
+        th + dth,
+    )
