@@ -172,6 +172,9 @@ def ports_cmd(show_all: bool) -> None:
 @_port_option
 @_monitor_options
 @click.option("--reset", is_flag=True, help="Restart the Stamp's program first (DTR pulse).")
+@click.option("--stamp", type=click.Choice(_MODELS, case_sensitive=False), default="BS2",
+              show_default=True,
+              help="The module on the port: sets the line speed (BS2px 19200, others 9600).")
 @expected_errors
 def monitor_cmd(**options: Any) -> None:
     """DEBUG terminal: show the Stamp's DEBUG output, send keystrokes for DEBUGIN.

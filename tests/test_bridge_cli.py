@@ -366,3 +366,21 @@ def test_no_echo_adds_the_missing_dsr_rts_loopback(monkeypatch: pytest.MonkeyPat
     monkeypatch.setattr(protocol_bs2sim.Serial, "dsr", property(lambda self: bool(self._rts_state)))
     code, _, err = run(*args, "--id-timeout", "0.02")
     assert code == 20 and "nothing echoed" in err and "loopback" not in err
+
+
+def test_monitor_talks_at_the_models_speed(tmp_path: Path) -> None:
+    """DEBUGIN on a BS2px needs 19200 baud (protocol.md 7): at 9600 its UART hears garbage."""
+    pytest.importorskip("stampgen.vm.machine")
+    src = tmp_path / "keys.bs2"
+    src.write_text(
+        "' {$STAMP BS2}\n' {$PBASIC 2.5}\nkey VAR Byte\n"
+        'DO\n  DEBUGIN key\n  DEBUG "key ", DEC key, CR\nLOOP\n'
+    )
+    url = f"bs2sim://?instant&model=BS2px&image={src}"
+    args = ["monitor", "--port", url, "--duration", "0.8", "--no-echo"]
+    # A byte during the boot window starts the program (the virtual Stamp's choice), so 'A'
+    # may be eaten by the boot; 'B' then reaches DEBUGIN.
+    right = CliRunner().invoke(main, [*args, "--stamp", "BS2px"], input=b"AB")
+    assert right.exit_code == 0 and right.stdout.endswith("key 66\n"), right.stderr
+    wrong = CliRunner().invoke(main, args, input=b"AB")  # the default, a BS2's 9600 baud
+    assert wrong.exit_code == 0 and wrong.stdout == ""

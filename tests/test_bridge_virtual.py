@@ -284,3 +284,32 @@ def test_sign_off_echo_is_handed_over_before_the_program_is_built() -> None:
     assert stamp.poll(link.now) == b"\x00" and built == []
     stamp.poll(link.now)
     assert len(built) == 1 and stamp.state is State.RUNNING
+
+
+def test_debugin_bytes_before_the_program_is_built_are_kept() -> None:
+    """The sign-off and a keystroke in one write: the key reaches DEBUGIN once the machine is up."""
+
+    class FakeRunner:
+        error = None
+        halted = False
+
+        def __init__(self, image: bytes) -> None:
+            self.fed: list[tuple[float, bytes]] = []
+
+        def advance(self, t_rel: float) -> list[tuple[float, int]]:
+            return []
+
+        def feed(self, t_rel: float, data: bytes) -> None:
+            self.fed.append((t_rel, data))
+
+    stamp = VirtualStamp(paced=False, runner_factory=FakeRunner)
+    link = MemLink(stamp)
+    identity = protocol.identify(link, target=protocol.BS2)
+    protocol.download(
+        link, identity, split_packets(bytes.fromhex(golden("debug_20")["packet_bytes"]))
+    )
+    stamp.receive(b"\x007", link.now)
+    assert stamp.poll(link.now) == b"\x007"  # both echoes, before the machine is built
+    assert stamp.runner is None
+    assert stamp.poll(link.now) == b""
+    assert isinstance(stamp.runner, FakeRunner) and stamp.runner.fed == [(0.0, b"7")]

@@ -105,17 +105,23 @@ def list_ports(show_all: bool) -> None:
 
 
 def monitor(
-    port: str | None, raw: bool, duration: float | None, no_echo: bool, reset: bool
+    port: str | None,
+    raw: bool,
+    duration: float | None,
+    no_echo: bool,
+    reset: bool,
+    stamp: str = "BS2",
 ) -> None:
     from stampgen.bridge.monitor import run_monitor
     from stampgen.bridge.transport import SerialLink
 
+    baud = protocol.model_by_name(stamp).baud  # DEBUG runs at the download speed (protocol.md 7)
     device = _device(port)
-    with SerialLink(device) as link:
+    with SerialLink(device, baud=baud) as link:
         if reset:
             link.pulse_reset()
         if sys.stdout.isatty():
-            _note(f"monitoring {device} at 9600 baud (Ctrl-] quits)")
+            _note(f"monitoring {device} at {baud} baud (Ctrl-] quits)")
         run_monitor(link, raw=raw, duration=duration, echo=not no_echo, stdin=_stdin())
 
 

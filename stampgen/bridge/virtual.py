@@ -204,6 +204,7 @@ class VirtualStamp:
         self.program_start = 0.0
         self.runner_error: str | None = None
         self._to_run: bytes | None = None  # image whose machine starts at the next _update
+        self._early_input: list[tuple[float, int]] = []  # DEBUGIN bytes that came before it
         self._t0 = now
         self.host_baud: int | None = None  # the host's line speed, when the front end knows it
         self._dirty = False
@@ -220,6 +221,7 @@ class VirtualStamp:
         self.runner = None
         self.runner_error = None
         self._to_run = None
+        self._early_input = []
         self.state = State.WAIT_ID
         self.reset_time = now
         self.break_seen = self.break_on
@@ -388,6 +390,8 @@ class VirtualStamp:
             self._on_download_byte(byte, t)
         elif state is State.RUNNING and self.runner is not None:
             self.runner.feed(t - self.program_start, bytes([byte]))
+        elif state is State.RUNNING and self._to_run is not None:
+            self._early_input.append((t, byte))  # DEBUGIN before the machine is built
 
     def _on_id_byte(self, byte: int, t: float) -> None:
         ids = self.model.id_bytes
@@ -481,6 +485,7 @@ class VirtualStamp:
 
     def _build_runner(self, now: float) -> None:
         image, self._to_run = self._to_run, None
+        early, self._early_input = self._early_input, []
         assert image is not None
         try:
             self.runner = self.runner_factory(image)
@@ -489,6 +494,9 @@ class VirtualStamp:
             self.log.append(
                 f"{now - self._t0:.3f} the program cannot run on the virtual BS2: {exc}"
             )
+        if self.runner is not None:
+            for t, byte in early:
+                self.runner.feed(t - self.program_start, bytes([byte]))
 
 
 def eeprom_from_packets(packets: Iterable[bytes], size: int = 2048) -> bytes:
