@@ -74,6 +74,8 @@ def test_flash_packets_file_and_eeprom_image(tmp_path: Path) -> None:
         ("nak2", 32, "EEPROM write error (NAK 0x02)"),
         ("noack@3", 34, "packet 3/6 (EEPROM $7C0-$7CF): echoed but not acknowledged"),
         ("close@2", 13, "vanished while in use"),
+        # more line noise after every reset than a reflected break explains (8 bytes at most)
+        ("garbage=12", 22, "BS2: unexpected bytes 00 30 FF 00 F8 80 00 30 instead of the echo"),
     ],
 )
 def test_flash_faults_message_and_exit_code(fault: str, code: int, text: str) -> None:
