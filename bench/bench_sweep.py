@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from stampgen.design.robot import DEFAULT_ROBOT  # noqa: E402
-from stampgen.sim.commands import firmware_period_ms  # noqa: E402
+from stampgen.sim.commands import firmware_period_ms, reference_firmware  # noqa: E402
 from stampgen.sim.sweep import sweep  # noqa: E402
 from stampgen.sim.world import World, load_world  # noqa: E402
 
@@ -36,7 +36,7 @@ def main() -> int:
     square = load_world("square")
     open_floor = World(name="open", start=square.start, waypoints=square.waypoints)
     # the host model samples the control law as often as the firmware does (`sweep`'s default)
-    period_s = firmware_period_ms(square, DEFAULT_ROBOT, None, 2.0) / 1000.0
+    period_s = firmware_period_ms(reference_firmware(square, DEFAULT_ROBOT, None, 2.0)) / 1000.0
     print(f"control period {1000 * period_s:.2f} ms ({60 / period_s:.0f} steps per pair)")
     ok = True
     for world in (square, open_floor):

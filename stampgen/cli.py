@@ -580,9 +580,11 @@ def sweep_cmd(k1_spec: str, k2_spec: str, world: str, max_time: float, period_ms
 
     Every pair drives the paper's closed loop (eq. 4, with the firmware's wheel-speed
     saturation and control period) from the world's start to its target, all pairs together
-    in one numpy run. Success = within the world's tolerance of the target at the end without
-    touching an obstacle or leaving the platform. --verify N then builds the N fastest pairs'
-    firmware and runs each image on the virtual BS2 with the simulated robot.
+    in one numpy run; in a world with obstacles it sees them with IR headlights and swerves by
+    eq. (5), as the obstacle_avoidance firmware does. Success = within the world's tolerance of
+    the target at the end without touching an obstacle or leaving the platform. --verify N
+    then builds the N fastest pairs' firmware and runs each image on the virtual BS2 with the
+    simulated robot. On a terminal, progress bars show on stderr.
 
     \b
     Examples:
@@ -596,4 +598,15 @@ def sweep_cmd(k1_spec: str, k2_spec: str, world: str, max_time: float, period_ms
     commands.sweep_command(k1_spec, k2_spec, world, max_time=max_time, period_ms=period_ms,
                            stop_radius=stop_radius, robot=robot, calibration=calibration,
                            top=top, as_json=as_json, csv_path=csv_path, plot=plot,
-                           verify=verify, echo=click.echo)
+                           verify=verify, echo=click.echo, progress=_terminal_progress())
+
+
+def _terminal_progress() -> Callable[[int, str], Any] | None:
+    """A click progress bar on stderr when it is a terminal (stdout stays clean for --json)."""
+    if not sys.stderr.isatty():
+        return None
+
+    def bar(total: int, label: str) -> Any:
+        return click.progressbar(length=total, label=label, file=sys.stderr)
+
+    return bar

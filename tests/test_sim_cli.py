@@ -187,6 +187,73 @@ def test_missing_matplotlib_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) ->
         pyplot()
 
 
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["simulate", FORWARD, "--plot", "{dir}/run.png", "--trace", "{dir}/run.csv"],
+        ["sweep", "--k1", "1", "--k2", "10", "--plot", "{dir}/sweep.png", "--csv", "{dir}/g.csv"],
+    ],
+)
+def test_missing_matplotlib_through_the_cli(
+    args: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Without matplotlib (the import fails): one line naming the extra, exit 1, and nothing
+    written, not even the trace or CSV that needed no plotting (the check comes first)."""
+    for name in [m for m in sys.modules if m == "matplotlib" or m.startswith("matplotlib.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # `import matplotlib` raises ImportError
+    code, out, err = run(*[a.format(dir=tmp_path) for a in args])
+    assert code == 1 and out == ""
+    assert err == (
+        "stampgen: error: plotting needs matplotlib, which is not installed: "
+        "pip install 'stampgen[plot]'\n"
+    )
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_sweep_progress_bars_count_pairs_and_verify_runs() -> None:
+    """The sweep's bar advances to the grid size, the verify bar by one per emulated run."""
+    from contextlib import contextmanager
+
+    from stampgen.design.robot import DEFAULT_ROBOT
+    from stampgen.sim.commands import sweep_command
+
+    seen: dict[str, list[int]] = {}
+
+    @contextmanager
+    def progress(total: int, label: str):  # type: ignore[no-untyped-def]
+        steps = seen.setdefault(label, [total])
+
+        class Bar:
+            def update(self, n: int) -> None:
+                steps.append(n)
+
+        yield Bar()
+
+    sweep_command(
+        "1:2:2", "10", "square", max_time=20.0, period_ms=None, stop_radius=None,
+        robot=DEFAULT_ROBOT, verify=2, echo=lambda _: None, progress=progress,
+    )  # fmt: skip
+    assert seen["sweep"][0] == 2 and sum(seen["sweep"][1:]) == 2
+    assert seen["verify"] == [2, 1, 1]
+
+
+def test_sweep_in_a_world_with_an_obstacle_swerves_like_the_firmware() -> None:
+    """square_obstacle: the can is on the start-target line. The firmware --verify builds there
+    avoids it by eq. (5), so the host model does too: k1 = 1, k2 = 10 succeeds in both."""
+    code, out, err = run(
+        "sweep", "--k1", "1", "--k2", "10", "--world", "square_obstacle", "--max-time", "30",
+        "--verify", "1", "--json",
+    )  # fmt: skip
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["succeeded"] == 1
+    (check,) = doc["verified"]
+    assert check["reached"] and check["collisions"] == 0
+    code, out, _ = run("sweep", "--k1", "1", "--k2", "10", "--world", "square_obstacle")
+    assert "swerving by eq. (5)" in out
+
+
 def test_help_texts_have_examples() -> None:
     for cmd in ("simulate", "sweep"):
         code, out, _ = run(cmd, "--help")

@@ -7,10 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from stampgen.design.reference import Avoidance
 from stampgen.errors import UsageError
 from stampgen.sim.geometry import Circle
 from stampgen.sim.metrics import summarize
-from stampgen.sim.sweep import host_trajectory, parse_range, sweep
+from stampgen.sim.sweep import PROGRESS_PAIRS, host_trajectory, parse_range, sweep
 from stampgen.sim.world import Bounds, Pose, World, load_world
 
 
@@ -105,6 +106,24 @@ def test_sweep_sees_the_can_in_the_way() -> None:
     r = sweep(np.array([1.0]), np.array([10.0]), world, duration_s=30.0)
     assert r.reached[0, 0] and r.collided[0, 0] and not r.success[0, 0]
     assert r.min_clearance_cm is not None and r.min_clearance_cm[0, 0] < 0
+
+
+def test_sweep_with_avoidance_goes_round_the_can() -> None:
+    """The same pair with eq. (5), as the obstacle_avoidance firmware: round the can, no touch."""
+    world = load_world("square_obstacle")
+    r = sweep(np.array([1.0]), np.array([10.0]), world, duration_s=30.0, avoidance=Avoidance())
+    assert r.success[0, 0] and r.min_clearance_cm is not None and r.min_clearance_cm[0, 0] > 0
+
+
+def test_sweep_reports_progress_per_chunk() -> None:
+    """Chunks of at most PROGRESS_PAIRS pairs; the counts add up to the grid, same results."""
+    world = load_world("square")
+    k1, k2 = np.linspace(0.5, 5.0, 150), np.linspace(0.0, 20.0, 150)  # 22,500 pairs
+    done: list[int] = []
+    r = sweep(k1, k2, world, duration_s=2.0, progress=done.append)
+    assert done == [PROGRESS_PAIRS, 22_500 - PROGRESS_PAIRS]
+    whole = sweep(k1, k2, world, duration_s=2.0)
+    assert np.array_equal(r.final_error_cm, whole.final_error_cm)
 
 
 def test_host_trajectory_ends_at_the_target() -> None:

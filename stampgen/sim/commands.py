@@ -6,6 +6,7 @@ import bisect
 import json
 import math
 from collections.abc import Callable
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,8 @@ from stampgen.sim.telemetry import rows_to_csv
 from stampgen.sim.world import World, load_world
 
 Echo = Callable[[str], None]
+#: progress(total, label) -> a context manager whose value has update(n) (click.progressbar's)
+Progress = Callable[[int, str], AbstractContextManager[Any]]
 
 
 @dataclass(frozen=True)
@@ -421,31 +424,44 @@ def sweep_command(
     plot: str | None = None,
     verify: int = 0,
     echo: Echo,
+    progress: Progress | None = None,
 ) -> SweepResult:
-    """Sweep the grid on the host model, report the fastest pairs, optionally verify them."""
+    """Sweep the grid on the host model, report the fastest pairs, optionally verify them.
+
+    The host model copies the firmware `--verify` builds for the world (default gains): its
+    control period (unless `period_ms` is given) and, in a world with obstacles, its eq. (5)
+    avoidance. `progress(total, label)`, if given, makes a bar (a context manager with
+    `update(n)`) for the sweep and for the verification runs.
+    """
     world = load_world(world_spec)
     k1s, k2s = parse_range(k1_spec, "--k1"), parse_range(k2_spec, "--k2")
     if stop_radius is None:
         from stampgen.design.plan import BuildOptions
 
         stop_radius = BuildOptions.stop_radius_cm
-    if period_ms is None:
-        period_ms = firmware_period_ms(world, robot, calibration, stop_radius)
-    if not (math.isfinite(period_ms) and 1.0 <= period_ms <= 1000.0):
+    if period_ms is not None and not (math.isfinite(period_ms) and 1.0 <= period_ms <= 1000.0):
         raise UsageError(f"--period-ms must be in [1, 1000], got {period_ms:g}")
     if plot:
         from stampgen.sim.plot import pyplot
 
         pyplot()
-    result = sweep(
-        k1s,
-        k2s,
-        world,
-        duration_s=max_time,
-        period_s=period_ms / 1000.0,
-        robot=robot,
-        stop_radius_cm=stop_radius,
-    )
+    reference = reference_firmware(world, robot, calibration, stop_radius)
+    if period_ms is None:
+        period_ms = firmware_period_ms(reference)
+    avoidance = avoidance_of(reference.record)
+    bar = progress or _no_progress
+    with bar(len(k1s) * len(k2s), "sweep") as pairs:
+        result = sweep(
+            k1s,
+            k2s,
+            world,
+            duration_s=max_time,
+            period_s=period_ms / 1000.0,
+            robot=robot,
+            stop_radius_cm=stop_radius,
+            avoidance=avoidance,
+            progress=pairs.update if progress else None,
+        )
     ranked = result.ranked()
     if csv_path:
         write_atomic(csv_path, sweep_csv(result))
@@ -456,19 +472,23 @@ def sweep_command(
             f"{world.name}: host model, {max_time:g} s per pair, control period {period_ms:.1f} ms"
         )
         plot_sweep(plot, result, title=title)
-    checks = [
-        verify_pair(
-            k1,
-            k2,
-            t,
-            world,
-            max_time=max_time,
-            stop_radius=stop_radius,
-            robot=robot,
-            calibration=calibration,
-        )
-        for k1, k2, t in ranked[:verify]
-    ]
+    checks = []
+    if verify:
+        with bar(min(verify, len(ranked)), "verify") as runs:
+            for k1, k2, t in ranked[:verify]:
+                checks.append(
+                    verify_pair(
+                        k1,
+                        k2,
+                        t,
+                        world,
+                        max_time=max_time,
+                        stop_radius=stop_radius,
+                        robot=robot,
+                        calibration=calibration,
+                    )
+                )
+                runs.update(1)
     best = [{"k1": a, "k2": b, "time_s": round(t, 3)} for a, b, t in ranked[:top]]
     if as_json:
         echo(
@@ -484,10 +504,11 @@ def sweep_command(
             )
         )
         return result
+    model = "host model" + (", swerving by eq. (5)" if avoidance else "")
     echo(
         f"{world.name}: {result.reached.size} (k1, k2) pairs, {max_time:g} s each, control "
-        f"period {period_ms:.2f} ms: {int(result.success.sum())} reach the target without a "
-        "collision"
+        f"period {period_ms:.2f} ms ({model}): {int(result.success.sum())} reach the target "
+        "without a collision"
     )
     if ranked:
         echo(f"fastest {len(best)} (host model):")
@@ -506,14 +527,39 @@ def sweep_command(
     return result
 
 
-def firmware_period_ms(
+class _NoBar:
+    """What a progress bar offers, doing nothing (not on a terminal)."""
+
+    def __enter__(self) -> _NoBar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def update(self, n: int) -> None:
+        """Nothing to draw."""
+
+
+def _no_progress(total: int, label: str) -> _NoBar:
+    return _NoBar()
+
+
+def reference_firmware(
     world: World, robot: Robot, calibration: str | None, stop_radius: float
-) -> float:
-    """The control period of the firmware `build` makes for this world (default gains)."""
-    fw = build_firmware(
+) -> Firmware:
+    """The firmware `build` makes for this world with the default gains (k1 = 1, k2 = 10).
+
+    The sweep's host model copies its control period and, in a world with obstacles, its
+    eq. (5) avoidance: the gains change neither.
+    """
+    return build_firmware(
         1.0, 10.0, world, robot=robot, calibration=calibration, stop_radius=stop_radius
     )
-    period = control_period_s(fw.record)
+
+
+def firmware_period_ms(firmware: Firmware) -> float:
+    """The firmware's control period (ms) from its build record; RBB's 24.6 ms without one."""
+    period = control_period_s(firmware.record)
     return 1000.0 * period if period else 24.6
 
 

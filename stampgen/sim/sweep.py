@@ -2,17 +2,18 @@
 
 Every pair runs the design package's reference model (`stampgen.design.reference.simulate`,
 eq. 4 with the firmware's wheel-speed saturation, sampled at the firmware's loop period) from
-the world's start pose to its target or waypoints, all pairs in one vectorised numpy run. The
+the world's start pose to its target or waypoints, all pairs in one vectorised numpy run. With
+`avoidance` (the firmware `--verify` builds for a world with obstacles avoids them) the model's
+IR headlights see the obstacles and walls and it swerves by eq. (5) as that firmware does. The
 result says, per pair, whether it ended within the world's tolerance, when it first got there,
 how far off it ended and, in a world with obstacles, how close the body came to them, sampled
-every few loops (the host model follows eq. 4 only: it does not avoid anything, so this shows
-which gains would need the avoidance firmware). Success = reached without touching anything or
-leaving the bounds.
+every few loops. Success = reached without touching anything or leaving the bounds.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,6 +28,8 @@ from stampgen.sim.world import World
 
 #: sweeps larger than this many pairs are refused (memory and time stay bounded)
 MAX_PAIRS = 1_000_000
+#: pairs per chunk when progress is reported (a million-pair sweep reports 50 times)
+PROGRESS_PAIRS = 20_000
 #: bytes of recorded trajectory per chunk when clearances are needed
 _CHUNK_BYTES = 150e6
 #: clearances to obstacles are measured every this many control periods (about 0.2 s, 3 cm of
@@ -99,8 +102,14 @@ def sweep(
     robot: Robot = DEFAULT_ROBOT,
     stop_radius_cm: float = 1.0,
     body_radius_cm: float = 7.0,
+    avoidance: Avoidance | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> SweepResult:
-    """Run the host model for every (k1, k2) on the grid; see the module docstring."""
+    """Run the host model for every (k1, k2) on the grid; see the module docstring.
+
+    `progress`, if given, is called with the number of pairs finished after each chunk of at
+    most `PROGRESS_PAIRS` (a sweep is otherwise one or a few numpy runs that report nothing).
+    """
     n = len(k1s) * len(k2s)
     if n > MAX_PAIRS:
         raise UsageError(f"the sweep has {n} pairs; at most {MAX_PAIRS} are allowed")
@@ -108,23 +117,30 @@ def sweep(
         raise UsageError(f"--max-time must be a positive number of seconds, got {duration_s}")
     k1g, k2g = np.meshgrid(k1s, k2s)  # (len(k2), len(k1))
     common = _model_args(world, duration_s, period_s, robot, stop_radius_cm)
+    if avoidance is not None and world.sensed:
+        common.update(obstacles=world.sensed, avoidance=avoidance)
     flat1, flat2 = k1g.ravel(), k2g.ravel()
-    if not world.obstacles and world.bounds is None:
-        traj = simulate(flat1, flat2, record_every=None, **common)
-        distance, t_arrive = traj.distance, traj.t_arrive
-        gap = np.full(n, np.inf)
-    else:  # clearances need the paths: record every few loops, in chunks that fit in memory
-        every = _RECORD_EVERY if world.obstacles else _RECORD_EVERY_BOUNDS
-        steps = int(round(duration_s / period_s)) // every + 2
-        chunk = max(1, int(_CHUNK_BYTES // (steps * 3 * 8)))
-        dists, arrivals, gaps = [], [], []
-        for lo in range(0, n, chunk):
-            part1, part2 = flat1[lo : lo + chunk], flat2[lo : lo + chunk]
-            tr = simulate(part1, part2, record_every=every, **common)
-            gaps.append(_min_gap(world, tr.x, tr.y, body_radius_cm))
-            dists.append(tr.distance)
-            arrivals.append(tr.t_arrive)
-        distance, t_arrive, gap = map(np.concatenate, (dists, arrivals, gaps))
+    needs_paths = bool(world.obstacles) or world.bounds is not None
+    # clearances need the paths: record every few loops, in chunks that fit in memory
+    every = _RECORD_EVERY if world.obstacles else _RECORD_EVERY_BOUNDS
+    steps = int(round(duration_s / period_s)) // every + 2
+    chunk = max(1, int(_CHUNK_BYTES // (steps * 3 * 8))) if needs_paths else n
+    if progress is not None:
+        chunk = min(chunk, PROGRESS_PAIRS)
+    dists, arrivals, gaps = [], [], []
+    for lo in range(0, n, chunk):
+        part1, part2 = flat1[lo : lo + chunk], flat2[lo : lo + chunk]
+        tr = simulate(part1, part2, record_every=every if needs_paths else None, **common)
+        gaps.append(
+            _min_gap(world, tr.x, tr.y, body_radius_cm)
+            if needs_paths
+            else np.full(len(part1), np.inf)
+        )
+        dists.append(tr.distance)
+        arrivals.append(tr.t_arrive)
+        if progress is not None:
+            progress(len(part1))
+    distance, t_arrive, gap = map(np.concatenate, (dists, arrivals, gaps))
     sees_obstacles = bool(world.obstacles) or (world.bounds is not None and world.bounds.walls)
     shape = k1g.shape
     return SweepResult(
