@@ -12,7 +12,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -233,34 +233,48 @@ def test_rfc2217_port_closing_mid_download() -> None:
         assert result.returncode == 13 and b"vanished while in use" in result.stderr
 
 
-@needs_pty
-def test_monitor_on_a_terminal_renders_ansi_and_quits_on_ctrl_bracket() -> None:
-    """stdin and stdout on a pseudo-terminal, as for a user: keys raw, Ctrl-] quits."""
-    pytest.importorskip("stampgen.vm.machine")
+@contextmanager
+def monitor_on_a_terminal(*args: str) -> Iterator[tuple[int, subprocess.Popen]]:
+    """`stampgen monitor ARGS` with stdin and stdout on a pseudo-terminal, as for a user;
+    yields (the terminal's master fd, the process), always killed and closed."""
     import pty
 
     master, slave = pty.openpty()
-    url = f"bs2sim://?instant&image={CORPUS / 'debug_20.json'}"
     proc = subprocess.Popen(
-        [*CLI, "monitor", "--port", url], stdin=slave, stdout=slave, stderr=subprocess.PIPE
+        [*CLI, "monitor", *args], stdin=slave, stdout=slave, stderr=subprocess.PIPE
     )
     os.close(slave)
     try:
-        seen = b""
-        deadline = time.monotonic() + 15
-        while b"bA = 0" not in seen and time.monotonic() < deadline:
-            ready, _, _ = select.select([master], [], [], 0.2)
-            if ready:
-                seen += os.read(master, 1024)
-        # CR is rendered as CR LF (the terminal's own output processing may add another CR).
-        assert b"Value: 0\r" in seen and b"\nbA = 0" in seen, seen
-        os.write(master, b"\x1d")  # Ctrl-]
-        assert proc.wait(timeout=10) == 0
+        yield master, proc
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait(5)
         os.close(master)
+
+
+def read_until(master: int, done: Callable[[bytes], bool], timeout: float = 15) -> bytes:
+    """What the terminal shows, read until `done(seen)` or the timeout."""
+    seen = b""
+    deadline = time.monotonic() + timeout
+    while not done(seen) and time.monotonic() < deadline:
+        ready, _, _ = select.select([master], [], [], 0.2)
+        if ready:
+            seen += os.read(master, 1024)
+    return seen
+
+
+@needs_pty
+def test_monitor_on_a_terminal_renders_ansi_and_quits_on_ctrl_bracket() -> None:
+    """Keys raw, control codes as ANSI, Ctrl-] quits."""
+    pytest.importorskip("stampgen.vm.machine")
+    url = f"bs2sim://?instant&image={CORPUS / 'debug_20.json'}"
+    with monitor_on_a_terminal("--port", url) as (master, proc):
+        seen = read_until(master, lambda seen: b"bA = 0" in seen)
+        # CR is rendered as CR LF (the terminal's own output processing may add another CR).
+        assert b"Value: 0\r" in seen and b"\nbA = 0" in seen, seen
+        os.write(master, b"\x1d")  # Ctrl-]
+        assert proc.wait(timeout=10) == 0
 
 
 KEY_CODE_SRC = """' {$STAMP BS2}
@@ -277,34 +291,13 @@ END
 def test_monitor_on_a_terminal_sends_enter_as_cr(tmp_path: Path) -> None:
     """The Debug Terminal sends CR (13) for Enter; a tty's ICRNL must not turn it into LF (10)."""
     pytest.importorskip("stampgen.vm.machine")
-    import pty
-
     src = tmp_path / "key.bs2"
     src.write_text(KEY_CODE_SRC)
-    master, slave = pty.openpty()
-    proc = subprocess.Popen(
-        [*CLI, "monitor", "--port", f"bs2sim://?instant&image={src}", "--no-echo"],
-        stdin=slave,
-        stdout=slave,
-        stderr=subprocess.PIPE,
-    )
-    os.close(slave)
-    try:
-        seen = b""
-        deadline = time.monotonic() + 15
-        sent = False
-        while not (b"key " in seen and seen.endswith(b"\n")) and time.monotonic() < deadline:
-            if b"ready" in seen and not sent:
-                os.write(master, b"\r")  # what the Enter key sends to a terminal
-                sent = True
-            ready, _, _ = select.select([master], [], [], 0.2)
-            if ready:
-                seen += os.read(master, 1024)
+    url = f"bs2sim://?instant&image={src}"
+    with monitor_on_a_terminal("--port", url, "--no-echo") as (master, proc):
+        read_until(master, lambda seen: b"ready" in seen)
+        os.write(master, b"\r")  # what the Enter key sends to a terminal
+        seen = read_until(master, lambda seen: b"key " in seen and seen.endswith(b"\n"))
         assert b"key 13" in seen, seen
         os.write(master, b"\x1d")  # Ctrl-]
         assert proc.wait(timeout=10) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(5)
-        os.close(master)
