@@ -240,6 +240,11 @@ def test_multi_slot_model_download_goes_to_the_slot() -> None:
     assert bytes(stamp.eeprom[2 * 2048 + 0x7F0 : 2 * 2048 + 0x800]) == last[1:17]
 
 
+def test_slot_for_a_bs2_is_a_usage_error() -> None:
+    code, _, err = run("flash", str(CORPUS / "debug_20.json"), "--slot", "2", "--port", "bs2sim://")
+    assert code == 2 and "--slot 2: the BS2 has no program slots" in err
+
+
 def test_wrong_model_for_an_image_target() -> None:
     code, _, err = run(
         "flash",

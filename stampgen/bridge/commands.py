@@ -55,6 +55,11 @@ def flash(
     from stampgen.bridge.transport import SerialLink
 
     loaded = image.load(program, _stamp(stamp))  # a bad file fails before the port is touched
+    if slot and not loaded.model.slots:
+        raise UsageError(
+            f"--slot {slot}: the {loaded.model.name} has no program slots "
+            "(slots 0-7 are for the BS2e, BS2sx, BS2p, BS2pe and BS2px)"
+        )
     device = _device(port)
     timeouts = Timeouts(id_s=id_timeout, packet_s=packet_timeout, attempts=retries)
     bar = ProgressBar(enabled=not no_progress)
