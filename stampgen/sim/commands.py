@@ -389,11 +389,11 @@ def plot_run(
     marks = [(s.x, s.y) for s in result.samples if s.ir_left == 0 or s.ir_right == 0]
     gains = f"k1={firmware.k1:g}, k2={firmware.k2:g}" if firmware.k1 is not None else firmware.label
     s = result.summary
-    when = "-" if s.time_s is None else f"{s.time_s:.2f} s"
-    note = (
-        f"reached: {s.reached}  time {when}  final error {s.final_error_cm:.1f} cm  "
-        f"collisions {s.collisions}"
-    )
+    outcome = f"reached the target in {s.time_s:.2f} s" if s.reached and s.time_s else "missed"
+    touches = {0: "no collision", 1: "1 collision"}.get(s.collisions, f"{s.collisions} collisions")
+    note = f"{outcome}, final error {s.final_error_cm:.1f} cm, {touches}"
+    if host is not None and len(host[1]):
+        note += f", at most {path_deviation(x, y, host[1], host[2]):.1f} cm from the float model"
     plot_tracks(
         path,
         world,

@@ -67,15 +67,26 @@ def draw_world(ax: Any, world: World, body_radius: float) -> None:
                 zorder=0,
             )
         )
-    for shape in world.obstacles:
+    for i, shape in enumerate(world.obstacles):
         if isinstance(shape, Circle):
             patch = CirclePatch((shape.cx, shape.cy), shape.r)
         else:
             patch = PolygonPatch(np.asarray(shape.points), closed=True)
-        patch.set(facecolor="#777", edgecolor="#333", zorder=2)
+        patch.set(
+            facecolor="#777", edgecolor="#333", zorder=2, label="obstacle" if i == 0 else None
+        )
         ax.add_patch(patch)
     s = world.start
-    ax.add_patch(CirclePatch((s.x, s.y), body_radius, fill=False, edgecolor="#2a7", zorder=3))
+    ax.add_patch(
+        CirclePatch(
+            (s.x, s.y),
+            body_radius,
+            fill=False,
+            edgecolor="#2a7",
+            zorder=3,
+            label="start: robot body and heading",
+        )
+    )
     ax.annotate(
         "",
         xy=(
@@ -97,7 +108,20 @@ def draw_world(ax: Any, world: World, body_radius: float) -> None:
                 zorder=3,
             )
         )
-        ax.plot([wx], [wy], "x" if last else "+", color="#c33" if last else "#e90", zorder=3)
+        label = None
+        if last:
+            label = f"target (circle: {world.tolerance_cm:g} cm tolerance)"
+        elif i == 0:
+            label = "waypoint"
+        ax.plot(
+            [wx],
+            [wy],
+            "x" if last else "+",
+            color="#c33" if last else "#e90",
+            zorder=3,
+            linestyle="none",
+            label=label,
+        )
 
 
 def plot_tracks(
@@ -125,10 +149,10 @@ def plot_tracks(
         ax.set_aspect("equal")
         ax.set_xlabel("x (cm)")
         ax.set_ylabel("y (cm)")
-        ax.set_title(title, fontsize=10)
-        if note:
-            ax.text(0.01, 0.01, note, transform=ax.transAxes, fontsize=7, va="bottom", color="#333")
-        ax.legend(loc="upper left", fontsize=8)
+        ax.set_title(title, fontsize=10, pad=18 if note else 6)
+        if note:  # the outcome, as a subtitle
+            ax.text(0.5, 1.01, note, transform=ax.transAxes, fontsize=8, ha="center", va="bottom")
+        ax.legend(loc="upper left", fontsize=7, framealpha=0.9)
         ax.grid(True, alpha=0.3)
         if world.bounds is not None:
             b = world.bounds
@@ -189,5 +213,5 @@ def _extent(k1: NDArray[np.float64], k2: NDArray[np.float64]) -> tuple[float, fl
 
 def _save(fig: Any, path: str | Path) -> Path:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png")
+    fig.savefig(buf, format="png", bbox_inches="tight", pad_inches=0.1)
     return write_atomic(path, buf.getvalue())

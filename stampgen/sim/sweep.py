@@ -114,7 +114,7 @@ def sweep(
     if n > MAX_PAIRS:
         raise UsageError(f"the sweep has {n} pairs; at most {MAX_PAIRS} are allowed")
     if not (math.isfinite(duration_s) and duration_s > 0):
-        raise UsageError(f"--max-time must be a positive number of seconds, got {duration_s}")
+        raise UsageError(f"--max-time must be a positive number of seconds, got {duration_s:g}")
     k1g, k2g = np.meshgrid(k1s, k2s)  # (len(k2), len(k1))
     common = _model_args(world, duration_s, period_s, robot, stop_radius_cm)
     if avoidance is not None and world.sensed:
