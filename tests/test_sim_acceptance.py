@@ -12,19 +12,28 @@ import math
 import numpy as np
 import pytest
 
+from stampgen.design.reference import simulate
+from stampgen.design.robot import DEFAULT_ROBOT
 from stampgen.sim.commands import build_firmware, control_period_s
 from stampgen.sim.loop import SimResult, run_image
 from stampgen.sim.metrics import path_deviation
-from stampgen.sim.sweep import host_trajectory
-from stampgen.sim.world import World, load_world
+from stampgen.sim.robot import RobotParams
+from stampgen.sim.sweep import host_trajectory, model_args
+from stampgen.sim.world import Pose, World, load_world
+
+#: the wheel lag the firmware knows nothing about, over robot.md §4.2's range (30-150 ms):
+#: the figures must not depend on the simulator's default 60 ms
+LAGS = (0.03, 0.06, 0.15)
 
 
-def closed_loop(k1: float, k2: float, world: World) -> tuple[SimResult, float]:
+def closed_loop(
+    k1: float, k2: float, world: World, tau_s: float = 0.06, template: str | None = None
+) -> tuple[SimResult, float]:
     """Run the built firmware; return the result and the firmware's control period (s)."""
-    fw = build_firmware(k1, k2, world)
+    fw = build_firmware(k1, k2, world, template=template)
     period = control_period_s(fw.record)
     assert period is not None
-    return run_image(fw.image, world, max_time_s=60.0), period
+    return run_image(fw.image, world, max_time_s=60.0, params=RobotParams(tau_s=tau_s)), period
 
 
 def bearing_deg(world: World, result: SimResult) -> tuple[np.ndarray, np.ndarray]:
@@ -35,10 +44,15 @@ def bearing_deg(world: World, result: SimResult) -> tuple[np.ndarray, np.ndarray
     return (alpha + 180.0) % 360.0 - 180.0, np.hypot(gx - x, gy - y)
 
 
-def test_figure6_reaches_target_on_the_float_models_path() -> None:
-    """k1 = 1, k2 = 10: within 3 cm of the target, within 5 cm of the float model's path."""
+@pytest.mark.parametrize("tau_s", LAGS)
+def test_figure6_reaches_target_on_the_float_models_path(tau_s: float) -> None:
+    """k1 = 1, k2 = 10: within 3 cm of the target, within 5 cm of the float model's path.
+
+    (Measured: 1.5-1.6 cm from the target and 1.2-1.3 cm from the float model's path over the
+    whole lag range.)
+    """
     world = load_world("square")
-    result, period = closed_loop(1.0, 10.0, world)
+    result, period = closed_loop(1.0, 10.0, world, tau_s)
     s = result.summary
     assert s.reached and s.final_error_cm <= 3.0
     assert s.collisions == 0
@@ -56,19 +70,31 @@ def test_figure7_k2_zero_keeps_the_bearing_and_spirals_in() -> None:
     """k1 = 10, k2 = 0: α̇ = -k2 α = 0, so α stays at α0 and the path is a logarithmic spiral.
 
     robot.md §2.2: with the paper's law v = k1 d cos α, ω = k2 α + k1 sin α cos α, the closed
-    loop gives α̇ = -k2 α exactly; with k2 = 0 the bearing of the target never changes. Seen
-    from a constant bearing α0 the target is approached on a log spiral, whose length from
-    distance d0 down to d is (d0 - d) / cos α0. Here α0 = atan2(50, 100) = 26.57°, so the path
-    is 1/cos α0 = 1.118 times the straight distance, and the robot still arrives (cos α0 ≠ 0).
-    Saturation scales v and ω together, so it changes the speed along the spiral, not its shape.
+    loop gives α̇ = -k2 α exactly; with k2 = 0 the bearing of the target never changes (§4.4:
+    "a sharp check that the firmware computes ω = k2 α + k1 sin α cos α"). Seen from a constant
+    bearing α0 the target is approached on a log spiral, whose length from distance d0 down to
+    d is (d0 - d) / cos α0. Here α0 = atan2(50, 100) = 26.57°, so the path is 1/cos α0 = 1.118
+    times the straight distance, and the robot still arrives (cos α0 ≠ 0). Saturation scales v
+    and ω together, so it changes the speed along the spiral, not its shape.
     """
     world = load_world("square")
-    result, _ = closed_loop(10.0, 0.0, world)
+    result, period = closed_loop(10.0, 0.0, world)
     alpha0 = math.degrees(math.atan2(50.0, 100.0))
+    # the float model (same saturation, same control period) holds α to a fraction of a degree
+    # until the last 30 cm: k1 T = 0.46 is not small, but saturation makes the step k1 s T tiny
+    host = simulate(10.0, 0.0, **model_args(world, 60.0, period, DEFAULT_ROBOT, 1.0))
+    hx, hy, hth = host.x[:, 0], host.y[:, 0], host.theta[:, 0]
+    gx, gy = world.target
+    host_alpha = np.degrees(np.arctan2(gy - hy, gx - hx) - hth)
+    host_far = np.hypot(gx - hx, gy - hy) > 30.0
+    assert np.abs(host_alpha[host_far] - alpha0).max() < 0.5
+    # The firmware's α drifts down by up to 4.5° before d = 30 cm, in its own dead-reckoned
+    # estimate as much as in the simulated truth: its wheel scaling (v ± w times VMax / the
+    # faster wheel) divides with truncation, which rounds the slower wheel's speed level down,
+    # i.e. always turns a little more than the law asks. (Measured: rounding that division
+    # instead keeps α within 1° of α0.) The drift grows as 1/d near the goal, so the check
+    # stops at 30 cm.
     alpha, d = bearing_deg(world, result)
-    # α drifts by a few degrees on the way in: brads are 1.4°, SIN·COS is quantized, and the
-    # dead reckoning runs one control period ahead of the wheels it describes. Within 30 cm of
-    # the goal those offsets grow as 1/d, so the check stops there.
     far = d > 30.0
     assert far.sum() > 100
     assert np.abs(alpha[far] - alpha0).max() < 6.0
@@ -76,25 +102,57 @@ def test_figure7_k2_zero_keeps_the_bearing_and_spirals_in() -> None:
     assert s.reached
     d0 = math.hypot(100.0, 50.0)
     spiral = (d0 - s.final_error_cm) / math.cos(math.radians(alpha0))
-    assert s.path_length_cm == pytest.approx(spiral, rel=0.03)
+    assert s.path_length_cm == pytest.approx(spiral, rel=0.03)  # 1.8 % short (the drift)
     # the straight-line firmware (k2 = 10) covers the distance on a much shorter path
     straight, _ = closed_loop(1.0, 10.0, world)
     assert straight.summary.path_length_cm < s.path_length_cm - 8.0
 
 
-def test_figure8_goes_around_the_obstacle() -> None:
+def test_figure7_k2_zero_goal_abeam_never_moves_goal_behind_backs_in() -> None:
+    """The same analysis at the two bearings it singles out (robot.md §2.2):
+
+    * α0 = ±90°: cos α0 = 0 makes v = k1 d cos α = 0 and ω = k1 sin α cos α = 0, and k2 = 0
+      adds nothing: the robot never moves ("α0 = ±90° never arrives");
+    * α0 = 180° (goal straight behind): v < 0 and sin α = 0, so it backs straight in; a
+      2-quadrant arctangent would see α = 0 and drive away.
+    """
+    for goal in ((0.0, 60.0), (0.0, -60.0)):
+        world = World(name="abeam", start=Pose(0.0, 0.0, 0.0), waypoints=(goal,))
+        fw = build_firmware(10.0, 0.0, world)
+        result = run_image(fw.image, world, max_time_s=20.0)
+        assert result.summary.path_length_cm == 0.0 and not result.summary.reached
+        assert {(r.left_width, r.right_width) for r in result.samples[1:]} == {(750.0, 750.0)}
+    world = World(name="behind", start=Pose(0.0, 0.0, 0.0), waypoints=((-100.0, 0.0),))
+    result = run_image(build_firmware(10.0, 0.0, world).image, world, max_time_s=20.0)
+    _, x, y, th = result.arrays()
+    assert result.summary.reached
+    assert np.all(np.diff(x) <= 1e-9)  # only ever backwards along -x...
+    assert np.abs(y).max() < 1.0 and np.degrees(np.abs(th)).max() < 1.0  # ...facing +x
+
+
+@pytest.mark.parametrize("tau_s", LAGS)
+def test_figure8_goes_around_the_obstacle(tau_s: float) -> None:
     """Obstacle avoidance (eq. 5, f_r = 100 cm, d = 5 cm): reaches the target, never touches.
 
     This needs dead reckoning that stays right through the swerves: every branch of a pass
     must take the time the firmware's constants assume (a first version whose IR branch ran
     5 ms short drifted 18° off and grazed the can; the simulator's telemetry track showed it).
+    (Measured: the body passes the can 2.6-3.1 cm clear and ends 1.5-2.1 cm from the target
+    over the lag range.)
     """
     world = load_world("square_obstacle")
-    result, _ = closed_loop(1.0, 10.0, world)
+    result, _ = closed_loop(1.0, 10.0, world, tau_s)
     s = result.summary
     assert any(row.ir_left == 0 or row.ir_right == 0 for row in result.samples)  # it saw the can
-    assert s.collisions == 0 and s.min_clearance_cm is not None and s.min_clearance_cm > 0
+    assert s.collisions == 0 and s.min_clearance_cm is not None and s.min_clearance_cm > 1.0
     assert s.reached
+
+
+def test_figure8_the_can_is_really_in_the_way() -> None:
+    """The control experiment: the same gains without avoidance drive into the can."""
+    world = load_world("square_obstacle")
+    result, _ = closed_loop(1.0, 10.0, world, template="path_following")
+    assert result.summary.collisions >= 1
 
 
 def test_waypoint_tour_in_the_walled_box() -> None:

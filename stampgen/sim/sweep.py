@@ -116,7 +116,7 @@ def sweep(
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise UsageError(f"--max-time must be a positive number of seconds, got {duration_s:g}")
     k1g, k2g = np.meshgrid(k1s, k2s)  # (len(k2), len(k1))
-    common = _model_args(world, duration_s, period_s, robot, stop_radius_cm)
+    common = model_args(world, duration_s, period_s, robot, stop_radius_cm)
     if avoidance is not None and world.sensed:
         common.update(obstacles=world.sensed, avoidance=avoidance)
     flat1, flat2 = k1g.ravel(), k2g.ravel()
@@ -200,14 +200,14 @@ def host_trajectory(
     With `avoidance` (obstacle_avoidance firmware) the model's IR headlights see the world's
     obstacles and walls and it steers by eq. (5) as that firmware does.
     """
-    args = _model_args(world, duration_s, period_s, robot, stop_radius_cm)
+    args = model_args(world, duration_s, period_s, robot, stop_radius_cm)
     if avoidance is not None:
         args.update(obstacles=world.sensed, avoidance=avoidance)
     tr = simulate(k1, k2, **args)
     return tr.t, tr.x[:, 0], tr.y[:, 0]
 
 
-def _model_args(
+def model_args(
     world: World, duration_s: float, period_s: float, robot: Robot, stop_radius_cm: float
 ) -> dict[str, Any]:
     """The reference model's arguments for a world: the firmware's saturation and sampling."""
