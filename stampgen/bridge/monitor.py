@@ -7,7 +7,7 @@ CRSRX and CRSRY (they may arrive in separate reads).  Two renderings:
   meaning protocol.md 7's table and the manual's Table 5.6 give it: CLS, HOME, CRSRXY, cursor
   moves, BELL, BKSP (cursor back, nothing erased), TAB, LF (down one line, same column),
   CLREOL (the cursor's character and those right of it), CLRDN (the cursor's whole line and
-  every line below it; the cursor stays), CR (first column of the next line), CRSRX, CRSRY.
+  every line below it; the cursor stays), CR (first column of the next line), CRSRX, CRSRY;
   every code acts on its own (a CR LF pair moves down two lines, as the table reads);
 * ``text`` (a pipe or file): CR is a newline (CR LF / LF CR count once), TAB stays a tab,
   the other control codes and their arguments are dropped.
