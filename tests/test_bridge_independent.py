@@ -7,7 +7,8 @@ from the document, each rule tagged with its section.
   in a separate process, over a pty (paced, the default) and over RFC 2217, for a BS2 and for a
   multi-slot BS2sx it has to find by probing.
 * `StrictStamp` (section 8's state machine, to the letter) serves a pty in packet mode, so it
-  sees resets as TIOCPKT_FLUSHREAD, goes MUTE on any unexpected byte, replies a little late and
+  sees resets as TIOCPKT_FLUSHREAD (and answers each with three reflected-break 0x00 bytes,
+  *after* the host's flush), goes MUTE on any unexpected byte, replies a little late and
   records every protocol violation: a byte sent before its reply came (section 1: host strictly
   stop-and-wait), a flush outside a reset, a wrong line speed.  Our `stampgen flash` and
   `stampgen identify` run against it as subprocesses.
@@ -189,6 +190,7 @@ class StrictStamp(threading.Thread):
 
     REPLY_DELAY = 0.003  # firmware latency before a reply byte
     ACK_DELAY = 0.008  # EEPROM page write before the ACK (section 6: a few ms)
+    REFLECTED = 3  # 0x00 bytes sent on each reset ("emit 0-3 bytes 0x00 (reflected break)")
 
     def __init__(self, model: str = "BS2") -> None:
         super().__init__(daemon=True)
@@ -237,6 +239,7 @@ class StrictStamp(threading.Thread):
                     self.resets += 1
                     self.state, self._reply, self._packet = "WAIT_ID", None, bytearray()
                     self._id = 0
+                    os.write(self.master, b"\x00" * self.REFLECTED)  # section 8's choice
                 continue
             for byte in chunk[1:]:
                 self._byte(byte)
