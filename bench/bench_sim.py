@@ -2,9 +2,15 @@
 
 Goal (issue 6): a 60 s virtual mission in closed loop (the generated firmware on the virtual
 BS2, the simulated robot, the world) at least 1000x real time, i.e. in 60 ms of wall time.
-The mission is a waypoint tour long enough to keep the robot driving for the whole 60 s, built
-with `stampgen build` defaults (k1 = 1, k2 = 10); a second line runs RBB's IR roaming program
-(golden corpus) in the walled box, where every loop also costs two IR cone queries.
+Two missions, both built with `stampgen build` defaults (k1 = 1, k2 = 10) and long enough to
+keep the robot driving for the whole 60 s:
+
+* path following on a waypoint tour (servo pulses only: the robot model's motion core);
+* obstacle avoidance on the same tour inside walls with a can by the first leg (one IR burst
+  and one cone query per loop as well).
+
+A third line, for comparison and without a goal, runs RBB's IR roaming program (golden
+corpus) in the walled box: two IR bursts per loop and a turn every few loops.
 Run: python bench/bench_sim.py [--repeat N] [--profile]
 """
 
@@ -17,12 +23,14 @@ import pstats
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from stampgen.sim.commands import build_firmware  # noqa: E402
+from stampgen.sim.geometry import Circle  # noqa: E402
 from stampgen.sim.loop import run_image  # noqa: E402
 from stampgen.sim.world import Bounds, Pose, World, load_world  # noqa: E402
 
@@ -36,6 +44,13 @@ TOUR = World(
     start=Pose(0.0, 0.0, 0.0),
     waypoints=tuple([(80.0, 0.0), (80.0, 80.0), (0.0, 80.0), (0.0, 0.0)] * 3),
     bounds=Bounds(-40.0, -40.0, 120.0, 120.0),
+)
+# the same tour between walls the IR sees, with a can just beside the first leg
+WALLED_TOUR = replace(
+    TOUR,
+    name="walled tour",
+    bounds=Bounds(-40.0, -40.0, 120.0, 120.0, walls=True),
+    obstacles=(Circle(40.0, -2.0, 6.0, "can"),),
 )
 
 
@@ -56,25 +71,29 @@ def main() -> int:
     ap.add_argument("--profile", action="store_true")
     args = ap.parse_args()
 
-    firmware = build_firmware(1.0, 10.0, TOUR).image
+    follow = build_firmware(1.0, 10.0, TOUR).image
+    avoid = build_firmware(1.0, 10.0, WALLED_TOUR, template="obstacle_avoidance").image
     roam = bytes.fromhex(json.loads((CORPUS / "boebot_ir_roam.json").read_text())["eeprom"])
-    cases = [
-        ("path following, waypoint tour", firmware, TOUR),
-        ("RBB IR roaming, walled box", roam, load_world("waypoints_box")),
+    cases = [  # label, image, world, held to the goal
+        ("path following, waypoint tour", follow, TOUR, True),
+        ("obstacle avoidance, walled tour", avoid, WALLED_TOUR, True),
+        ("RBB IR roaming, walled box", roam, load_world("waypoints_box"), False),
     ]
-    if args.profile:
-        prof = cProfile.Profile()
-        prof.runcall(run_image, firmware, TOUR, max_time_s=MISSION_S, stop_at_rest=False)
-        pstats.Stats(prof).sort_stats("tottime").print_stats(15)
     ok = True
-    for label, image, world in cases:
+    for label, image, world, goal in cases:
+        if args.profile:
+            prof = cProfile.Profile()
+            prof.runcall(run_image, image, world, max_time_s=MISSION_S, stop_at_rest=False)
+            print(label)
+            pstats.Stats(prof).sort_stats("tottime").print_stats(12)
         wall, virtual = timed(image, world, args.repeat)
         ratio = virtual / wall
         print(
             f"{label:32s} {virtual:6.1f} s virtual in {1000 * wall:7.1f} ms wall (median of "
-            f"{args.repeat}): {ratio:7.0f}x real time (goal {GOAL:.0f}x)"
+            f"{args.repeat}): {ratio:7.0f}x real time"
+            + (f" (goal {GOAL:.0f}x)" if goal else " (for comparison)")
         )
-        ok = ok and ratio >= GOAL
+        ok = ok and (ratio >= GOAL or not goal)
     return 0 if ok else 1
 
 

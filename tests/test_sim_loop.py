@@ -98,6 +98,37 @@ def test_ir_roaming_avoids_walls() -> None:
     assert any(row.ir_left == 0 or row.ir_right == 0 for row in result.samples)  # it saw walls
 
 
+def test_ir_reads_far_from_everything_skip_no_detection() -> None:
+    """An IR read skips integrating up to the burst when no shape can be within reach (a
+    speed bound): the same image with that shortcut off gives the same run.
+    """
+    from stampgen.sim.robot import BoeBot
+
+    class Exact(BoeBot):
+        def _surely_blind(self, t_us: float, side: float, sensitivity: float) -> bool:
+            return False
+
+    world = load_world("waypoints_box")
+    runs = []
+    for cls in (BoeBot, Exact):  # type: ignore[misc]
+        m = Machine(image("boebot_ir_roam"))
+        bot = cls(world)
+        m.attach(bot)
+        m.run(until_us=20e6)
+        bot.settle(20e6)
+        runs.append(bot.samples)
+    fast, exact = runs
+    assert len(fast) > 500 and len(fast) == len(exact)
+    # the same readings and commands; poses equal but for rounding (one breakpoint fewer)
+    assert [s[4:] for s in fast] == [s[4:] for s in exact]
+    worst = max(
+        max(abs(a.x - b.x), abs(a.y - b.y), abs(a.theta - b.theta))
+        for a, b in zip(fast, exact, strict=True)
+    )
+    assert worst < 1e-9
+    assert any(s.ir_left == 0 for s in fast) and any(s.ir_left == 1 for s in fast)
+
+
 def test_loop_period_of_the_textbook_loop() -> None:
     """PULSOUT 13,850 : PULSOUT 12,650 : PAUSE 20 in FOR..NEXT: RBB's 24.6 ms (± 0.4)."""
     period = measure_loop_period(image("boebot_forward"), open_floor(), skip_s=2.1, measure_s=2.0)

@@ -205,6 +205,8 @@ class BoeBot(Device):
         self._wh_yaw = math.radians(p.whisker_yaw_deg)
         self._sens_cache: dict[tuple[int, int], float] = {}
         self._reach_cache: dict[float, tuple[_Reach, ...]] = {}
+        # the IR apex's top speed per unit of wheel speed (see _surely_blind)
+        self._ir_speed_factor = 1.0 + 2.0 * math.hypot(*p.ir_offset_cm) / self.robot.wheelbase_cm
 
     # ---- the device interface ----------------------------------------------------------------
 
@@ -245,13 +247,16 @@ class BoeBot(Device):
         if pin != LEFT_LED and pin != RIGHT_LED:
             return
         end = t_us + duration_us
-        self.advance(end)
         receiver = LEFT_IR if pin == LEFT_LED else RIGHT_IR
+        side = +1.0 if pin == LEFT_LED else -1.0
         key = (freq1, freq2)
         sens = self._sens_cache.get(key)
         if sens is None:
             sens = self._sens_cache[key] = max(ir_sensitivity(freq1), ir_sensitivity(freq2))
-        seen = sens > 0.0 and self._ir_sees(+1.0 if pin == LEFT_LED else -1.0, sens)
+        seen = False
+        if sens > 0.0 and not self._surely_blind(end, side, sens):
+            self.advance(end)  # the pose at the end of the burst decides
+            seen = self._ir_sees(side, sens)
         if self.params.ir_miss and seen and self._rng.random() < self.params.ir_miss:
             seen = False
         if self.params.ir_false and not seen and self._rng.random() < self.params.ir_false:
@@ -308,6 +313,33 @@ class BoeBot(Device):
                 if cone_distance(ax, ay, heading, self._ir_half, shape) <= reach:
                     return True
         return False
+
+    def _surely_blind(self, t_us: float, side: float, sensitivity: float) -> bool:
+        """Can no shape be in reach of this sensor at `t_us`, however the robot moved since the
+        last integrated instant? Then the read needs no pose (and no integration up to it).
+
+        No point of the robot within r of the axle midpoint moves faster than w (1 + 2 r / L),
+        w the fastest wheel speed it can have meanwhile: the larger of the current speeds and
+        the targets (the lag moves monotonically between them). A heading random walk has no
+        such bound: then the read always integrates.
+        """
+        boxes = self._in_reach(sensitivity)
+        if not boxes:
+            return True
+        if self._walk:
+            return False
+        w = max(abs(self.v_left), abs(self.v_right), abs(self._cmd[0]), abs(self._cmd[1]))
+        for _, _, speed in self._pending:
+            w = max(w, abs(speed))
+        travel = w * self._ir_speed_factor * (t_us - self.t_us) * 1e-6
+        p = self.params
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        ox, oy = p.ir_offset_cm[0], side * p.ir_offset_cm[1]
+        ax, ay = self.x + c * ox - s * oy, self.y + s * ox + c * oy
+        for x0, y0, x1, y1, _, _ in boxes:
+            if x0 - travel <= ax <= x1 + travel and y0 - travel <= ay <= y1 + travel:
+                return False
+        return True
 
     def _in_reach(self, sensitivity: float) -> tuple[_Reach, ...]:
         """Per shape: its bounding box grown by the IR range at this sensitivity, the range, it.
