@@ -54,15 +54,20 @@ WALLED_TOUR = replace(
 )
 
 
-def timed(image: bytes, world: World, repeat: int) -> tuple[float, float]:
-    """(median wall s, virtual s) of `repeat` full runs."""
-    walls, virtual = [], 0.0
+def timed(image: bytes, world: World, repeat: int) -> tuple[float, float, float]:
+    """(median wall s, median CPU s, virtual s) of `repeat` full runs.
+
+    The goal is on wall time; the process's CPU time is printed beside it because on a busy
+    machine (this one is shared) the wall time also counts the time others had the core.
+    """
+    walls, cpus, virtual = [], [], 0.0
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         result = run_image(image, world, max_time_s=MISSION_S, stop_at_rest=False)
         walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
         virtual = result.virtual_s
-    return statistics.median(walls), virtual
+    return statistics.median(walls), statistics.median(cpus), virtual
 
 
 def main() -> int:
@@ -86,11 +91,11 @@ def main() -> int:
             prof.runcall(run_image, image, world, max_time_s=MISSION_S, stop_at_rest=False)
             print(label)
             pstats.Stats(prof).sort_stats("tottime").print_stats(12)
-        wall, virtual = timed(image, world, args.repeat)
+        wall, cpu, virtual = timed(image, world, args.repeat)
         ratio = virtual / wall
         print(
-            f"{label:32s} {virtual:6.1f} s virtual in {1000 * wall:7.1f} ms wall (median of "
-            f"{args.repeat}): {ratio:7.0f}x real time"
+            f"{label:32s} {virtual:4.0f} s virtual in {1000 * wall:5.1f} ms wall, "
+            f"{1000 * cpu:5.1f} ms CPU (medians of {args.repeat}): {ratio:5.0f}x real time"
             + (f" (goal {GOAL:.0f}x)" if goal else " (for comparison)")
         )
         ok = ok and (ratio >= GOAL or not goal)

@@ -210,7 +210,11 @@ class BoeBot(Device):
 
     # ---- the device interface ----------------------------------------------------------------
 
+    # The virtual BS2 stamps events with ints; the robot's clock is a float. Converting on the
+    # way in keeps the hot arithmetic float-only (mixed int/float operations are slower).
+
     def pulse(self, t_us: float, pin: int, width_us: float) -> None:
+        t_us, width_us = float(t_us), float(width_us)
         if pin == LEFT_SERVO:
             side = 0
             # the trace row needs the pose at the pulse's start: the only reason to move now
@@ -246,7 +250,7 @@ class BoeBot(Device):
             return
         if pin != LEFT_LED and pin != RIGHT_LED:
             return
-        end = t_us + duration_us
+        end = float(t_us + duration_us)
         receiver = LEFT_IR if pin == LEFT_LED else RIGHT_IR
         side = +1.0 if pin == LEFT_LED else -1.0
         key = (freq1, freq2)
@@ -392,6 +396,7 @@ class BoeBot(Device):
 
     def advance(self, t_us: float) -> None:
         """Move the robot forward in virtual time to `t_us` (never backwards)."""
+        t_us = float(t_us)
         t = self.t_us
         if t >= t_us:
             return
