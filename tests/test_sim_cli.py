@@ -60,6 +60,7 @@ def test_simulate_text_trace_and_plot(tmp_path: Path) -> None:
     assert {r["pulse_left"] for r in rows[1:-1]} == {"850"}
     assert float(rows[-1]["x_cm"]) == pytest.approx(50.2, abs=0.5)
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "the plot has no host-model path: the gains are unknown" in err  # a bare image
 
 
 def test_simulate_builds_firmware_with_k1_k2() -> None:
@@ -293,6 +294,7 @@ def test_trace_carries_the_firmwares_telemetry_estimate(tmp_path: Path) -> None:
         "--json",
     )
     assert code == 0, err
+    assert "note" not in err  # built here: the host model's path is on the plot
     rows = [r for r in csv.DictReader(io.StringIO(trace.read_text())) if r["est_x_cm"]]
     assert len(rows) > 50
     # the estimate tracks the truth to within a few cm all the way (dead reckoning is good

@@ -289,6 +289,19 @@ def summary_text(out: dict[str, Any], world: World) -> str:
     return "\n".join(lines)
 
 
+#: the trace's columns (the issue's t, x, y, θ, both pulse widths, the IR readings), in order
+TRACE_COLUMNS = (
+    "t_s",
+    "x_cm",
+    "y_cm",
+    "theta_deg",
+    "pulse_left",
+    "pulse_right",
+    "in9_ir_left",
+    "in0_ir_right",
+)
+
+
 def trace_csv(result: SimResult, pos_per_cm: float | None) -> str:
     """Robot truth per left-servo pulse, with the firmware's own telemetry estimate beside it.
 
@@ -318,16 +331,7 @@ def trace_csv(result: SimResult, pos_per_cm: float | None) -> str:
             row["est_heading_deg"] = round((est["heading_deg"] + start_deg) % 360.0, 3)
             row["est_t_s"] = est["t_s"]
         rows.append(row)
-    cols = [
-        "t_s",
-        "x_cm",
-        "y_cm",
-        "theta_deg",
-        "pulse_left",
-        "pulse_right",
-        "in9_ir_left",
-        "in0_ir_right",
-    ]
+    cols = list(TRACE_COLUMNS)
     if tlm:
         cols += (["est_x_cm", "est_y_cm"] if pos_per_cm else []) + ["est_heading_deg", "est_t_s"]
     return rows_to_csv(cols, rows)
@@ -361,6 +365,11 @@ def simulate_command(
         write_atomic(trace, trace_csv(result, firmware.pos_per_cm))
     if plot:
         plot_run(plot, firmware, world, result, host, params)
+        if host is None and echo_err:
+            echo_err(
+                "stampgen: note: the plot has no host-model path: the gains are unknown "
+                "(no build record NAME.json beside the firmware)"
+            )
     echo(json.dumps(out) if as_json else summary_text(out, world))
     return out
 
