@@ -335,7 +335,7 @@ class BoeBot(Device):
         w = max(abs(self.v_left), abs(self.v_right), abs(self._cmd[0]), abs(self._cmd[1]))
         for _, _, speed in self._pending:
             w = max(w, abs(speed))
-        travel = w * self._ir_speed_factor * (t_us - self.t_us) * 1e-6
+        travel = w * self._ir_speed_factor * max(0.0, t_us - self.t_us) * 1e-6
         p = self.params
         c, s = math.cos(self.theta), math.sin(self.theta)
         ox, oy = p.ir_offset_cm[0], side * p.ir_offset_cm[1]
