@@ -492,6 +492,9 @@ def _world_help() -> str:
               help="With --k1/--k2: eq. (5) f_r.")
 @click.option("--d", "d", type=float, default=5.0, show_default=True, metavar="CM",
               help="With --k1/--k2: eq. (5) d.")
+@click.option("--hold", type=int, default=4, show_default=True, metavar="CYCLES",
+              help="With --k1/--k2: obstacle_avoidance keeps steering away this many control "
+                   "cycles after the IR last saw something, 1..15.")
 @click.option("--telemetry", type=click.IntRange(0, 255), default=0, show_default=True,
               metavar="N", help="With --k1/--k2: a telemetry line every N loops.")
 @click.option("--stop-radius", type=float, default=None, metavar="CM",
@@ -513,7 +516,7 @@ def _world_help() -> str:
 @expected_errors
 def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str | None,
                  plot: str | None, as_json: bool, k1: float | None, k2: float | None,
-                 template: str | None, fr: float, d: float, telemetry: int,
+                 template: str | None, fr: float, d: float, hold: int, telemetry: int,
                  stop_radius: float | None,
                  calibration: str | None, noise: bool, seed: int, trim_left: float,
                  trim_right: float, tau_ms: float | None, help_world: bool) -> None:
@@ -542,8 +545,8 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
     robot = commands.robot_model(calibration)
     params = commands.robot_params(seed, noise, trim_left, trim_right, tau_ms)
     fw = commands.resolve_firmware(firmware, k1, k2, world, template=template, fr=fr, d=d,
-                                   telemetry=telemetry, stop_radius=stop_radius, robot=robot,
-                                   calibration=calibration)
+                                   hold=hold, telemetry=telemetry, stop_radius=stop_radius,
+                                   robot=robot, calibration=calibration)
     commands.simulate_command(fw, world, max_time=max_time, trace=trace, plot=plot,
                               as_json=as_json, robot=robot, params=params, echo=click.echo,
                               echo_err=lambda s: click.echo(s, err=True))
