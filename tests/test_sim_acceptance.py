@@ -59,11 +59,40 @@ def test_figure6_reaches_target_on_the_float_models_path(tau_s: float) -> None:
     _, hx, hy = host_trajectory(1.0, 10.0, world, period_s=period, stop_radius_cm=2.0)
     _, x, y, _ = result.arrays()
     assert path_deviation(x, y, hx, hy) <= 5.0
-    # k2 = 10 turns the bearing error away in ~0.1 s (robot.md §2.2): once moving, the robot
-    # points at the target (saturation and the 1.4° brad make "0" a few degrees)
+    # The bearing: not e^(-k2 t) here, because the wheels saturate at once (v = k1 d is 112
+    # cm/s at the start) and the firmware scales v and ω by one factor s < 1 (robot.md §2.3).
+    # Then α̇ = -s k2 α and ḋ = -s k1 d cos²α, so s drops out against the distance:
+    # d ln α / d ln d = k2 / (k1 cos²α). From α0 = 26.57° at d0 = 111.8 cm this predicts 7.9° at
+    # 100 cm, 2.7° at 90 cm, 0.8° at 80 cm. The firmware follows it to within 2 brads (2.8°: its
+    # bearing and heading are whole brads; measured 1.8-2.0°), the float model to 0.5°.
     alpha, d = bearing_deg(world, result)
-    moving = np.nonzero(d < 0.9 * math.hypot(*world.to_robot_frame(world.target)))[0]
-    assert np.abs(alpha[moving[0] : moving[0] + 100]).max() < 8.0
+    d0 = math.hypot(100.0, 50.0)
+    span = (d < d0 - 0.5) & (d > 30.0)
+    assert span.sum() > 100
+    law = bearing_law_deg(d[span], math.atan2(50.0, 100.0), d0, k1=1.0, k2=10.0)
+    assert np.abs(alpha[span] - law).max() < 2.8
+    host = simulate(1.0, 10.0, **model_args(world, 60.0, period, DEFAULT_ROBOT, 1.0))
+    hx, hy, hth = host.x[:, 0], host.y[:, 0], host.theta[:, 0]
+    h_alpha = np.degrees(np.arctan2(50.0 - hy, 100.0 - hx) - hth)
+    h_d = np.hypot(100.0 - hx, 50.0 - hy)
+    h_span = (h_d < d0 - 0.5) & (h_d > 30.0)
+    law = bearing_law_deg(h_d[h_span], math.atan2(50.0, 100.0), d0, k1=1.0, k2=10.0)
+    assert np.abs(h_alpha[h_span] - law).max() < 0.5
+
+
+def bearing_law_deg(
+    d: np.ndarray, alpha0: float, d0: float, *, k1: float, k2: float, steps: int = 4000
+) -> np.ndarray:
+    """α (deg) at each distance d by d ln α / d ln d = k2 / (k1 cos²α), from α0 (rad) at d0.
+
+    (α̇ = -k2 α and ḋ = -k1 d cos²α of robot.md §2.2, both times the same saturation factor,
+    divided.) Integrated in ln d with small explicit steps, all distances at once.
+    """
+    a = np.full(d.shape, alpha0)
+    h = (np.log(d) - math.log(d0)) / steps
+    for _ in range(steps):
+        a = a * np.exp(k2 / (k1 * np.cos(a) ** 2) * h)
+    return np.degrees(a)
 
 
 def test_figure7_k2_zero_keeps_the_bearing_and_spirals_in() -> None:
