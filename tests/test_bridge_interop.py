@@ -8,8 +8,10 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
+import socket
 import threading
 import time
 from pathlib import Path
@@ -35,56 +37,77 @@ class ForeignStamp(threading.Thread):
     """A minimal BS2 as someone else might write it: echo, answer B/S/2/version, ACK packets.
 
     It keeps no reset state at all and ignores the pty's packet mode, so our host's resets
-    (DTR/BREAK fail silently on a pty, the flush is invisible to it) must not matter.
+    (DTR/BREAK fail silently on a pty, the flush is invisible to it) must not matter.  With
+    `tcp=True` it listens on a loopback TCP port instead (for `socket://`, which has no modem
+    lines and no BREAK at all).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, tcp: bool = False) -> None:
         super().__init__(daemon=True)
-        import pty
-
-        self.master, self.slave = pty.openpty()
-        import tty
-
-        tty.setraw(self.slave)
-        self.path = os.ttyname(self.slave)
         self.received = bytearray()
         self.packets: list[bytes] = []
         self.stop = False
+        self._packet = bytearray()
+        self._last = -1
+        self.server: socket.socket | None = None
+        if tcp:
+            self.server = socket.create_server(("127.0.0.1", 0))
+            self.path = f"socket://127.0.0.1:{self.server.getsockname()[1]}"
+            return
+        import pty
+        import tty
+
+        self.master, self.slave = pty.openpty()
+        tty.setraw(self.slave)
+        self.path = os.ttyname(self.slave)
+
+    def respond(self, byte: int) -> bytes:
+        """The hardware echo, plus the firmware's reply if this byte gets one."""
+        self.received.append(byte)
+        out = bytes([byte])
+        if self._packet or byte >= 0x80:
+            self._packet.append(byte)
+            if len(self._packet) == 18:
+                self.packets.append(bytes(self._packet))
+                out += b"\x00" if sum(self._packet) % 256 == 0 else b"\x01"
+                self._packet.clear()
+        elif byte in b"BS2":
+            out += bytes([(256 - byte) & 0xFF])
+        elif byte == 0 and self._last == ord("2"):
+            out += b"\x10"
+        self._last = byte
+        return out
 
     def run(self) -> None:
         import select
 
-        packet = bytearray()
-        last = -1
+        if self.server is not None:
+            conn, _ = self.server.accept()
+            fd, read, write = conn, lambda: conn.recv(256), conn.sendall
+        else:
+            fd, read = self.master, lambda: os.read(self.master, 256)
+            write = functools.partial(os.write, self.master)
         while not self.stop:
-            ready, _, _ = select.select([self.master], [], [], 0.05)
+            ready, _, _ = select.select([fd], [], [], 0.05)
             if not ready:
                 continue
             try:
-                data = os.read(self.master, 256)
+                data = read()
             except OSError:
                 continue
+            if not data and self.server is not None:
+                return  # the host hung up
             for byte in data:
-                self.received.append(byte)
-                out = bytes([byte])  # the hardware echo
-                if packet or byte >= 0x80:
-                    packet.append(byte)
-                    if len(packet) == 18:
-                        self.packets.append(bytes(packet))
-                        out += b"\x00" if sum(packet) % 256 == 0 else b"\x01"
-                        packet.clear()
-                elif byte in b"BS2":
-                    out += bytes([(256 - byte) & 0xFF])
-                elif byte == 0 and last == ord("2"):
-                    out += b"\x10"
-                last = byte
-                os.write(self.master, out)
+                write(self.respond(byte))
 
     def close(self) -> None:
         self.stop = True
-        self.join(2)
-        os.close(self.master)
-        os.close(self.slave)
+        if self.server is not None:
+            self.server.close()
+        else:
+            self.join(2)
+            os.close(self.master)
+            os.close(self.slave)
 
 
 @needs_pty
@@ -99,6 +122,22 @@ def test_our_flash_against_a_foreign_stamp() -> None:
         assert result.exit_code == 0, result.stderr
         raw = golden_raw("boebot_maneuvers")
         assert b"".join(stamp.packets) == raw  # byte-identical to the corpus
+        assert bytes(stamp.received) == b"BS2\x00" + raw + b"\x00"
+    finally:
+        stamp.close()
+
+
+def test_our_flash_over_socket_url() -> None:
+    """socket:// (raw TCP, no DTR, no BREAK, no flush signal) is accepted like any port."""
+    stamp = ForeignStamp(tcp=True)
+    stamp.start()
+    try:
+        result = CliRunner().invoke(
+            main, ["flash", str(CORPUS / "debug_20.json"), "--port", stamp.path, "--no-progress"]
+        )
+        assert result.exit_code == 0, result.stderr
+        raw = golden_raw("debug_20")
+        assert b"".join(stamp.packets) == raw
         assert bytes(stamp.received) == b"BS2\x00" + raw + b"\x00"
     finally:
         stamp.close()
