@@ -306,11 +306,14 @@ class BoeBot(Device):
 
     # ---- sensors -------------------------------------------------------------------------------
 
-    def _ir_sees(self, side: float, sensitivity: float) -> bool:
-        p = self.params
+    def _ir_apex(self, side: float) -> tuple[float, float]:
+        """Where the left (+1) or right (−1) IR pair sits at the current pose."""
         c, s = math.cos(self.theta), math.sin(self.theta)
-        ox, oy = p.ir_offset_cm[0], side * p.ir_offset_cm[1]
-        ax, ay = self.x + c * ox - s * oy, self.y + s * ox + c * oy
+        ox, oy = self.params.ir_offset_cm[0], side * self.params.ir_offset_cm[1]
+        return self.x + c * ox - s * oy, self.y + s * ox + c * oy
+
+    def _ir_sees(self, side: float, sensitivity: float) -> bool:
+        ax, ay = self._ir_apex(side)
         heading = self.theta + side * self._ir_yaw
         for x0, y0, x1, y1, reach, shape in self._in_reach(sensitivity):
             if x0 <= ax <= x1 and y0 <= ay <= y1:  # the sensor is near enough to look closer
@@ -336,10 +339,7 @@ class BoeBot(Device):
         for _, _, speed in self._pending:
             w = max(w, abs(speed))
         travel = w * self._ir_speed_factor * max(0.0, t_us - self.t_us) * 1e-6
-        p = self.params
-        c, s = math.cos(self.theta), math.sin(self.theta)
-        ox, oy = p.ir_offset_cm[0], side * p.ir_offset_cm[1]
-        ax, ay = self.x + c * ox - s * oy, self.y + s * ox + c * oy
+        ax, ay = self._ir_apex(side)
         for x0, y0, x1, y1, _, _ in boxes:
             if x0 - travel <= ax <= x1 + travel and y0 - travel <= ay <= y1 + travel:
                 return False
