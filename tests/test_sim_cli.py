@@ -63,6 +63,16 @@ def test_simulate_text_trace_and_plot(tmp_path: Path) -> None:
     assert "the plot has no host-model path: the gains are unknown" in err  # a bare image
 
 
+def test_simulate_text_names_an_overlap() -> None:
+    """Path following straight through square_obstacle's can: the text says it ran into it."""
+    code, out, err = run(
+        "simulate", "--k1", "1", "--k2", "10", "--template", "path_following", "--world",
+        "square_obstacle",
+    )  # fmt: skip
+    assert code == 0, err
+    assert "the body ran into an obstacle by up to " in out and "1 collision" in out
+
+
 def test_simulate_builds_firmware_with_k1_k2() -> None:
     code, out, err = run("simulate", "--k1", "1", "--k2", "10", "--world", "square", "--json")
     assert code == 0, err

@@ -272,9 +272,14 @@ def summary_text(out: dict[str, Any], world: World) -> str:
             f"{out['final_error_cm']:.1f} cm (tolerance {world.tolerance_cm:g} cm)"
         )
     if out["min_clearance_cm"] is not None:
+        gap = out["min_clearance_cm"]
+        near = (
+            f"closest approach to an obstacle {gap:.1f} cm"
+            if gap >= 0
+            else f"the body ran into an obstacle by up to {-gap:.1f} cm"
+        )
         lines.append(
-            f"closest approach to an obstacle {out['min_clearance_cm']:.1f} cm, "
-            f"{out['collisions']} collision{'s' if out['collisions'] != 1 else ''}"
+            f"{near}, {out['collisions']} collision{'s' if out['collisions'] != 1 else ''}"
         )
     elif out["collisions"]:
         lines.append(f"left the platform {out['collisions']} time(s)")
