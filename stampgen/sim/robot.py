@@ -18,7 +18,9 @@ Model (numbers from ../shared/spec/robot.md §4; each is a field of `RobotParams
 * Kinematics: v = (v_R + v_L)/2, ω = (v_R − v_L)/L. Between breakpoints (pin events, pulse
   ends, hold expiries) both wheels relax exponentially towards constant targets, so θ(t) has a
   closed form and x, y are integrated with 4-point Gauss–Legendre on sub-intervals no longer
-  than τ/2, 2-point on steps under τ/16 (relative error below 1e-8); once the lag has
+  than τ/2, 2-point on steps under τ/16 (relative error of the step's travel below 1e-9 and
+  4e-8 respectively, measured against a 20-point rule over random speeds, lags and turn
+  rates up to a full-speed spin); once the lag has
   settled the closed-form arc is used.
 * IR: LEDs on P8 (left) and P2 (right), receivers on P9 and P0, mounted `ir_offset_cm` from the
   axle midpoint, yawed ±`ir_yaw_deg` outward, seeing a cone of half-angle `ir_half_angle_deg`.
@@ -87,7 +89,7 @@ _GL4 = (
     ((1.0 + _GL_B) / 2.0, _GL_WB),
 )
 _N4 = tuple(node for node, _ in _GL4)
-# 2-point rule for short steps (h ≤ τ/16: relative error below (1/16)^4 / 4320 ≈ 4e-9)
+# 2-point rule for short steps (h ≤ τ/16, the gaps between two pulses; see the module docstring)
 _N2A, _N2B = 0.5 - 0.5 / math.sqrt(3.0), 0.5 + 0.5 / math.sqrt(3.0)
 
 
