@@ -20,8 +20,7 @@ Model (numbers from ../shared/spec/robot.md §4; each is a field of `RobotParams
   closed form and x, y are integrated with 4-point Gauss–Legendre on sub-intervals no longer
   than τ/2, 2-point on steps under τ/16 (relative error of the step's travel below 1e-9 and
   4e-8 respectively, measured against a 20-point rule over random speeds, lags and turn
-  rates up to a full-speed spin); once the lag has
-  settled the closed-form arc is used.
+  rates up to a full-speed spin); once the lag has settled the closed-form arc is used.
 * IR: LEDs on P8 (left) and P2 (right), receivers on P9 and P0, mounted `ir_offset_cm` from the
   axle midpoint, yawed ±`ir_yaw_deg` outward, seeing a cone of half-angle `ir_half_angle_deg`.
   A FREQOUT burst on an LED pin lights it; the receiver reads 0 (active low) for
