@@ -181,6 +181,10 @@ def plot_sweep(path: str | Path, result: SweepResult, *, title: str) -> Path:
         )
         ax1.set_title(f"success: {int(result.success.sum())} of {result.success.size}", fontsize=10)
         t = np.where(result.success, result.time_s, np.nan)
+        # a few very slow pairs (k1 near 0) would stretch the scale over everything else:
+        # colour the fastest 95 % and show the slower ones at the scale's end
+        ok = t[np.isfinite(t)]
+        top = float(np.percentile(ok, 95)) if ok.size else None
         im = ax2.imshow(
             t,
             origin="lower",
@@ -188,8 +192,10 @@ def plot_sweep(path: str | Path, result: SweepResult, *, title: str) -> Path:
             aspect="auto",
             cmap="viridis_r",
             interpolation="nearest",
+            vmax=top,
         )
-        fig.colorbar(im, ax=ax2, label="time to target (s)")
+        slower = ok.size and top is not None and float(ok.max()) > top
+        fig.colorbar(im, ax=ax2, label="time to target (s)", extend="max" if slower else "neither")
         ax2.set_title("time to target (successful pairs)", fontsize=10)
         for ax in (ax1, ax2):
             ax.set_xlabel("k1")
