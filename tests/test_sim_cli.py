@@ -250,6 +250,26 @@ def test_sweep_progress_bars_count_pairs_and_verify_runs() -> None:
     assert seen["verify"] == [2, 1, 1]
 
 
+def test_progress_bars_only_on_a_terminal(monkeypatch: pytest.MonkeyPatch) -> None:
+    """stderr a terminal: a click bar that ends at 100 %; not a terminal: no bar at all."""
+    from stampgen.cli import _terminal_progress
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    screen = Terminal()
+    monkeypatch.setattr(sys, "stderr", screen)
+    bar = _terminal_progress()
+    assert bar is not None
+    with bar(40_000, "sweep") as pairs:
+        pairs.update(20_000)
+        pairs.update(20_000)
+    assert "sweep" in screen.getvalue() and "100%" in screen.getvalue()
+    monkeypatch.setattr(sys, "stderr", io.StringIO())
+    assert _terminal_progress() is None
+
+
 def test_sweep_in_a_world_with_an_obstacle_swerves_like_the_firmware() -> None:
     """square_obstacle: the can is on the start-target line. The firmware --verify builds there
     avoids it by eq. (5), so the host model does too: k1 = 1, k2 = 10 succeeds in both."""
