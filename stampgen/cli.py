@@ -35,19 +35,66 @@ def expected_errors(fn: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+class _OneLineUsageError(click.UsageError):
+    def show(self, file: Any = None) -> None:
+        name = self.ctx.command_path if self.ctx is not None else "stampgen"
+        click.echo(f"stampgen: error: {self.format_message()} (see `{name} --help`)",
+                   file=file, err=True)
+
+
+class OneLineErrors(click.Command):
+    """A command whose option errors are one `stampgen: error:` line, exit 2, like the rest of
+    its errors (click's own form is four lines: usage, hint, blank, error)."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        try:
+            return super().parse_args(ctx, args)
+        except click.UsageError as exc:
+            raise _OneLineUsageError(exc.format_message(), ctx) from None
+
+
+class StampgenGroup(click.Group):
+    """The top-level group: it and every command report usage errors in one line."""
+
+    command_class = OneLineErrors
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        if not args and self.no_args_is_help:  # plain `stampgen`: the help, not an error
+            click.echo(ctx.get_help())
+            ctx.exit(0)
+        try:
+            return super().parse_args(ctx, args)
+        except click.UsageError as exc:
+            raise _OneLineUsageError(exc.format_message(), ctx) from None
+
+    def resolve_command(
+        self, ctx: click.Context, args: list[str]
+    ) -> tuple[str | None, click.Command | None, list[str]]:
+        try:
+            return super().resolve_command(ctx, args)
+        except click.UsageError as exc:
+            raise _OneLineUsageError(exc.format_message(), ctx) from None
+
+
+@click.group(
+    cls=StampgenGroup,
+    context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
+)
 @click.version_option(__version__, prog_name="stampgen")
 def main() -> None:
     """stampgen: firmware for the Boe-Bot's BASIC Stamp 2, from control law to robot.
 
     \b
     Typical session:
-      stampgen build --k1 1 --k2 10          design gains and tables, render PBASIC into firmware/
-      stampgen tokenize firmware/X.bs2 --map  compile to the BS2's 2 KB EEPROM image
-      stampgen emulate firmware/X.bs2         run it on a virtual BS2, DEBUG output on stdout
-      stampgen simulate firmware/X.bs2 --world square
-                                              drive a simulated Boe-Bot with the exact image
-      stampgen flash firmware/X.bs2 --monitor download to a real Stamp and watch DEBUG
+      stampgen build --k1 1 --k2 10     design gains and tables: firmware/path_k1_1_k2_10.bs2
+      stampgen tokenize firmware/path_k1_1_k2_10.bs2 --map
+                                         compile to the BS2's 2 KB EEPROM image
+      stampgen emulate firmware/path_k1_1_k2_10.bs2
+                                         run it on a virtual BS2, DEBUG output on stdout
+      stampgen simulate firmware/path_k1_1_k2_10.bs2 --world square --plot run.png
+                                         drive a simulated Boe-Bot with the exact image
+      stampgen flash firmware/path_k1_1_k2_10.bs2 --monitor
+                                         download to a real Stamp and watch its DEBUG
 
     Run `stampgen COMMAND --help` for each command's options.
     """
@@ -348,25 +395,7 @@ def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str |
 # ---- controller design, templates, build (stampgen.design) ------------------------------------
 
 
-class _OneLineUsageError(click.UsageError):
-    def show(self, file: Any = None) -> None:
-        name = self.ctx.command_path if self.ctx is not None else "stampgen"
-        click.echo(f"stampgen: error: {self.format_message()} (see `{name} --help`)",
-                   file=file, err=True)
-
-
-class OneLineErrors(click.Command):
-    """A command whose option errors are one `stampgen: error:` line, exit 2, like the rest of
-    its errors (click's own form is four lines: usage, hint, blank, error)."""
-
-    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
-        try:
-            return super().parse_args(ctx, args)
-        except click.UsageError as exc:
-            raise _OneLineUsageError(exc.format_message(), ctx) from None
-
-
-@main.command("build", cls=OneLineErrors)
+@main.command("build")
 @click.option("--k1", type=float, default=1.0, show_default=True, metavar="GAIN",
               help="Distance gain of eq. (4), 1/s: v = k1 d cos(alpha). Allowed (0, 100].")
 @click.option("--k2", type=float, default=10.0, show_default=True, metavar="GAIN",
@@ -446,7 +475,7 @@ def build_cmd(k1: float, k2: float, fr: float, d: float, hold: int,
                              echo_err=lambda s: click.echo(s, err=True))
 
 
-@main.command("templates", cls=OneLineErrors)
+@main.command("templates")
 @expected_errors
 def templates_cmd() -> None:
     """List the firmware templates `stampgen build --template` can render.
@@ -613,3 +642,22 @@ def _terminal_progress() -> Callable[[int, str], Any] | None:
         return click.progressbar(length=total, label=label, file=sys.stderr)
 
     return bar
+
+
+# ---- the command index `stampgen --help` shows (one line each, fits an 80-column terminal) -----
+_SUMMARIES = {
+    "build": "Design gains and tables; render PBASIC into firmware/.",
+    "templates": "List the firmware templates build can render.",
+    "tokenize": "Compile PBASIC to a BS2 EEPROM image (as Parallax 1.30).",
+    "disasm": "List a decoded image with bit addresses.",
+    "emulate": "Run a program on the virtual BS2; DEBUG to stdout.",
+    "simulate": "Drive a simulated Boe-Bot with the exact image.",
+    "sweep": "Host float model over a (k1, k2) grid; plot success.",
+    "ports": "List serial ports; likely Stamp adapters marked '*'.",
+    "identify": "Reset the Stamp; report its model and firmware.",
+    "flash": "Download a program to a BASIC Stamp and start it.",
+    "monitor": "DEBUG terminal (keystrokes go to DEBUGIN; Ctrl-] quits).",
+    "virtual-stamp": "Serve a virtual BS2 on a pty or over RFC 2217.",
+}
+for _name, _summary in _SUMMARIES.items():
+    main.commands[_name].short_help = _summary
