@@ -222,6 +222,11 @@ def ports_cmd(show_all: bool) -> None:
 @click.option("--stamp", type=click.Choice(_MODELS, case_sensitive=False), default="BS2",
               show_default=True,
               help="The module on the port: sets the line speed (BS2px 19200, others 9600).")
+@click.option("--csv", "csv_path", type=click.Path(dir_okay=False), metavar="FILE",
+              help="Also record the firmware's telemetry lines (build --telemetry N) as CSV rows "
+                   "in FILE, flushed as they arrive; t_s is seconds since the monitor started.")
+@click.option("--record", type=click.Path(dir_okay=False), metavar="NAME.json",
+              help="With --csv: the firmware's build record, to add positions in cm.")
 @expected_errors
 def monitor_cmd(**options: Any) -> None:
     """DEBUG terminal: show the Stamp's DEBUG output, send keystrokes for DEBUGIN.
@@ -238,6 +243,7 @@ def monitor_cmd(**options: Any) -> None:
     Examples:
       stampgen monitor --port /dev/ttyUSB0
       echo 42 | stampgen monitor --port /dev/pts/3 --duration 5
+      stampgen monitor --csv run.csv --record firmware/path_k1_1_k2_10_tlm_10.json
     """
     from stampgen.bridge import commands
 

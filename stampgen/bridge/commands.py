@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import click
 
 from stampgen.bridge import ports as ports_mod
 from stampgen.bridge import protocol
 from stampgen.bridge.session import ProgressBar, Timeouts
-from stampgen.errors import UsageError
+from stampgen.errors import StampgenError, UsageError
 
 
 def _note(text: str) -> None:
@@ -116,18 +119,65 @@ def monitor(
     no_echo: bool,
     reset: bool,
     stamp: str = "BS2",
+    csv_path: str | None = None,
+    record: str | None = None,
 ) -> None:
     from stampgen.bridge.monitor import run_monitor
     from stampgen.bridge.transport import SerialLink
 
     baud = protocol.model_by_name(stamp).baud  # DEBUG runs at the download speed (protocol.md 7)
+    pos_per_cm = _position_unit(record) if record else None  # bad record: fail before the port
     device = _device(port)
-    with SerialLink(device, baud=baud) as link:
+    with contextlib.ExitStack() as stack:
+        tap = None
+        if csv_path is not None:
+            tap, rows = _telemetry_tap(stack, csv_path, pos_per_cm)
+        link = stack.enter_context(SerialLink(device, baud=baud))
         if reset:
             link.pulse_reset()
         if sys.stdout.isatty():
             _note(f"monitoring {device} at {baud} baud (Ctrl-] quits)")
-        run_monitor(link, raw=raw, duration=duration, echo=not no_echo, stdin=_stdin())
+        try:
+            run_monitor(
+                link, raw=raw, duration=duration, echo=not no_echo, stdin=_stdin(), tap=tap
+            )
+        finally:
+            if csv_path is not None:
+                _note(f"{rows()} telemetry rows written to {csv_path}")
+
+
+def _position_unit(record: str) -> float | None:
+    """The firmware's position unit from its build record (NAME.json), for x_cm / y_cm columns."""
+    from stampgen.sim.telemetry import position_unit
+
+    try:
+        data = json.loads(Path(record).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise StampgenError(f"{record}: cannot read the build record ({exc.strerror})") from None
+    except ValueError as exc:
+        raise StampgenError(f"{record}: not a build record (bad JSON: {exc})") from None
+    if not isinstance(data, dict) or position_unit(data) is None:
+        raise StampgenError(f"{record}: not a stampgen build record (no units.position_per_cm)")
+    return position_unit(data)
+
+
+def _telemetry_tap(
+    stack: contextlib.ExitStack, csv_path: str, pos_per_cm: float | None
+) -> tuple[Callable[[bytes], None], Callable[[], int]]:
+    """Open the CSV log and return (a tap for run_monitor, the count of rows written so far)."""
+    from stampgen.sim.telemetry import CsvRecorder
+
+    try:
+        out = stack.enter_context(open(csv_path, "w", encoding="utf-8", newline=""))
+    except OSError as exc:
+        raise StampgenError(f"{csv_path}: cannot write ({exc.strerror})") from None
+    recorder = CsvRecorder(out, pos_per_cm=pos_per_cm)
+    start = time.monotonic()
+
+    def tap(data: bytes) -> None:
+        recorder.feed(data, t_s=time.monotonic() - start)
+
+    return tap, lambda: recorder.rows
 
 
 def _stdin():  # type: ignore[no-untyped-def]

@@ -232,10 +232,12 @@ def run_monitor(
     echo: bool = True,
     stdin: BinaryIO | None = None,
     initial: bytes = b"",
+    tap: Callable[[bytes], None] | None = None,
 ) -> int:
     """Show the DEBUG stream until Ctrl-], `duration` seconds, or the port goes away.
 
-    Returns the number of bytes received.  PortLost propagates to the caller.
+    `tap`, if given, also gets every received chunk as it arrives (without the echo of the
+    keys typed), e.g. to record telemetry.  Returns the bytes received.  PortLost propagates.
     """
     stream = out if out is not None else sys.stdout.buffer
     if ansi is None:
@@ -264,6 +266,8 @@ def run_monitor(
     def show(data: bytes) -> None:
         if echo_filter is not None:
             data = echo_filter.filter(data)
+        if tap is not None:
+            tap(data)
         if raw:
             stream.write(data)
         else:

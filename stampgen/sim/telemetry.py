@@ -27,6 +27,7 @@ import csv
 import io
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import TextIO
 
 from stampgen.vm.devices import Device
 
@@ -186,3 +187,39 @@ class SerialLog(Device):
         for b, t in zip(self.bytes, self.times_us, strict=True):
             rows.extend(parser.feed(bytes((b,)), t_s=t / 1e6))
         return parser, rows
+
+
+class CsvRecorder:
+    """Writes telemetry rows to an open text file as their lines complete (`monitor --csv`).
+
+    A live log is appended to and flushed row by row rather than written atomically at the
+    end: when the cable is pulled or the terminal closed, every complete line is already on disk.
+    """
+
+    def __init__(self, out: TextIO, pos_per_cm: float | None = None) -> None:
+        self.parser = TelemetryParser(pos_per_cm=pos_per_cm)
+        self._out = out
+        self._writer: csv.DictWriter[str] | None = None
+        self.rows = 0
+
+    def feed(self, data: bytes, t_s: float) -> None:
+        for row in self.parser.feed(data, t_s=t_s):
+            if self._writer is None:
+                self._writer = csv.DictWriter(
+                    self._out, fieldnames=self.parser.columns(), lineterminator="\n",
+                    extrasaction="ignore",
+                )
+                self._writer.writeheader()
+            self._writer.writerow(row)
+            self.rows += 1
+        if data:
+            self._out.flush()
+
+
+def position_unit(record: dict[str, object]) -> float | None:
+    """The firmware's position unit (per cm) from its build record, if it has one."""
+    units = record.get("units")
+    value = units.get("position_per_cm") if isinstance(units, dict) else None
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0:
+        return float(value)
+    return None
