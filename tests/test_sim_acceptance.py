@@ -48,7 +48,7 @@ def bearing_deg(world: World, result: SimResult) -> tuple[np.ndarray, np.ndarray
 def test_figure6_reaches_target_on_the_float_models_path(tau_s: float) -> None:
     """k1 = 1, k2 = 10: within 3 cm of the target, within 5 cm of the float model's path.
 
-    (Measured: 1.5-1.6 cm from the target and 1.2-1.3 cm from the float model's path over the
+    (Measured: 1.4 cm from the target and 1.1-1.2 cm from the float model's path over the
     whole lag range.)
     """
     world = load_world("square")
@@ -64,7 +64,7 @@ def test_figure6_reaches_target_on_the_float_models_path(tau_s: float) -> None:
     # Then α̇ = -s k2 α and ḋ = -s k1 d cos²α, so s drops out against the distance:
     # d ln α / d ln d = k2 / (k1 cos²α). From α0 = 26.57° at d0 = 111.8 cm this predicts 7.9° at
     # 100 cm, 2.7° at 90 cm, 0.8° at 80 cm. The firmware follows it to within 2 brads (2.8°: its
-    # bearing and heading are whole brads; measured 1.8-2.0°), the float model to 0.5°.
+    # bearing and heading are whole brads; measured 1.5-1.7°), the float model to 0.5°.
     alpha, d = bearing_deg(world, result)
     d0 = math.hypot(100.0, 50.0)
     span = (d < d0 - 0.5) & (d > 30.0)
@@ -117,21 +117,33 @@ def test_figure7_k2_zero_keeps_the_bearing_and_spirals_in() -> None:
     host_alpha = np.degrees(np.arctan2(gy - hy, gx - hx) - hth)
     host_far = np.hypot(gx - hx, gy - hy) > 30.0
     assert np.abs(host_alpha[host_far] - alpha0).max() < 0.5
-    # The firmware's α drifts down by up to 4.5° before d = 30 cm, in its own dead-reckoned
-    # estimate as much as in the simulated truth: its wheel scaling (v ± w times VMax / the
-    # faster wheel) divides with truncation, which rounds the slower wheel's speed level down,
-    # i.e. always turns a little more than the law asks. (Measured: rounding that division
-    # instead keeps α within 1° of α0.) The drift grows as 1/d near the goal, so the check
+    # The firmware holds α too: its wheel scaling (v ± w times VMax / the faster wheel) rounds
+    # the slower wheel's speed level to nearest. (With a truncating division it rounded it
+    # down, always turning a little more than the law asks: α drifted down steadily, 4.5° by
+    # 30 cm, and the path came out 1.6 % shorter than the spiral.) Measured now: within 0.6°
+    # of α0 down to 40 cm, 1.4-1.5° at 30 cm. That rest is dead reckoning, not the law: the
+    # firmware's own estimate of α stays within 1.3° of α0 down to 10 cm, but its estimate
+    # of the position is 1-2 cm off by then (even without wheel lag), which seen from the
+    # target turns the true bearing by about that error / d. It grows as 1/d, so the check
     # stops at 30 cm.
     alpha, d = bearing_deg(world, result)
     far = d > 30.0
     assert far.sum() > 100
-    assert np.abs(alpha[far] - alpha0).max() < 6.0
+    assert np.abs(alpha[far] - alpha0).max() < 2.0
     s = result.summary
     assert s.reached
     d0 = math.hypot(100.0, 50.0)
+    # the path length down to 30 cm is the spiral's (measured: 0.25 % short)
+    at30 = int(np.argmax(~far))  # the first row within 30 cm
+    _, x, y, _ = result.arrays()
+    travelled = np.hypot(np.diff(x[: at30 + 1]), np.diff(y[: at30 + 1])).sum()
+    spiral = (d0 - d[at30]) / math.cos(math.radians(alpha0))
+    assert travelled == pytest.approx(spiral, rel=0.01)
+    # and all the way in: it passes within 0.5-0.7 cm of the target, then stops where its own
+    # estimate is within 1 cm, 1.4 cm off in truth (measured: 1.5 % longer than the spiral to
+    # that final distance)
     spiral = (d0 - s.final_error_cm) / math.cos(math.radians(alpha0))
-    assert s.path_length_cm == pytest.approx(spiral, rel=0.03)  # 1.8 % short (the drift)
+    assert s.path_length_cm == pytest.approx(spiral, rel=0.03)
     # the straight-line firmware (k2 = 10) covers the distance on a much shorter path
     straight, _ = closed_loop(1.0, 10.0, world)
     assert straight.summary.path_length_cm < s.path_length_cm - 8.0
@@ -166,7 +178,7 @@ def test_figure8_goes_around_the_obstacle(tau_s: float) -> None:
     This needs dead reckoning that stays right through the swerves: every branch of a pass
     must take the time the firmware's constants assume (a first version whose IR branch ran
     5 ms short drifted 18° off and grazed the can; the simulator's telemetry track showed it).
-    (Measured: the body passes the can 2.6-3.1 cm clear and ends 1.5-2.1 cm from the target
+    (Measured: the body passes the can 2.2-3.4 cm clear and ends 1.1-1.8 cm from the target
     over the lag range.)
     """
     world = load_world("square_obstacle")
