@@ -1,4 +1,4 @@
-"""Run every benchmark in bench/ one after another, each in its own process, and show its figures."""
+"""Run every benchmark in bench/, one process each, and show their figures."""
 
 from __future__ import annotations
 
