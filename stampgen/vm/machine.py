@@ -40,6 +40,9 @@ from stampgen.vm.decode import (
 )
 from stampgen.vm.devices import Device
 
+#: the Device methods the machine calls, and their do-nothing defaults
+_EVENTS = ("level", "pulse", "tone", "serial", "sample", "pwm", "receive", "finish")
+_DEFAULTS = {name: getattr(Device, name) for name in _EVENTS}
 GOSUB_DEPTH = 4  # BS2: 4 nested GOSUBs (M22 p.209)
 _GLITCH_US = 18_000  # outputs float while the watchdog resets the chip (NAP, SLEEP)
 #: standard baud rates by their BS2 bit-period code (INT(1e6/baud) - 20, semantics.md §5.1)
@@ -171,7 +174,16 @@ class Machine:
         self.eeprom = bytearray(eeprom)
         #: how many times each EEPROM byte was written by WRITE
         self.eeprom_writes = [0] * EEPROM_SIZE
-        self.devices: list[Device] = []
+        self._devices: list[Device] = []
+        # per event kind, the bound methods of the attached devices that handle it (a device
+        # that keeps Device's do-nothing default is left out): bound once, at attach time,
+        # because these are called once per pin event in the closed loop's hot path
+        self._handlers: dict[str, list[Callable]] = {name: [] for name in _EVENTS}
+        self._on_level = self._handlers["level"]
+        self._on_pulse = self._handlers["pulse"]
+        self._on_tone = self._handlers["tone"]
+        self._on_serial = self._handlers["serial"]
+        self._on_sample = self._handlers["sample"]
         self._words = [0] * 16
         self._ldirs = 0  # pin state last reported to devices
         self._louts = 0
@@ -239,9 +251,18 @@ class Machine:
         """Every byte sent to the programming port (DEBUG, SEROUT 16) since reset."""
         return bytes(self._debug)
 
+    @property
+    def devices(self) -> tuple[Device, ...]:
+        """The attached devices, in the order they were attached (and are told of events)."""
+        return tuple(self._devices)
+
     def attach(self, device: Device) -> Device:
         """Plug a device into the pins; it sees every event from now on. Returns the device."""
-        self.devices.append(device)
+        self._devices.append(device)
+        for name, handlers in self._handlers.items():
+            method = getattr(device, name, None)
+            if method is not None and getattr(method, "__func__", None) is not _DEFAULTS[name]:
+                handlers.append(method)
         return device
 
     def feed_input(self, data: bytes | str, t_us: int | None = None) -> None:
@@ -306,8 +327,8 @@ class Machine:
         else:
             reason = StopReason.TIME
         self.stop_reason = reason
-        for d in self.devices:
-            d.finish(t)
+        for finish in self._handlers["finish"]:
+            finish(t)
         return reason
 
     @staticmethod
@@ -473,8 +494,8 @@ class Machine:
 
     def _sample(self, t: int, pin: int) -> int:
         """Level of an input pin at time t: the first device that drives it, else 0."""
-        for d in self.devices:
-            v = d.sample(t, pin)
+        for sample in self._on_sample:
+            v = sample(t, pin)
             if v is not None:
                 return v & 1
         return 0
@@ -483,7 +504,7 @@ class Machine:
         """INS: output pins read their own latch, inputs read the devices."""
         dirs, outs = self._words[2], self._words[1]
         value = outs & dirs
-        if self.devices:
+        if self._devices:
             for p in range(16):
                 if not dirs >> p & 1 and self._sample(t, p):
                     value |= 1 << p
@@ -492,7 +513,7 @@ class Machine:
     def _in_bit(self, t: int, pin: int) -> int:
         if self._words[2] >> pin & 1:
             return self._words[1] >> pin & 1
-        return self._sample(t, pin) if self.devices else 0
+        return self._sample(t, pin) if self._devices else 0
 
     def _sync(self, t: int) -> None:
         """Tell the devices about every pin whose direction or driven level changed."""
@@ -500,13 +521,13 @@ class Machine:
         ld, lo = self._ldirs, self._louts
         changed = (dirs ^ ld) | ((outs ^ lo) & dirs)
         self._ldirs, self._louts = dirs, outs
-        if changed and self.devices:
+        if changed and self._on_level:
             for p in range(16):
                 if changed >> p & 1:
                     out = bool(dirs >> p & 1)
                     v = outs >> p & 1
-                    for d in self.devices:
-                        d.level(t, p, v, out)
+                    for level in self._on_level:
+                        level(t, p, v, out)
 
     def _set_pin(self, t: int, pin: int, direction: int | None, out: int | None) -> None:
         pin &= 15
@@ -537,16 +558,17 @@ class Machine:
     def _pulsout(self, t: int, pin: int, d: int) -> int:
         """PULSOUT: pin made an output, inverted for d × 2 µs, restored."""
         p = pin & 15
-        self._set_pin(t, p, 1, None)
+        self._words[2] |= 1 << p  # the pin becomes an output (usually it is one already)
+        self._sync(t)
         width = 2 * d
         if width:
-            for dev in self.devices:
-                dev.pulse(t, p, width)
+            for pulse in self._on_pulse:
+                pulse(t, p, width)
         return t + width
 
     def _wait_level(self, t: int, pin: int, level: int, limit_us: int, step: int = 2) -> int | None:
         """First time ≥ t (in `step` µs) at which the pin reads `level`, or None within limit_us."""
-        if not self.devices:
+        if not self._devices:
             return t if level == 0 else None
         end = t + limit_us
         while t <= end:
@@ -578,7 +600,7 @@ class Machine:
         p = pin & 15
         self._set_pin(t, p, 0, None)
         s = state & 1
-        level = self._sample(t, p) if self.devices else 0
+        level = self._sample(t, p) if self._devices else 0
         if level != s:
             return t + 2, 1
         t1 = self._wait_level(t, p, 1 - s, 131_070)
@@ -591,7 +613,7 @@ class Machine:
         p = pin & 15
         self._set_pin(t, p, 0, None)
         end = t + ms * 1000
-        if not self.devices:
+        if not self._devices:
             return end, 0
         cycles = 0
         first = last = self._sample(t, p)
@@ -612,8 +634,8 @@ class Machine:
         p = pin & 15
         self._set_pin(t, p, 1, 0)
         dur = ms * 1000
-        for d in self.devices:
-            d.tone(t, p, dur, f1, f2)
+        for tone in self._on_tone:
+            tone(t, p, dur, f1, f2)
         return t + dur
 
     def _dtmfout(self, t: int, pin: int, on: int, off: int, keys: Iterable[int]) -> int:
@@ -622,8 +644,8 @@ class Machine:
         self._set_pin(t, p, 1, 0)
         for k in keys:
             lo, hi = _DTMF[k & 15]
-            for d in self.devices:
-                d.tone(t, p, on * 1000, lo, hi)
+            for tone in self._on_tone:
+                tone(t, p, on * 1000, lo, hi)
             t += (on + off) * 1000
         self._set_pin(t, p, 0, None)
         return t
@@ -642,10 +664,8 @@ class Machine:
         p = pin & 15
         self._set_pin(t, p, 1, None)
         dur = (cycles & 255) * 1152
-        for d in self.devices:
-            pwm = getattr(d, "pwm", None)
-            if pwm is not None:
-                pwm(t, p, dur, duty & 255)
+        for pwm in self._handlers["pwm"]:
+            pwm(t, p, dur, duty & 255)
         t += dur
         self._set_pin(t, p, 0, None)
         return t
@@ -785,10 +805,10 @@ class Machine:
             p = pin & 15
             self._set_pin(t, p, 1, 0 if inverted else 1)  # the idle (stop-bit) level
         step = 10 * period + pace * 1000
-        devices = self.devices
+        on_serial = self._on_serial
         for b in data:
-            for d in devices:
-                d.serial(t, p, b, baud)
+            for serial in on_serial:
+                serial(t, p, b, baud)
             t += step
         return t
 
@@ -836,9 +856,8 @@ class Machine:
         buf = self._rx_buffer(pin)
         data, pos = buf
         if pos >= len(data) and pin < 16:
-            for d in self.devices:
-                rx = getattr(d, "receive", None)
-                b = rx(t, pin, baud) if rx is not None else None
+            for receive in self._handlers["receive"]:
+                b = receive(t, pin, baud)
                 if b is not None:
                     data.append(b & 255)
                     break
