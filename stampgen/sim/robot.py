@@ -205,6 +205,12 @@ class BoeBot(Device):
         self._ir_half = math.radians(p.ir_half_angle_deg)
         self._wh_yaw = math.radians(p.whisker_yaw_deg)
         self._sens_cache: dict[tuple[int, int], float] = {}
+        # what tone() needs per LED pin: its receiver's beam and the side (+1 left, -1 right)
+        self._leds = {
+            LEFT_LED: (self._beams[LEFT_IR], +1.0),
+            RIGHT_LED: (self._beams[RIGHT_IR], -1.0),
+        }
+        self._ir_window_us = p.ir_window_us
         self._reach_cache: dict[float, tuple[_Reach, ...]] = {}
         # the IR apex's top speed per unit of wheel speed (see _surely_blind)
         self._ir_speed_factor = 1.0 + 2.0 * math.hypot(*p.ir_offset_cm) / self.robot.wheelbase_cm
@@ -216,22 +222,22 @@ class BoeBot(Device):
 
     def pulse(self, t_us: float, pin: int, width_us: float) -> None:
         t_us, width_us = float(t_us), float(width_us)
+        width = width_us / 2.0
         if pin == LEFT_SERVO:
             side = 0
             # the trace row needs the pose at the pulse's start: the only reason to move now
             self.advance(t_us)
             self._last_left_pulse = t_us
-            self.widths[0] = width_us / 2.0
+            self.widths[0] = width
             self._record(t_us)
         elif pin == RIGHT_SERVO:
             side = 1
-            self.widths[1] = width_us / 2.0
+            self.widths[1] = width
             if t_us - self._last_left_pulse > 100_000.0:
                 self.advance(t_us)  # a program that only drives the right wheel still leaves
                 self._record(t_us)  # a trace
         else:
             return
-        width = width_us / 2.0
         table = self._speed_tables[side]
         n = int(width)
         if n == width and 0 <= n < len(table):
@@ -249,25 +255,27 @@ class BoeBot(Device):
         if pin == PIEZO:
             self.tones.append((t_us / 1e6, duration_us / 1e6, freq1, freq2))
             return
-        if pin != LEFT_LED and pin != RIGHT_LED:
+        led = self._leds.get(pin)
+        if led is None:
             return
+        beam, side = led
         end = float(t_us + duration_us)
-        receiver = LEFT_IR if pin == LEFT_LED else RIGHT_IR
-        side = +1.0 if pin == LEFT_LED else -1.0
         key = (freq1, freq2)
         sens = self._sens_cache.get(key)
         if sens is None:
             sens = self._sens_cache[key] = max(ir_sensitivity(freq1), ir_sensitivity(freq2))
         seen = False
-        if sens > 0.0 and not self._surely_blind(end, side, sens):
-            self.advance(end)  # the pose at the end of the burst decides
-            seen = self._ir_sees(side, sens)
-        if self.params.ir_miss and seen and self._rng.random() < self.params.ir_miss:
+        if sens > 0.0:
+            boxes = self._in_reach(sens)
+            if not self._surely_blind(end, side, boxes):
+                self.advance(end)  # the pose at the end of the burst decides
+                seen = self._ir_sees(side, boxes)
+        p = self.params
+        if p.ir_miss and seen and self._rng.random() < p.ir_miss:
             seen = False
-        if self.params.ir_false and not seen and self._rng.random() < self.params.ir_false:
+        if p.ir_false and not seen and self._rng.random() < p.ir_false:
             seen = True
-        beam = self._beams[receiver]
-        beam.start_us, beam.until_us, beam.seen = end, end + self.params.ir_window_us, seen
+        beam.start_us, beam.until_us, beam.seen = end, end + self._ir_window_us, seen
 
     def sample(self, t_us: float, pin: int) -> int | None:
         if pin == LEFT_IR or pin == RIGHT_IR:
@@ -313,25 +321,26 @@ class BoeBot(Device):
         ox, oy = self.params.ir_offset_cm[0], side * self.params.ir_offset_cm[1]
         return self.x + c * ox - s * oy, self.y + s * ox + c * oy
 
-    def _ir_sees(self, side: float, sensitivity: float) -> bool:
+    def _ir_sees(self, side: float, boxes: tuple[_Reach, ...]) -> bool:
+        """Does the left (+1) or right (−1) sensor see one of `boxes`' shapes from this pose?"""
         ax, ay = self._ir_apex(side)
         heading = self.theta + side * self._ir_yaw
-        for x0, y0, x1, y1, reach, shape in self._in_reach(sensitivity):
+        for x0, y0, x1, y1, reach, shape in boxes:
             if x0 <= ax <= x1 and y0 <= ay <= y1:  # the sensor is near enough to look closer
                 if cone_distance(ax, ay, heading, self._ir_half, shape) <= reach:
                     return True
         return False
 
-    def _surely_blind(self, t_us: float, side: float, sensitivity: float) -> bool:
+    def _surely_blind(self, t_us: float, side: float, boxes: tuple[_Reach, ...]) -> bool:
         """Can no shape be in reach of this sensor at `t_us`, however the robot moved since the
         last integrated instant? Then the read needs no pose (and no integration up to it).
 
         No point of the robot within r of the axle midpoint moves faster than w (1 + 2 r / L),
         w the fastest wheel speed it can have meanwhile: the larger of the current speeds and
         the targets (the lag moves monotonically between them). A heading random walk has no
-        such bound: then the read always integrates.
+        such bound: then the read always integrates. `boxes`: `_in_reach` at the burst's
+        sensitivity.
         """
-        boxes = self._in_reach(sensitivity)
         if not boxes:
             return True
         if self._walk:
@@ -352,7 +361,7 @@ class BoeBot(Device):
         A sensor outside the grown box cannot see the shape; computed once per frequency.
         """
         boxes = self._reach_cache.get(sensitivity)
-        if boxes is None:
+        if boxes is None:  # once per frequency
             grown = []
             for shape in self.world.sensed:
                 reach = self.params.ir_range_cm * math.sqrt(sensitivity * shape.reflectance)

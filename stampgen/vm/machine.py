@@ -511,9 +511,15 @@ class Machine:
         return value
 
     def _in_bit(self, t: int, pin: int) -> int:
-        if self._words[2] >> pin & 1:
-            return self._words[1] >> pin & 1
-        return self._sample(t, pin) if self._devices else 0
+        """One pin read (IN9, ...): an output reads its latch, an input asks the devices."""
+        w = self._words
+        if w[2] >> pin & 1:
+            return w[1] >> pin & 1
+        for sample in self._on_sample:  # _sample, inlined: this is the sensor loop's read
+            v = sample(t, pin)
+            if v is not None:
+                return v & 1
+        return 0
 
     def _sync(self, t: int) -> None:
         """Tell the devices about every pin whose direction or driven level changed."""
@@ -537,7 +543,8 @@ class Machine:
             w[2] = (w[2] | bit) if direction else (w[2] & ~bit & 0xFFFF)
         if out is not None:
             w[1] = (w[1] | bit) if out else (w[1] & ~bit & 0xFFFF)
-        self._sync(t)
+        if w[2] != self._ldirs or w[1] != self._louts:  # else _sync has nothing to tell
+            self._sync(t)
 
     def _pin_op(self, t: int, pin: int, what: str) -> None:
         """HIGH LOW TOGGLE INPUT OUTPUT REVERSE (pin numbers above 15 use their low 4 bits)."""
@@ -558,8 +565,10 @@ class Machine:
     def _pulsout(self, t: int, pin: int, d: int) -> int:
         """PULSOUT: pin made an output, inverted for d × 2 µs, restored."""
         p = pin & 15
-        self._words[2] |= 1 << p  # the pin becomes an output (usually it is one already)
-        self._sync(t)
+        w = self._words
+        w[2] |= 1 << p  # the pin becomes an output (in a servo loop it is one already)
+        if w[2] != self._ldirs or w[1] != self._louts:
+            self._sync(t)
         width = 2 * d
         if width:
             for pulse in self._on_pulse:
