@@ -58,6 +58,20 @@ def _is_const(n: tuple) -> bool:
     return n[0] == "c"
 
 
+def _below_16(n: tuple) -> bool:
+    """True when the node's value is surely 0..15: a shift by it needs no check for >= 16.
+
+    A constant under 16, a NIB or BIT variable, or anything ANDed with a constant under 16.
+    """
+    if n[0] == "c":
+        return n[1] < 16
+    if n[0] == "r":
+        return n[1] in (oc.SIZE_NIB, oc.SIZE_BIT)
+    if n[0] == "b" and n[1] == oc.AND:
+        return any(m[0] == "c" and m[1] < 16 for m in (n[2], n[3]))
+    return False
+
+
 def _boolish(n: tuple) -> bool:
     """True when the node can only be 0 or $FFFF (a comparison and logic over comparisons)."""
     if n[0] == "b":
@@ -194,6 +208,9 @@ class BlockCompiler:
             if op == oc.SQR:
                 return f"isqrt({a})"
             if op == oc.ABS:
+                if n[2][0] == "r" and n[2][1] == oc.SIZE_WORD and n[2][2] != 0:
+                    # a word variable (reading it twice is free): op_abs inlined
+                    return f"((-{a} & 65535) if {a} & 32768 else {a})"
                 return f"ABS({a})"
             if op == oc.NOT:
                 return f"({a} ^ 65535)"
@@ -233,12 +250,12 @@ class BlockCompiler:
         if op == oc.MOD:
             return f"({a} % {bc})" if bc else f"MOD({a}, {b})"
         if op == oc.SHL:
-            if bc is not None and bc < 16:
-                return f"(({a} << {bc}) & 65535)"
+            if _below_16(bn):
+                return f"(({a} << {b}) & 65535)"
             return f"SHL({a}, {b})"
         if op == oc.SHR:
-            if bc is not None and bc < 16:
-                return f"({a} >> {bc})"
+            if _below_16(bn):
+                return f"({a} >> {b})"
             return f"SHR({a}, {b})"
         if op == oc.DIG:
             if bc is not None and bc < 6:
