@@ -204,7 +204,8 @@ class BoeBot(Device):
         self._ir_yaw = math.radians(p.ir_yaw_deg)
         self._ir_half = math.radians(p.ir_half_angle_deg)
         self._wh_yaw = math.radians(p.whisker_yaw_deg)
-        self._sens_cache: dict[tuple[int, int], float] = {}
+        #: per FREQOUT frequency pair: the receiver's sensitivity and the reach boxes (_in_reach)
+        self._sens_cache: dict[tuple[int, int], tuple[float, tuple[_Reach, ...]]] = {}
         # what tone() needs per LED pin: its receiver's beam and the side (+1 left, -1 right)
         self._leds = {
             LEFT_LED: (self._beams[LEFT_IR], +1.0),
@@ -261,12 +262,13 @@ class BoeBot(Device):
         beam, side = led
         end = float(t_us + duration_us)
         key = (freq1, freq2)
-        sens = self._sens_cache.get(key)
-        if sens is None:
-            sens = self._sens_cache[key] = max(ir_sensitivity(freq1), ir_sensitivity(freq2))
+        burst = self._sens_cache.get(key)
+        if burst is None:  # once per pair of frequencies
+            sens = max(ir_sensitivity(freq1), ir_sensitivity(freq2))
+            burst = self._sens_cache[key] = (sens, self._in_reach(sens))
+        sens, boxes = burst
         seen = False
         if sens > 0.0:
-            boxes = self._in_reach(sens)
             if not self._surely_blind(end, side, boxes):
                 self.advance(end)  # the pose at the end of the burst decides
                 seen = self._ir_sees(side, boxes)
@@ -347,8 +349,10 @@ class BoeBot(Device):
             return False
         w = max(abs(self.v_left), abs(self.v_right), abs(self._cmd[0]), abs(self._cmd[1]))
         for _, _, speed in self._pending:
-            w = max(w, abs(speed))
-        travel = w * self._ir_speed_factor * max(0.0, t_us - self.t_us) * 1e-6
+            if abs(speed) > w:
+                w = abs(speed)
+        dt = t_us - self.t_us
+        travel = w * self._ir_speed_factor * dt * 1e-6 if dt > 0.0 else 0.0
         ax, ay = self._ir_apex(side)
         for x0, y0, x1, y1, _, _ in boxes:
             if x0 - travel <= ax <= x1 + travel and y0 - travel <= ay <= y1 + travel:
