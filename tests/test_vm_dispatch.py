@@ -8,6 +8,7 @@ shortcut changes nothing a device can see.
 from __future__ import annotations
 
 from stampgen.pbasic import tokenize
+from stampgen.vm.codegen import N_ADDRESSES
 from stampgen.vm.devices import Device
 from stampgen.vm.machine import Machine
 
@@ -75,3 +76,46 @@ def test_devices_that_do_not_drive_the_pin_read_as_0() -> None:
     """An attached device that keeps Device.sample's default leaves the input undriven."""
     m = run(PulseOnly([]))
     assert m.debug_output == b"0"
+
+
+# ---- operators the code generator inlines instead of calling a helper -------------------------
+
+OPS_SRC = """' {$STAMP BS2}
+' {$PBASIC 2.5}
+w VAR Word
+r VAR Word
+n VAR Nib
+f VAR Bit
+w = %d
+n = %d
+f = %d
+r = ABS w
+DEBUG DEC r, " "
+r = w >> n
+DEBUG DEC r, " "
+r = w << n
+DEBUG DEC r, " "
+r = w >> (n + 8 & 7)
+DEBUG DEC r, " "
+r = w << f
+DEBUG DEC r
+END
+"""
+
+
+def test_inlined_abs_and_shifts_match_the_operator_helpers() -> None:
+    """ABS of a word variable and shifts by a NIB/BIT variable or a value ANDed with 7 are
+    generated inline; they must give what ops.op_abs / op_shr / op_shl give."""
+    from stampgen.vm import ops
+
+    for w in (0, 1, 0x7FFF, 0x8000, 0x8001, 0xFFFF, 12345):
+        for n in (0, 1, 7, 8, 15):
+            f = n & 1
+            m = Machine(tokenize(OPS_SRC % (w, n, f)).eeprom)
+            m.run(until_us=10_000_000)
+            want = [ops.op_abs(w), ops.op_shr(w, n), ops.op_shl(w, n),
+                    ops.op_shr(w, (n + 8) & 7), ops.op_shl(w, f)]
+            assert m.debug_output.decode() == " ".join(map(str, want)), (w, n)
+    compiled = [pc for pc in range(N_ADDRESSES) if m._fns[pc] is not None]
+    source = "".join(m.block_source(pc) for pc in compiled)
+    assert "ABS(" not in source and "SHR(" not in source and "SHL(" not in source

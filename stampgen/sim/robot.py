@@ -214,6 +214,7 @@ class BoeBot(Device):
         self._ir_window_us = p.ir_window_us
         self._reach_cache: dict[float, tuple[_Reach, ...]] = {}
         # the IR apex's top speed per unit of wheel speed (see _surely_blind)
+        self._ir_offset = p.ir_offset_cm  # read per IR burst: off the params dataclass
         self._ir_speed_factor = 1.0 + 2.0 * math.hypot(*p.ir_offset_cm) / self.robot.wheelbase_cm
 
     # ---- the device interface ----------------------------------------------------------------
@@ -320,7 +321,7 @@ class BoeBot(Device):
     def _ir_apex(self, side: float) -> tuple[float, float]:
         """Where the left (+1) or right (−1) IR pair sits at the current pose."""
         c, s = math.cos(self.theta), math.sin(self.theta)
-        ox, oy = self.params.ir_offset_cm[0], side * self.params.ir_offset_cm[1]
+        ox, oy = self._ir_offset[0], side * self._ir_offset[1]
         return self.x + c * ox - s * oy, self.y + s * ox + c * oy
 
     def _ir_sees(self, side: float, boxes: tuple[_Reach, ...]) -> bool:
