@@ -641,7 +641,12 @@ class Machine:
     def _freqout(self, t: int, pin: int, ms: int, f1: int, f2: int) -> int:
         """FREQOUT: a tone burst event; the pin is an output (left low) for ms milliseconds."""
         p = pin & 15
-        self._set_pin(t, p, 1, 0)
+        bit = 1 << p
+        w = self._words
+        w[2] |= bit  # an output (in a sensor loop it is one already) ...
+        w[1] &= ~bit & 0xFFFF  # ... left low
+        if w[2] != self._ldirs or w[1] != self._louts:
+            self._sync(t)
         dur = ms * 1000
         for tone in self._on_tone:
             tone(t, p, dur, f1, f2)
