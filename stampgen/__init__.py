@@ -11,7 +11,10 @@ from stampgen.errors import StampgenError, UsageError
 
 __version__ = "0.1.0"
 
-__all__ = ["StampgenError", "UsageError", "__version__", "tokenize", "emulate", "PBasicError"]
+__all__ = [
+    "Machine", "PBasicError", "Program", "StampgenError", "UsageError", "__version__", "emulate",
+    "tokenize",
+]
 
 if TYPE_CHECKING:  # pragma: no cover
     from stampgen.pbasic import PBasicError, tokenize
