@@ -30,7 +30,7 @@ from stampgen.sim.commands import build_firmware  # noqa: E402
 from stampgen.sim.loop import SimResult, run_image  # noqa: E402
 from stampgen.sim.robot import RobotParams  # noqa: E402
 from stampgen.sim.world import World, load_world  # noqa: E402
-from stampgen.vm.devices import Device  # noqa: E402
+from stampgen.vm.devices import EventLog  # noqa: E402
 from stampgen.vm.machine import Machine, VMError  # noqa: E402
 
 CORPUS = ROOT.parent / "shared" / "corpus"
@@ -53,30 +53,12 @@ def _result_text(r: SimResult) -> str:
     ))
 
 
-class _Recorder(Device):
-    """Every device event, in the order the machine delivered it."""
-
-    def __init__(self) -> None:
-        self.events: list[tuple] = []
-
-    def level(self, t_us: float, pin: int, value: int, output: bool) -> None:
-        self.events.append(("level", t_us, pin, value, output))
-
-    def pulse(self, t_us: float, pin: int, width_us: float) -> None:
-        self.events.append(("pulse", t_us, pin, width_us))
-
-    def tone(self, t_us: float, pin: int, duration_us: float, freq1: int, freq2: int) -> None:
-        self.events.append(("tone", t_us, pin, duration_us, freq1, freq2))
-
-    def serial(self, t_us: float, pin: int, byte: int, baud: int) -> None:
-        self.events.append(("serial", t_us, pin, byte, baud))
+class _Recorder(EventLog):
+    """Every device event, in the order the machine delivered it, and an input pattern."""
 
     def sample(self, t_us: float, pin: int) -> int | None:
         self.events.append(("sample", t_us, pin))
         return (int(t_us) // 1000 + pin) & 1  # some pattern the program can react to
-
-    def pwm(self, t_us: float, pin: int, duration_us: float, duty: int) -> None:
-        self.events.append(("pwm", t_us, pin, duration_us, duty))
 
     def finish(self, t_us: float) -> None:
         self.events.append(("finish", t_us))

@@ -9,31 +9,10 @@ from __future__ import annotations
 import pytest
 
 from stampgen.pbasic import tokenize
-from stampgen.vm import Device, Machine
+from stampgen.vm import Machine
+from stampgen.vm.devices import EventLog as Log
 
 HEAD = "' {$STAMP BS2}\n' {$PBASIC 2.5}\n"
-
-
-class Log(Device):
-    """Collects every event with its virtual time."""
-
-    def __init__(self) -> None:
-        self.events: list[tuple] = []
-
-    def level(self, t_us: float, pin: int, value: int, output: bool) -> None:
-        self.events.append(("level", t_us, pin, value, output))
-
-    def pulse(self, t_us: float, pin: int, width_us: float) -> None:
-        self.events.append(("pulse", t_us, pin, width_us))
-
-    def tone(self, t_us: float, pin: int, duration_us: float, f1: int, f2: int) -> None:
-        self.events.append(("tone", t_us, pin, duration_us, f1, f2))
-
-    def serial(self, t_us: float, pin: int, byte: int, baud: int) -> None:
-        self.events.append(("serial", t_us, pin, byte, baud))
-
-    def of(self, kind: str, pin: int) -> list[tuple]:
-        return [e for e in self.events if e[0] == kind and e[2] == pin]
 
 
 def run(body: str, until_s: float = 5.0) -> tuple[Machine, Log]:

@@ -55,3 +55,32 @@ class Device:
     def finish(self, t_us: float) -> None:
         """`Machine.run` returned at `t_us` (END, STOP, time limit, waiting for input): flush
         state up to then. Called at the end of every `run`, so possibly many times."""
+
+
+class EventLog(Device):
+    """Records every output event as a tuple `(kind, t_us, pin, ...)`, in delivery order.
+
+    For tests and tools that want to see what a program did to its pins; it drives no input.
+    """
+
+    def __init__(self) -> None:
+        self.events: list[tuple[object, ...]] = []
+
+    def level(self, t_us: float, pin: int, value: int, output: bool) -> None:
+        self.events.append(("level", t_us, pin, value, output))
+
+    def pulse(self, t_us: float, pin: int, width_us: float) -> None:
+        self.events.append(("pulse", t_us, pin, width_us))
+
+    def tone(self, t_us: float, pin: int, duration_us: float, freq1: int, freq2: int) -> None:
+        self.events.append(("tone", t_us, pin, duration_us, freq1, freq2))
+
+    def serial(self, t_us: float, pin: int, byte: int, baud: int) -> None:
+        self.events.append(("serial", t_us, pin, byte, baud))
+
+    def pwm(self, t_us: float, pin: int, duration_us: float, duty: int) -> None:
+        self.events.append(("pwm", t_us, pin, duration_us, duty))
+
+    def of(self, kind: str, pin: int) -> list[tuple[object, ...]]:
+        """The events of one kind on one pin."""
+        return [e for e in self.events if e[0] == kind and e[2] == pin]
