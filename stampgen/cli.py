@@ -401,18 +401,32 @@ def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str |
 # ---- controller design, templates, build (stampgen.design) ------------------------------------
 
 
+def _avoidance_options(prefix: str = "") -> Callable[[F], F]:
+    """The eq. (5) options of `build`, also offered by `simulate --k1/--k2`: defined once."""
+
+    def add(fn: F) -> F:
+        fn = click.option(
+            "--hold", type=int, default=4, show_default=True, metavar="CYCLES",
+            help=f"{prefix}obstacle_avoidance: keep steering away for this many control cycles "
+                 "(~46 ms each) after the IR last saw something, 1..15.")(fn)
+        fn = click.option(
+            "--d", "d", type=float, default=5.0, show_default=True, metavar="CM",
+            help=f"{prefix}Eq. (5) obstacle distance d (obstacle_avoidance). Allowed [0, 500].")(fn)
+        fn = click.option(
+            "--fr", type=float, default=100.0, show_default=True, metavar="CM",
+            help=f"{prefix}Eq. (5) virtual goal distance f_r (obstacle_avoidance). "
+                 "Allowed (0, 500].")(fn)
+        return fn
+
+    return add
+
+
 @main.command("build")
 @click.option("--k1", type=float, default=1.0, show_default=True, metavar="GAIN",
               help="Distance gain of eq. (4), 1/s: v = k1 d cos(alpha). Allowed (0, 100].")
 @click.option("--k2", type=float, default=10.0, show_default=True, metavar="GAIN",
               help="Bearing gain of eq. (4), 1/s: w = k2 alpha + k1 sin cos. Allowed [0, 100].")
-@click.option("--fr", type=float, default=100.0, show_default=True, metavar="CM",
-              help="Eq. (5) virtual goal distance f_r (obstacle_avoidance). Allowed (0, 500].")
-@click.option("--d", "d", type=float, default=5.0, show_default=True, metavar="CM",
-              help="Eq. (5) obstacle distance d (obstacle_avoidance). Allowed [0, 500].")
-@click.option("--hold", type=int, default=4, show_default=True, metavar="CYCLES",
-              help="obstacle_avoidance: keep steering away for this many control cycles "
-                   "(~46 ms each) after the IR last saw something, 1..15.")
+@_avoidance_options()
 @click.option("--target", type=(float, float), default=None, metavar="X Y",
               help="Goal in cm from the start pose (x ahead, y left), each within "
                    "-500..500. Default: 100 50.")
@@ -523,13 +537,7 @@ def _world_help() -> str:
 @click.option("--template", default=None, metavar="NAME",
               help="With --k1/--k2: template to build. Default: obstacle_avoidance in a world "
                    "with obstacles, else path_following.")
-@click.option("--fr", type=float, default=100.0, show_default=True, metavar="CM",
-              help="With --k1/--k2: eq. (5) f_r.")
-@click.option("--d", "d", type=float, default=5.0, show_default=True, metavar="CM",
-              help="With --k1/--k2: eq. (5) d.")
-@click.option("--hold", type=int, default=4, show_default=True, metavar="CYCLES",
-              help="With --k1/--k2: obstacle_avoidance keeps steering away this many control "
-                   "cycles after the IR last saw something, 1..15.")
+@_avoidance_options("With --k1/--k2: ")
 @click.option("--telemetry", type=click.IntRange(0, 255), default=0, show_default=True,
               metavar="N", help="With --k1/--k2: a telemetry line every N loops.")
 @click.option("--stop-radius", type=float, default=None, metavar="CM",
