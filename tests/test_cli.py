@@ -54,3 +54,18 @@ def test_usage_errors_are_one_line_exit_2(args: tuple[str, ...], where: str) -> 
     assert len(lines) == 1, err
     assert lines[0].startswith("stampgen: error: ") and where in lines[0]
     assert "Traceback" not in err
+
+
+def test_python_dash_m_stampgen_is_the_same_command_line() -> None:
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "stampgen", "--help"], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("Usage: stampgen ")  # not "python -m stampgen" or "__main__.py"
+    proc = subprocess.run([sys.executable, "-m", "stampgen", "tokenize", "no/such/file.bs2"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    assert proc.stderr.strip() == ("stampgen: error: no/such/file.bs2: cannot read "
+                                   "(No such file or directory)")
