@@ -498,3 +498,23 @@ def test_avoidance_with_k2_zero_warns_about_the_wide_swerve() -> None:
     # k1 = 1, k2 = 10: 70.8 / 8.35 = 8.5 cm, tight enough
     ok = build(BuildOptions(template="obstacle_avoidance", timing="model")).record["warnings"]
     assert not any("swerves" in w for w in ok)
+
+
+def _beta_constant(d: float) -> int:
+    source = build(BuildOptions(template="obstacle_avoidance", fr=100, d=d, timing="model")).source
+    (value,) = re.findall(r"^Beta\s+CON\s+(\d+)", source, flags=re.M)
+    return int(value)
+
+
+def test_build_says_when_d_is_quantised_away() -> None:
+    # beta = atan(100 / sqrt(100^2 + d^2)) in brads (256 per turn): 32 brads covers 44.30..45 deg;
+    # tan(44.297 deg) = 0.97577, so d <= 100 * sqrt(1 / 0.97577^2 - 1) = 22.4 cm all round to 32
+    note = plan.beta_quantisation_note(100, 5)
+    assert "32 brads (45.00 deg)" in note and "from 0.0 to 22.4 cm" in note
+    assert _beta_constant(0) == _beta_constant(22) == 32 and _beta_constant(23) == 31
+    assert "from 22.4 to 39.9 cm" in plan.beta_quantisation_note(100, 23)
+    result = CliRunner().invoke(main, ["build", "--template", "obstacle_avoidance", "--d", "5",
+                                       "--timing", "model", "--json"])
+    assert result.exit_code == 0, result.output
+    assert "stampgen: note: --d 5: beta = 44.96 deg is 32 brads" in result.stderr
+    assert json.loads(result.stdout)["notes"] == [note]

@@ -39,6 +39,8 @@ def build_command(*, k1: float, k2: float, fr: float, d: float, hold: int = 4,
     bs2_path, json_path = write_build(result, output)
     for warning in result.record["warnings"]:
         echo_err(f"stampgen: warning: {warning}")
+    for note in result.record.get("notes", []):
+        echo_err(f"stampgen: note: {note}")
     if as_json:
         echo(json.dumps(result.record, indent=2))
         return

@@ -478,6 +478,7 @@ def build(opts: BuildOptions) -> Build:
     record: dict[str, Any] = {"stampgen": __version__, "template": opts.template, "name": name,
                               "kind": info.kind}
     warnings: list[str] = []
+    notes: list[str] = []  # parameters the fixed-point firmware cannot tell apart
     if info.kind == "navigation":
         straight = 2 * 750.0  # complementary pulses always sum to 3.0 ms (robot.md 1.4)
         names = ["A", "B", "T1", "T2"] if opts.telemetry else ["A", "B"]
@@ -534,11 +535,12 @@ def build(opts: BuildOptions) -> Build:
                             "~25 ms pulse timeout: they slow down between pulses")
         cycle = periods["A"] + periods["B"]
         if opts.k2 == 0:
-            warnings.append("k2 = 0: the bearing never decays (robot.md 2.2): the robot keeps "
+            warnings.append("k2 = 0: the bearing never decays (docs/tour.md): the robot keeps "
                             "its initial bearing and spirals in; a goal at 90 degrees to the "
                             "side is never reached")
         if opts.template == "obstacle_avoidance":
             v_av, w_av = control.avoidance(opts.fr, opts.d, opts.k1, opts.k2)
+            notes.append(beta_quantisation_note(opts.fr, opts.d))
             radius = abs(float(v_av / w_av)) if w_av else math.inf
             if radius > 50:  # the IR sees ~25 cm ahead: a wider swerve cannot miss the object
                 warnings.append(f"eq. (5) swerves on a {radius:.0f} cm radius with these gains "
@@ -584,7 +586,27 @@ def build(opts: BuildOptions) -> Build:
     usage = _usage(name, source)
     record["usage"] = usage
     record["warnings"] = warnings
+    record["notes"] = notes
     return Build(name, source, _round_floats(record))
+
+
+def beta_quantisation_note(fr: float, d: float) -> str:
+    """Say which obstacle distances d give the same eq. (5) beta in binary radians as this one.
+
+    beta = atan(f_r / sqrt(f_r^2 + d^2)) is 45 deg at d = 0 and changes slowly with d, while the
+    firmware keeps it in brads (1.41 deg each): a whole range of d gives identical steering.
+    """
+    beta = to_brads(control.avoidance_angle(fr, d))
+    step = 2 * math.pi / 256
+    def d_at(angle: float) -> float:  # inverse of beta(d) on (0, 45] deg, clipped to d >= 0
+        if angle >= math.pi / 4:
+            return 0.0
+        return fr * math.sqrt(max(0.0, 1 / math.tan(angle) ** 2 - 1))
+    lo = d_at((beta + 0.5) * step)
+    hi = min(d_at((beta - 0.5) * step), 500.0)
+    return (f"--d {d:g}: beta = {math.degrees(control.avoidance_angle(fr, d)):.2f} deg is "
+            f"{beta} brads ({beta * 360 / 256:.2f} deg) in the firmware, the same for every d "
+            f"from {lo:.1f} to {hi:.1f} cm at --fr {fr:g}; within that range only d_r changes")
 
 
 def _timing_rows(exes: dict[str, float], pauses: dict[str, int], periods: dict[str, float],
