@@ -257,7 +257,7 @@ def test_cli_json_prints_the_record(tmp_path: Path) -> None:
                                        "--d", "5", "--telemetry", "10", "-o", str(out), "--json",
                                        "--name", "avoid"])
     assert result.exit_code == 0, result.output
-    printed = json.loads(result.output)
+    printed = json.loads(result.stdout)  # the note goes to stderr
     assert printed == json.loads((out / "avoid.json").read_text())
     assert printed["avoidance"]["beta_brads"] == 32  # 44.96 deg * 256 / 360 = 31.97
     assert printed["avoidance"]["d_r_units"] == 3204  # sqrt(100^2 + 5^2) * 32 = 3203.99
@@ -506,7 +506,7 @@ def _beta_constant(d: float) -> int:
     return int(value)
 
 
-def test_build_says_when_d_is_quantised_away() -> None:
+def test_build_says_when_d_is_quantised_away(tmp_path: Path) -> None:
     # beta = atan(100 / sqrt(100^2 + d^2)) in brads (256 per turn): 32 brads covers 44.30..45 deg;
     # tan(44.297 deg) = 0.97577, so d <= 100 * sqrt(1 / 0.97577^2 - 1) = 22.4 cm all round to 32
     note = plan.beta_quantisation_note(100, 5)
@@ -514,7 +514,7 @@ def test_build_says_when_d_is_quantised_away() -> None:
     assert _beta_constant(0) == _beta_constant(22) == 32 and _beta_constant(23) == 31
     assert "from 22.4 to 39.9 cm" in plan.beta_quantisation_note(100, 23)
     result = CliRunner().invoke(main, ["build", "--template", "obstacle_avoidance", "--d", "5",
-                                       "--timing", "model", "--json"])
+                                       "--timing", "model", "--json", "-o", str(tmp_path)])
     assert result.exit_code == 0, result.output
     assert "stampgen: note: --d 5: beta = 44.96 deg is 32 brads" in result.stderr
     assert json.loads(result.stdout)["notes"] == [note]
