@@ -81,7 +81,8 @@ class StampgenGroup(click.Group):
     context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
 )
 @click.version_option(__version__, prog_name="stampgen")
-def main() -> None:
+@click.pass_context
+def main(ctx: click.Context) -> None:
     """stampgen: firmware for the Boe-Bot's BASIC Stamp 2, from control law to robot.
 
     \b
@@ -96,11 +97,72 @@ def main() -> None:
       stampgen flash firmware/path_k1_1_k2_10.bs2 --monitor
                                          download to a real Stamp and watch its DEBUG
 
-    Run `stampgen COMMAND --help` for each command's options.
+    Run `stampgen COMMAND --help` for each command's options. Defaults shared by a class or a
+    robot go into a stampgen.toml project file (`stampgen config --help`).
     """
+    from stampgen import project
+
+    try:
+        ctx.default_map = project.project_defaults(main.commands)
+    except StampgenError as exc:
+        click.echo(f"stampgen: error: {exc.message}", err=True)
+        sys.exit(exc.exit_code)
 
 
 # ---- commands are registered below, one section per sub-package -----------------------------
+
+
+# ---- the project file: stampgen.toml -----------------------------------------------------------
+@main.command("config")
+@click.option("--all", "show_all", is_flag=True, help="List every option of every command.")
+@click.option("--json", "as_json", is_flag=True, help="Print the settings as one JSON object.")
+@expected_errors
+def config_cmd(show_all: bool, as_json: bool) -> None:
+    """Show the settings in force and where each one comes from.
+
+    \b
+    stampgen reads defaults from the nearest stampgen.toml (this folder or a parent; or the file
+    $STAMPGEN_PROJECT names, "none" for no file). The command line wins over the environment
+    (STAMPGEN_PORT), the environment over the project file, the file over built-in defaults.
+
+    \b
+    Examples:
+      stampgen config                 the shared settings (port, stamp, world, gains, ...)
+      stampgen config --all --json    every option of every command
+    """
+    import json
+
+    from stampgen import project
+
+    path, rows = project.effective_settings(main.commands, show_all=show_all)
+    if as_json:
+        click.echo(json.dumps({"project_file": str(path) if path else None,
+                               "settings": [{"command": r.command, "option": r.option,
+                                             "value": r.value, "source": r.source}
+                                            for r in rows]}, indent=2, default=str))
+        return
+    click.echo(f"project file: {path if path else 'none (no stampgen.toml here or above)'}")
+    width = max((len(r.command) + len(r.option) + 1 for r in rows), default=10)
+    for r in rows:
+        shown = "(none)" if r.value is None else r.value
+        click.echo(f"  {(r.command + ' ' + r.option):<{width}}  {str(shown):<22} {r.source}")
+
+
+def _project_format_epilog() -> str:
+    """The project file format, from stampgen/project.py's docstring, kept verbatim by click."""
+    doc = sys.modules["stampgen.project"].__doc__ if "stampgen.project" in sys.modules else None
+    if doc is None:
+        from stampgen import project
+
+        doc = project.__doc__ or ""
+    body = doc.split("Project file format (TOML; every key is optional):")[1]
+    body = body.split("Relative paths")[0].strip("\n")
+    blocks = [b for b in body.split("\n\n") if b.strip()]
+    return "Project file format (TOML; every key is optional):\n\n" + "\n\n".join(
+        "\b\n" + "\n".join(line[4:] for line in b.splitlines()) for b in blocks)
+
+
+config_cmd.epilog = _project_format_epilog()
 
 
 # ---- bridge (issue 5): flash, identify, ports, monitor, virtual-stamp ------------------------
@@ -114,8 +176,10 @@ _MODELS = ["BS2", "BS2e", "BS2sx", "BS2p", "BS2pe", "BS2px"]
 def _port_option(fn: F) -> F:
     return click.option(
         "--port", "-p", metavar="PORT",
+        envvar="STAMPGEN_PORT", show_envvar=False,
         help="Serial port or pyserial URL: COM3, /dev/ttyUSB0, bs2sim://, rfc2217://HOST:PORT, "
-             "socket://HOST:PORT. Default: $STAMPGEN_PORT, else the only Parallax/FTDI adapter.",
+             "socket://HOST:PORT. Default: $STAMPGEN_PORT, else stampgen.toml's port, else the "
+             "program's {$PORT COMn}, else the only Parallax/FTDI adapter.",
     )(fn)  # type: ignore[return-value]
 
 
@@ -672,6 +736,7 @@ _SUMMARIES = {
     "flash": "Download a program to a BASIC Stamp and start it.",
     "monitor": "DEBUG terminal (keystrokes go to DEBUGIN; Ctrl-] quits).",
     "virtual-stamp": "Serve a virtual BS2 on a pty or over RFC 2217.",
+    "config": "Show the settings in force (stampgen.toml) and their source.",
 }
 for _name, _summary in _SUMMARIES.items():
     main.commands[_name].short_help = _summary

@@ -26,12 +26,26 @@ def _trace(enabled: bool):  # type: ignore[no-untyped-def]
     return (lambda text: click.echo(text, err=True)) if enabled else None
 
 
-def _device(port: str | None) -> str:
-    device = ports_mod.choose_port(port)
+def _device(port: str | None, directive: str | None = None) -> str:
+    device = ports_mod.choose_port(port, directive=directive)
+    if directive and device == directive:
+        _note(f"port {device} from the program's {{$PORT {directive}}} directive")
     advice = ports_mod.port_advice(device)
     if advice:
         _note(advice)
     return device
+
+
+def _port_directive(source: str) -> str | None:
+    """The source's own `{$PORT COMn}` (the Parallax editor's), used when nothing else names one."""
+    from stampgen.pbasic.directives import read_directives
+
+    try:
+        text = Path(source).read_bytes().decode("latin-1")
+        number = read_directives(text).port
+    except (OSError, StampgenError):  # already read and compiled by image.load: cannot happen
+        return None
+    return None if number is None else f"COM{number}"
 
 
 def _stamp(name: str | None) -> protocol.Model | None:
@@ -63,7 +77,7 @@ def flash(
             f"--slot {slot}: the {loaded.model.name} has no program slots "
             "(slots 0-7 are for the BS2e, BS2sx, BS2p, BS2pe and BS2px)"
         )
-    device = _device(port)
+    device = _device(port, _port_directive(program) if loaded.kind == "source" else None)
     timeouts = Timeouts(id_s=id_timeout, packet_s=packet_timeout, attempts=retries)
     bar = ProgressBar(enabled=not no_progress)
     with SerialLink(device, trace=_trace(trace)) as link:

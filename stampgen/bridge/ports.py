@@ -75,14 +75,20 @@ def describe(port: PortInfo) -> str:
 
 
 def choose_port(
-    port: str | None, available: Sequence[PortInfo] | None = None, env: dict[str, str] | None = None
+    port: str | None,
+    available: Sequence[PortInfo] | None = None,
+    env: dict[str, str] | None = None,
+    directive: str | None = None,
 ) -> str:
-    """--port, else $STAMPGEN_PORT, else the one likely adapter; otherwise a usage error."""
+    """--port, else $STAMPGEN_PORT, else the program's {$PORT} directive, else the one likely
+    adapter; otherwise a usage error. (The project file's port arrives as `port`.)"""
     if port:
         return port
     environ = os.environ if env is None else env
     if environ.get(ENV_PORT):
         return environ[ENV_PORT]
+    if directive:
+        return directive
     ports = list_ports() if available is None else list(available)
     likely = [p for p in ports if p.likely]
     if len(likely) == 1:
