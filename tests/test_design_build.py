@@ -205,6 +205,11 @@ def test_cli_main_job_writes_into_firmware_by_default(tmp_path: Path,
     assert record["parameters"]["k1"] == 1 and record["usage"]["ram_bytes"] <= 26
     assert "wrote firmware/path_k1_1_k2_10.bs2" in result.output
     assert "RAM" in result.output and "loop period" in result.output
+    # each gain is shown as the whole operation the firmware does, shift included (the BS2's
+    # x ** 5513 >> 6 is x * 5513 / 65536 / 64 = x * 0.0013144)
+    assert re.search(r"^  Kb   \*\* 5513 >> 6 +=", result.output, flags=re.M), result.output
+    assert re.search(r"^  Kv   \*\* 8192 +=", result.output, flags=re.M)
+    assert "** Kb >> 6" in bs2.read_text()  # the same operation in the program
 
 
 @pytest.mark.parametrize(

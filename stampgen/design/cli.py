@@ -52,5 +52,6 @@ def build_command(*, k1: float, k2: float, fr: float, d: float, hold: int = 4,
     echo(f"  loop period {t['period_ms']:.2f} ms ({t['pulses_per_s']:.2f} loops/s), "
          f"T_exe {t['t_exe_ms']:.2f} ms")
     for g in result.record.get("gains", []):
-        echo(f"  {g['name']:4s} {g['op']} {g['constant']:<6d} = {g['represented']:.6g} "
+        operation = f"{g['op']} {g['constant']}" + (f" >> {g['shift']}" if g["shift"] else "")
+        echo(f"  {g['name']:4s} {operation:<14s} = {g['represented']:.6g} "
              f"(wanted {g['value']:.6g}, error {100 * g['rel_error']:.3f} %)")
