@@ -485,6 +485,16 @@ def _avoidance_options(prefix: str = "") -> Callable[[F], F]:
     return add
 
 
+def _given_options() -> frozenset[str]:
+    """The current command's parameters the user set: on the command line, in the environment
+    or in the project file (not click's built-in defaults)."""
+    ctx = click.get_current_context()
+    given = (click.core.ParameterSource.COMMANDLINE, click.core.ParameterSource.ENVIRONMENT,
+             click.core.ParameterSource.DEFAULT_MAP)
+    return frozenset(p.name for p in ctx.command.params
+                     if p.name and ctx.get_parameter_source(p.name) in given)
+
+
 @main.command("build")
 @click.option("--k1", type=float, default=1.0, show_default=True, metavar="GAIN",
               help="Distance gain of eq. (4), 1/s: v = k1 d cos(alpha). Allowed (0, 100].")
@@ -556,7 +566,8 @@ def build_cmd(k1: float, k2: float, fr: float, d: float, hold: int,
                              template=template, calibration=calibration, telemetry=telemetry,
                              stop_radius=stop_radius, distance=distance, name=name,
                              output=output, as_json=as_json, timing=timing, echo=click.echo,
-                             echo_err=lambda s: click.echo(s, err=True))
+                             echo_err=lambda s: click.echo(s, err=True),
+                             given=_given_options())
 
 
 @main.command("templates")

@@ -523,3 +523,27 @@ def test_build_says_when_d_is_quantised_away(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     assert "stampgen: note: --d 5: beta = 44.96 deg is 32 brads" in result.stderr
     assert json.loads(result.stdout)["notes"] == [note]
+
+
+@pytest.mark.parametrize("args, warned", [
+    (["--template", "servo_centering", "--k1", "3", "--fr", "10"], "--k1, --fr"),
+    (["--template", "ir_test", "--telemetry", "5", "--distance", "20"], "--telemetry, --distance"),
+    (["--fr", "10", "--hold", "3"], "--fr, --hold"),
+    (["--template", "obstacle_avoidance", "--distance", "20"], "--distance"),
+])
+def test_options_a_template_does_not_read_are_reported(tmp_path: Path, args: list[str],
+                                                       warned: str) -> None:
+    result = CliRunner().invoke(main, ["build", *args, "--timing", "model", "-o", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    template = args[args.index("--template") + 1] if "--template" in args else "path_following"
+    assert (f"stampgen: warning: {warned}: not used by the {template} template (ignored)"
+            in result.stderr), result.stderr
+
+
+def test_options_a_template_reads_are_not_reported(tmp_path: Path) -> None:
+    for args in (["--k1", "2", "--telemetry", "5"], ["--template", "straight_run", "--distance",
+                                                     "51"],
+                 ["--template", "obstacle_avoidance", "--fr", "90", "--d", "3", "--hold", "2"]):
+        result = CliRunner().invoke(main, ["build", *args, "--timing", "model", "-o",
+                                           str(tmp_path)])
+        assert result.exit_code == 0 and "not used by" not in result.stderr, result.stderr

@@ -21,8 +21,13 @@ def build_command(*, k1: float, k2: float, fr: float, d: float, hold: int = 4,
                   target: tuple[float, float] | None, waypoints: str | None, template: str,
                   calibration: str | None, telemetry: int, stop_radius: float, distance: float,
                   name: str | None, output: str, as_json: bool, timing: str = "vm",
-                  echo: Callable[[str], None], echo_err: Callable[[str], None]) -> None:
-    """Build one program and write it; every failure is a StampgenError (one line, no file)."""
+                  echo: Callable[[str], None], echo_err: Callable[[str], None],
+                  given: frozenset[str] = frozenset()) -> None:
+    """Build one program and write it; every failure is a StampgenError (one line, no file).
+
+    `given` names the options the user set (command line or project file): those the template
+    does not read are reported, never silently dropped.
+    """
     if target is not None and waypoints is not None:
         raise UsageError("--target and --waypoints: give one or the other")
     if waypoints is not None:
@@ -35,6 +40,13 @@ def build_command(*, k1: float, k2: float, fr: float, d: float, hold: int = 4,
                         waypoints_file=waypoints, robot=robot, calibration_file=calibration,
                         telemetry=telemetry, stop_radius_cm=stop_radius, distance_cm=distance,
                         name=name, timing=timing, hold_cycles=hold)
+    from stampgen.design.plan import unused_options
+    from stampgen.design.render import template_info
+
+    ignored = [o for o in unused_options(template, template_info(template).kind) if o in given]
+    if ignored:
+        flags = ", ".join("--" + o.replace("_", "-") for o in ignored)
+        echo_err(f"stampgen: warning: {flags}: not used by the {template} template (ignored)")
     result = build(opts)
     bs2_path, json_path = write_build(result, output)
     for warning in result.record["warnings"]:

@@ -590,6 +590,23 @@ def build(opts: BuildOptions) -> Build:
     return Build(name, source, _round_floats(record))
 
 
+#: build options that only some templates read (every template reads --calibration, --name, ...)
+_NAVIGATION_ONLY = ("k1", "k2", "target", "waypoints", "telemetry", "stop_radius")
+_AVOIDANCE_ONLY = ("fr", "d", "hold")
+
+
+def unused_options(template: str, kind: str) -> tuple[str, ...]:
+    """The build options that have no effect on this template, so a user who gives one is told."""
+    unused: list[str] = []
+    if kind != "navigation":
+        unused += [*_NAVIGATION_ONLY, *_AVOIDANCE_ONLY]
+    elif template != "obstacle_avoidance":
+        unused += _AVOIDANCE_ONLY
+    if template != "straight_run":
+        unused.append("distance")
+    return tuple(unused)
+
+
 def beta_quantisation_note(fr: float, d: float) -> str:
     """Say which obstacle distances d give the same eq. (5) beta in binary radians as this one.
 
