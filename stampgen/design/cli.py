@@ -43,11 +43,11 @@ def build_command(*, k1: float, k2: float, fr: float, d: float, hold: int = 4,
     from stampgen.design.plan import unused_options
     from stampgen.design.render import template_info
 
+    result = build(opts)  # validates first: a bad value is an error, not an "unused" warning
     ignored = [o for o in unused_options(template, template_info(template).kind) if o in given]
     if ignored:
         flags = ", ".join("--" + o.replace("_", "-") for o in ignored)
         echo_err(f"stampgen: warning: {flags}: not used by the {template} template (ignored)")
-    result = build(opts)
     bs2_path, json_path = write_build(result, output)
     for warning in result.record["warnings"]:
         echo_err(f"stampgen: warning: {warning}")
