@@ -486,13 +486,12 @@ def _avoidance_options(prefix: str = "") -> Callable[[F], F]:
 
 
 def _given_options() -> frozenset[str]:
-    """The current command's parameters the user set: on the command line, in the environment
-    or in the project file (not click's built-in defaults)."""
+    """The current command's parameters typed on the command line (a project file's defaults
+    serve many templates, so they are not reported as unused)."""
     ctx = click.get_current_context()
-    given = (click.core.ParameterSource.COMMANDLINE, click.core.ParameterSource.ENVIRONMENT,
-             click.core.ParameterSource.DEFAULT_MAP)
+    typed = click.core.ParameterSource.COMMANDLINE
     return frozenset(p.name for p in ctx.command.params
-                     if p.name and ctx.get_parameter_source(p.name) in given)
+                     if p.name and ctx.get_parameter_source(p.name) == typed)
 
 
 @main.command("build")

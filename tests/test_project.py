@@ -105,3 +105,11 @@ def test_the_programs_port_directive_is_the_last_resort(project: Path) -> None:
     code, _, err = run("flash", str(src), "--no-progress")
     assert code == 0, err
     assert "directive" not in err and "every packet acknowledged" in err
+
+
+def test_project_defaults_are_not_reported_as_unused_options(project: Path) -> None:
+    project.write_text("k1 = 2\n[build]\ntiming = \"model\"\n")
+    code, _, err = run("build", "--template", "servo_centering")
+    assert code == 0 and "not used by" not in err, err
+    code, _, err = run("build", "--template", "servo_centering", "--k2", "3")
+    assert "stampgen: warning: --k2: not used by the servo_centering template" in err

@@ -25,8 +25,8 @@ def build_command(*, k1: float, k2: float, fr: float, d: float, hold: int = 4,
                   given: frozenset[str] = frozenset()) -> None:
     """Build one program and write it; every failure is a StampgenError (one line, no file).
 
-    `given` names the options the user set (command line or project file): those the template
-    does not read are reported, never silently dropped.
+    `given` names the options typed on the command line: those the template does not read are
+    reported, never silently dropped.
     """
     if target is not None and waypoints is not None:
         raise UsageError("--target and --waypoints: give one or the other")
