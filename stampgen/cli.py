@@ -245,6 +245,8 @@ def flash_cmd(**options: Any) -> None:
 @main.command("identify", epilog=_BRIDGE_CODES_HELP)
 @_port_option
 @_identify_options
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the identity (model, variant, firmware, reply) as one JSON object.")
 @expected_errors
 def identify_cmd(**options: Any) -> None:
     """Reset the Stamp and report its model and firmware version.
@@ -266,8 +268,9 @@ def identify_cmd(**options: Any) -> None:
 @main.command("ports")
 @click.option("--all", "show_all", is_flag=True,
               help="Also list macOS /dev/tty.* twins and Bluetooth ports.")
+@click.option("--json", "as_json", is_flag=True, help="Print the ports as one JSON list.")
 @expected_errors
-def ports_cmd(show_all: bool) -> None:
+def ports_cmd(show_all: bool, as_json: bool) -> None:
     """List serial ports with description and VID:PID; likely Stamp adapters marked '*'.
 
     \b
@@ -276,10 +279,10 @@ def ports_cmd(show_all: bool) -> None:
     """
     from stampgen.bridge import commands
 
-    commands.list_ports(show_all)
+    commands.list_ports(show_all, as_json)
 
 
-@main.command("monitor")
+@main.command("monitor", epilog=_BRIDGE_CODES_HELP)
 @_port_option
 @_monitor_options
 @click.option("--reset", is_flag=True, help="Restart the Stamp's program first (DTR pulse).")

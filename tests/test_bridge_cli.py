@@ -105,6 +105,26 @@ def test_identify_reports_model_and_version() -> None:
     assert code == 0 and out.startswith("BS2pe40 firmware 1.0")
 
 
+def test_identify_and_ports_speak_json() -> None:
+    code, out, _ = run("identify", "--port", "bs2sim://?instant&model=BS2pe", "--json",
+                       "--id-timeout", "0.05")
+    assert code == 0
+    # a BS2pe40 v1.0 answers its 'I' with 'I' (protocol.md 3.2: 'I'..'K' = BS2pe40 v1.0-1.2)
+    assert json.loads(out) == {"port": "bs2sim://?instant&model=BS2pe", "model": "BS2pe",
+                               "variant": "BS2pe40", "firmware": "1.0", "reply": ord("I")}
+    code, out, _ = run("ports", "--json")
+    assert code == 0
+    listed = json.loads(out)
+    assert isinstance(listed, list)
+    assert all(set(p) == {"device", "description", "vid", "pid", "manufacturer",
+                          "likely_stamp"} for p in listed)
+
+
+def test_monitor_help_lists_the_exit_codes_as_flash_does() -> None:
+    code, out, _ = run("monitor", "--help")
+    assert code == 0 and "Exit codes:" in out and " 13  " in out
+
+
 def test_identification_is_retried() -> None:
     code, _, err = run(
         "identify",

@@ -100,7 +100,8 @@ def flash(
             run_monitor(link, raw=raw, duration=duration, echo=not no_echo, stdin=_stdin())
 
 
-def identify(port: str | None, retries: int, id_timeout: float, trace: bool) -> None:
+def identify(port: str | None, retries: int, id_timeout: float, trace: bool,
+             as_json: bool = False) -> None:
     from stampgen.bridge import session
 
     device = _device(port)
@@ -110,13 +111,23 @@ def identify(port: str | None, retries: int, id_timeout: float, trace: bool) -> 
         trace=_trace(trace),
         note=_note,
     )
+    if as_json:
+        click.echo(json.dumps({"port": device, "model": identity.model.name,
+                               "variant": identity.variant, "firmware": identity.version,
+                               "reply": identity.reply}))
+        return
     click.echo(
         f"{identity.variant} firmware {identity.version} on {device} (reply 0x{identity.reply:02X})"
     )
 
 
-def list_ports(show_all: bool) -> None:
+def list_ports(show_all: bool, as_json: bool = False) -> None:
     found = ports_mod.list_ports(include_all=show_all)
+    if as_json:
+        click.echo(json.dumps([{"device": p.device, "description": p.description,
+                                "vid": p.vid, "pid": p.pid, "manufacturer": p.manufacturer,
+                                "likely_stamp": p.likely} for p in found]))
+        return
     if not found:
         click.echo("no serial ports found", err=True)
         return
