@@ -41,11 +41,6 @@ from typing import Any
 
 from stampgen.errors import UsageError
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
-
 FILE_NAME = "stampgen.toml"
 #: top-level key -> the commands (and their parameter names) it sets
 SHARED_KEYS: dict[str, dict[str, str]] = {
@@ -111,6 +106,10 @@ def load_project(path: Path, commands: dict[str, Any]) -> Project:
         raise UsageError(f"{path}: not UTF-8 text (byte {exc.start})") from None
     except OSError as exc:
         raise UsageError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if sys.version_info >= (3, 11):  # imported here: most runs have no project file
+        import tomllib
+    else:  # pragma: no cover - Python 3.10
+        import tomli as tomllib
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
