@@ -42,7 +42,7 @@ from stampgen import __version__
 from stampgen.design import control, tables, timing
 from stampgen.design.fixedpoint import FixedGain, fixed_multiplier, to_brads
 from stampgen.design.inputs import load_json, read_text
-from stampgen.design.render import render, template_info
+from stampgen.design.render import is_template_file, render, template_info, template_stem
 from stampgen.design.robot import DEFAULT_ROBOT, Robot
 from stampgen.design.vmtiming import measure_passes
 from stampgen.errors import StampgenError, UsageError
@@ -160,8 +160,11 @@ def default_name(opts: BuildOptions) -> str:
     so two different designs never overwrite each other's files in one folder.
     """
     defaults = BuildOptions()
-    if opts.template in NAME_PREFIX:
-        parts = [NAME_PREFIX[opts.template], "k1", _num(opts.k1), "k2", _num(opts.k2)]
+    custom_navigation = (is_template_file(opts.template)
+                         and template_info(opts.template).kind == "navigation")
+    if opts.template in NAME_PREFIX or custom_navigation:
+        prefix = NAME_PREFIX.get(opts.template) or template_stem(opts.template)
+        parts = [prefix, "k1", _num(opts.k1), "k2", _num(opts.k2)]
         if opts.template == "obstacle_avoidance":
             parts += ["fr", _num(opts.fr), "d", _num(opts.d)]
             if opts.hold_cycles != defaults.hold_cycles:
@@ -179,7 +182,7 @@ def default_name(opts: BuildOptions) -> str:
     elif opts.template == "straight_run":
         parts = ["straight_run", f"{_num(opts.distance_cm)}cm"]
     else:
-        parts = [opts.template]
+        parts = [template_stem(opts.template)]
     if opts.calibration_file is not None:
         parts += ["cal", _stem(opts.calibration_file)]
     return "_".join(parts)
@@ -304,7 +307,7 @@ def _command(opts: BuildOptions, kind: str) -> str:
             parts.append(f"--telemetry {opts.telemetry}")
         if opts.timing != "vm":
             parts.append(f"--timing {opts.timing}")
-    if kind == "utility" and opts.template == "straight_run":
+    if kind == "utility" and (opts.template == "straight_run" or is_template_file(opts.template)):
         parts.append(f"--distance {opts.distance_cm:g}")
     if opts.calibration_file:
         parts.append(f"--calibration {Path(opts.calibration_file).name}")
@@ -473,7 +476,7 @@ def build(opts: BuildOptions) -> Build:
     info = template_info(opts.template)
     name = opts.name or default_name(opts)
     r = opts.robot
-    base = {"version": __version__, "template": opts.template, "name": name,
+    base = {"version": __version__, "template": template_stem(opts.template), "name": name,
             "summary": info.summary, "command": _command(opts, info.kind)}
     record: dict[str, Any] = {"stampgen": __version__, "template": opts.template, "name": name,
                               "kind": info.kind}
@@ -598,6 +601,8 @@ _AVOIDANCE_ONLY = ("fr", "d", "hold")
 def unused_options(template: str, kind: str) -> tuple[str, ...]:
     """The build options that have no effect on this template, so a user who gives one is told."""
     unused: list[str] = []
+    if is_template_file(template):  # a user's template may read any of them
+        return ()
     if kind != "navigation":
         unused += [*_NAVIGATION_ONLY, *_AVOIDANCE_ONLY]
     elif template != "obstacle_avoidance":
@@ -680,8 +685,9 @@ def _utility(opts: BuildOptions, base: dict[str, Any]) -> tuple[str, dict[str, A
                             "spin_left": spin_l, "spin_right": spin_r, "pause_ms": 20,
                             "distance_cm": opts.distance_cm, "speed_cm_s": speed,
                             "wheelbase_cm": r.wheelbase_cm, "turn_rate": turn_rate}
+    # the servo pulses of one loop pass (eq. 3's l_r + l_l); a user's template is taken to drive
     pulse_sum = {"servo_centering": center_l + center_r, "straight_run": fwd_l + fwd_r,
-                 "ir_test": 0}.get(opts.template, 0)
+                 "ir_test": 0}.get(opts.template, fwd_l + fwd_r)
     exe = 0.0
     period = 0.0
     for _ in range(3):
@@ -693,19 +699,24 @@ def _utility(opts: BuildOptions, base: dict[str, Any]) -> tuple[str, dict[str, A
             angle_table=tables.angle_table([15, 30, 45, 90, 180, 360], turn_rate, period))
         extra = [("T_exe", f"{exe:.2f} ms (statement model)"),
                  ("eq. (3) period", f"{period:.2f} ms ({1000 / period:.2f} loops/s)")]
-        if opts.template == "straight_run":
+        if opts.template == "straight_run" or is_template_file(opts.template):
             extra.insert(0, ("distance", f"{opts.distance_cm:g} cm"))
         ctx = dict(base, parameters=_parameters(opts, "utility", extra), util=util)
         source = render(opts.template, ctx)
-        new_exe = max(t.exe_ms for t in timing.loop_timing(source).values())
+        try:
+            new_exe = max(t.exe_ms for t in timing.loop_timing(source).values())
+        except ValueError:  # a user's template without the loop eq. (3) times
+            raise UsageError(f"--template {opts.template}: a utility template needs a 'Main:' "
+                             "label right before its servo loop, a DO...LOOP or FOR...NEXT with "
+                             "no loop inside (eq. (3) times one pass of it)") from None
         if r.t_exe_ms is not None and opts.template == "straight_run":
             new_exe = r.t_exe_ms
         if new_exe == exe:
             break
         exe = new_exe
     rec: dict[str, Any] = {
-        "parameters": {"distance_cm": opts.distance_cm} if opts.template == "straight_run"
-        else {},
+        "parameters": {"distance_cm": opts.distance_cm}
+        if opts.template == "straight_run" or is_template_file(opts.template) else {},
         "timing": {"t_exe_ms": exe, "period_ms": period, "pulses_per_s": 1000 / period},
         "pulses": {k: util[k] for k in ("center_left", "center_right", "fwd_left", "fwd_right",
                                         "spin_left", "spin_right")},

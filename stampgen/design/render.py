@@ -52,6 +52,29 @@ class TemplateInfo:
     path: Path
 
 
+def _read_info(name: str, path: Path, error: type[StampgenError] = TemplateError) -> TemplateInfo:
+    """A template's kind and summary, from its first line `{#- stampgen: KIND | summary -#}`."""
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"{path}: cannot read the template ({exc})") from None
+    m = _SUMMARY.match(lines[0]) if lines else None
+    if not m or m.group(1) not in ("navigation", "utility"):
+        raise error(f"{path}:1: first line must be '{{#- stampgen: KIND | summary -#}}' "
+                    "with KIND navigation or utility")
+    return TemplateInfo(name, m.group(1), m.group(2), path)
+
+
+def is_template_file(name: str) -> bool:
+    """`--template` names a file of the user's (`mine.bs2.j2`) rather than a bundled template."""
+    return name.endswith(SUFFIX)
+
+
+def template_stem(name: str) -> str:
+    """The template's name without folder and suffix: `examples/blink.bs2.j2` -> `blink`."""
+    return Path(name).name[: -len(SUFFIX)] if is_template_file(name) else name
+
+
 def list_templates() -> list[TemplateInfo]:
     """Every public template (files not starting with '_'), sorted by name."""
     found: dict[str, TemplateInfo] = {}
@@ -60,17 +83,18 @@ def list_templates() -> list[TemplateInfo]:
             name = path.name[: -len(SUFFIX)]
             if name.startswith("_") or name in found:
                 continue
-            first = path.read_text(encoding="utf-8").splitlines()[0]
-            m = _SUMMARY.match(first)
-            if not m:
-                raise TemplateError(
-                    f"{path}: first line must be '{{#- stampgen: KIND | summary -#}}'")
-            found[name] = TemplateInfo(name, m.group(1), m.group(2), path)
+            found[name] = _read_info(name, path)
     return [found[k] for k in sorted(found)]
 
 
 def template_info(name: str) -> TemplateInfo:
-    """The named template, or a UsageError listing the ones that exist."""
+    """The named template (or the user's template file), or a UsageError listing the ones that
+    exist."""
+    if is_template_file(name):
+        path = Path(name)
+        if not path.is_file():
+            raise UsageError(f"--template {name}: no such template file")
+        return _read_info(name, path, UsageError)
     templates = list_templates()
     for info in templates:
         if info.name == name:
@@ -124,11 +148,25 @@ def environment() -> jinja2.Environment:
     return env
 
 
+@functools.lru_cache(maxsize=8)
+def _user_environment(folder: str) -> jinja2.Environment:
+    """The environment for a user's template file: its own folder first, then stampgen's
+    templates, so it can include `_header.bs2.j2` and extend `_navigate.bs2.j2`."""
+    base = environment()
+    return base.overlay(loader=jinja2.ChoiceLoader([jinja2.FileSystemLoader(folder),
+                                                     base.loader]))  # type: ignore[list-item]
+
+
 def render(name: str, context: dict[str, Any]) -> str:
-    """Render template `name` (without the suffix) with `context`; LF line endings, no tabs."""
-    env = environment()
+    """Render template `name` (a bundled template's name, or the path of a user's template file)
+    with `context`; LF line endings, no tabs."""
+    if is_template_file(name):
+        path = Path(name).resolve()
+        env, file_name = _user_environment(str(path.parent)), path.name
+    else:
+        env, file_name = environment(), name + SUFFIX
     try:
-        text = env.get_template(name + SUFFIX).render(**context)
+        text = env.get_template(file_name).render(**context)
     except jinja2.TemplateNotFound:
         raise UsageError(f"--template: unknown template {name!r}") from None
     except jinja2.UndefinedError as exc:

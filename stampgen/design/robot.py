@@ -128,7 +128,7 @@ class Robot:
     right: ServoCurve = field(default_factory=lambda: ServoCurve(forward=-1))
     #: a measured T_exe (ms) from the calibration file, replacing the statement timing model
     t_exe_ms: float | None = None
-    source: str = "built-in defaults (spec/robot.md)"
+    source: str = "built-in defaults (a typical Boe-Bot)"
 
     @property
     def cm_per_rev(self) -> float:
