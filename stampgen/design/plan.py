@@ -564,7 +564,7 @@ def build(opts: BuildOptions) -> Build:
         record["timing"] = {
             "model": "virtual BS2 (build --timing vm)" if measured else
             "measured (calibration)" if r.t_exe_ms is not None else
-            "statement model (spec/semantics.md 6.2)",
+            "statement model (stampgen/design/timing.py)",
             "target_pass_ms": TARGET_PERIOD_MS, "pulses_ms": straight * timing.PULSE_UNIT_MS,
             "passes": {n: {"t_exe_ms": exes[n], "pause_ms": pauses[n], "period_ms": periods[n]}
                        for n in names},
