@@ -227,6 +227,10 @@ def ports_cmd(show_all: bool) -> None:
                    "in FILE, flushed as they arrive; t_s is seconds since the monitor started.")
 @click.option("--record", type=click.Path(dir_okay=False), metavar="NAME.json",
               help="With --csv: the firmware's build record, to add positions in cm.")
+@click.option("--hold-input", type=click.FloatRange(0, 60), default=1.5, show_default=True,
+              metavar="S", help="Send stdin's bytes only S seconds after the port opened: a "
+                                "just-reset Stamp takes a byte in its boot window for a "
+                                "downloader's and drops it.")
 @expected_errors
 def monitor_cmd(**options: Any) -> None:
     """DEBUG terminal: show the Stamp's DEBUG output, send keystrokes for DEBUGIN.
@@ -234,8 +238,10 @@ def monitor_cmd(**options: Any) -> None:
     \b
     On a terminal the control codes act: CLS, HOME, CRSRXY, CRSRX/Y, cursor moves, CLREOL,
     CLRDN, BELL, BKSP, TAB, CR/LF.  Piped, CR becomes a newline and the rest is dropped;
-    --raw writes the bytes unchanged.  Ctrl-] quits.  Input piped into stdin is sent to the
-    Stamp.  DTR is kept low, but Linux and macOS raise it for a moment when a port opens,
+    --raw writes the bytes unchanged.  Other control bytes (ESC, DEL, 16-31, ...) are shown as
+    Unicode control pictures, never passed to your terminal; 128-255 as Windows-1252.  Ctrl-]
+    quits.  Input piped into stdin is sent to the Stamp once the program runs (--hold-input).
+    DTR is kept low, but Linux and macOS raise it for a moment when a port opens,
     which restarts the program on most boards (a pty virtual Stamp does the same); --reset
     restarts it on purpose.
 

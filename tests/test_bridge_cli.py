@@ -384,10 +384,9 @@ def test_monitor_talks_at_the_models_speed(tmp_path: Path) -> None:
         'DO\n  DEBUGIN key\n  DEBUG "key ", DEC key, CR\nLOOP\n'
     )
     url = f"bs2sim://?instant&model=BS2px&image={src}"
-    args = ["monitor", "--port", url, "--duration", "0.8", "--no-echo"]
-    # A byte during the boot window starts the program (the virtual Stamp's choice), so 'A'
-    # may be eaten by the boot; 'B' then reaches DEBUGIN.
+    # The input is held past bs2sim's 0.3 s boot window, so no byte is eaten by the boot.
+    args = ["monitor", "--port", url, "--duration", "2.5", "--no-echo", "--hold-input", "0.6"]
     right = CliRunner().invoke(main, [*args, "--stamp", "BS2px"], input=b"AB")
-    assert right.exit_code == 0 and right.stdout.endswith("key 66\n"), right.stderr
+    assert right.exit_code == 0 and right.stdout == "key 65\nkey 66\n", right.stderr
     wrong = CliRunner().invoke(main, args, input=b"AB")  # the default, a BS2's 9600 baud
     assert wrong.exit_code == 0 and wrong.stdout == ""

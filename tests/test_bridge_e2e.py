@@ -301,3 +301,52 @@ def test_monitor_on_a_terminal_sends_enter_as_cr(tmp_path: Path) -> None:
         assert b"key 13" in seen, seen
         os.write(master, b"\x1d")  # Ctrl-]
         assert proc.wait(timeout=10) == 0
+
+
+def _monitor_until(port: str, stdin: bytes, needle: bytes, timeout: float = 30) -> bytes:
+    """`stampgen monitor --port PORT` with `stdin` piped in; its stdout up to `needle`
+    (waited for, not a guessed window), then the monitor is stopped."""
+    proc = subprocess.Popen(
+        [*CLI, "monitor", "--port", port], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    seen = bytearray()
+    try:
+        assert proc.stdin is not None and proc.stdout is not None
+        proc.stdin.write(stdin)
+        proc.stdin.close()  # `echo 42 |`: all of it at once, then EOF
+        chunks: queue.Queue[bytes] = queue.Queue()
+        threading.Thread(
+            target=lambda: [chunks.put(c) for c in iter(lambda: proc.stdout.read1(64), b"")],
+            daemon=True,
+        ).start()
+        deadline = time.monotonic() + timeout
+        while needle not in seen and time.monotonic() < deadline:
+            try:
+                seen += chunks.get(timeout=0.2)
+            except queue.Empty:
+                if proc.poll() is not None:
+                    break
+        return bytes(seen)
+    finally:
+        proc.kill()
+        proc.wait(5)
+
+
+@pytest.mark.parametrize("where", ["bs2sim", "pty"])
+def test_echo_42_into_monitor_reaches_debugin_whole(where: str, tmp_path: Path) -> None:
+    """Issue 9 section 7: the README's `echo 42 | stampgen monitor` gave the program "2":
+    opening the port resets the Stamp, and a byte inside its boot window was taken for a
+    downloader's and eaten.  The monitor holds piped input until the program runs."""
+    pytest.importorskip("stampgen.vm.machine")
+    if where == "pty" and os.name != "posix":
+        pytest.skip("pseudo-terminals are POSIX only")
+    src = tmp_path / "din.bs2"
+    src.write_text(DEBUGIN_SRC)
+    if where == "bs2sim":
+        seen = _monitor_until(f"bs2sim://?instant&image={src}", b"42\n", b"got ")
+    else:
+        with virtual_stamp("--pty", "--instant", "--image", str(src)) as (port, _):
+            seen = _monitor_until(port, b"42\n", b"got ")
+    # the hardware echo of "42" LF, then the program's answer
+    assert seen.startswith(b"42\ngot 84"), seen

@@ -81,7 +81,7 @@ def test_run_monitor_raw_and_rendered() -> None:
     assert n == 5 and out.getvalue() == b"HI\r\x00X"
     out = io.BytesIO()
     run_monitor(_FakeLink([b"HI\r", b"\x00X"]), out=out, ansi=True, duration=0.2)
-    assert out.getvalue() == b"HI\r\n\x1b[2J\x1b[HX"
+    assert out.getvalue() == b"HI\r\n\x1b[2J\x1b[HX\r\n"  # and the prompt on a fresh line
 
 
 def test_run_monitor_sends_piped_input() -> None:
@@ -211,3 +211,124 @@ def test_run_monitor_reraises_a_failed_keystroke_write() -> None:
 
     with pytest.raises(errors.PortLost):
         run_monitor(_Gone([]), out=io.BytesIO(), duration=5, stdin=io.BytesIO(b"x"))
+
+
+# ---- issue 9 section 3: the Stamp cannot reach the user's terminal through its escapes ------
+
+C0_C1 = {chr(c) for c in [*range(0x20), *range(0x7F, 0xA0)]}
+
+
+@pytest.mark.parametrize("mode", ["ansi", "text"])
+def test_no_byte_from_the_stamp_becomes_a_terminal_control(mode: str) -> None:
+    """Every byte that is not a Parallax code (16..255) comes out as printable text: no ESC,
+    no DEL, no C1 character (U+0080-U+009F, which UTF-8 terminals may obey as CSI, OSC...)."""
+    r = DebugRenderer(mode)
+    for byte in range(16, 256):
+        shown = r.feed(bytes([byte]))
+        assert shown and not set(shown) & C0_C1, (byte, shown)
+
+
+def test_escape_sequences_are_shown_not_obeyed() -> None:
+    # DEBUG 27, "]2;TITLE", 7 would set the terminal's title, 27, "[31m" recolour it
+    r = DebugRenderer("ansi")
+    assert r.feed(b"\x1b]2;TITLE\x07") == "\u241b]2;TITLE\a"  # BELL is Parallax's beep
+    assert r.feed(b"\x1b[31mred") == "\u241b[31mred"
+    assert DebugRenderer("text").feed(b"\x1b[31m\x7f\x9b\x10") == "\u241b[31m\u2421\u203a\u2410"
+
+
+def test_bytes_above_127_are_windows_1252_characters() -> None:
+    """The Debug Terminal draws 128-255 with the Windows font (cp1252); not U+FFFD, not C1."""
+    r = DebugRenderer("text")
+    euro, quotes, degree = "\u20ac", "\u201c\u201d", "\u00b0"  # cp1252 0x80, 0x93 0x94, 0xB0
+    shown = r.feed(bytes([0x80, 0x93, 0x94, 0xB0, 0xE9, 0xFF]))
+    assert shown == euro + quotes + degree + "\u00e9\u00ff"
+    # the five bytes Windows-1252 leaves undefined: a bracketed hex code
+    assert r.feed(bytes([0x81, 0x8D, 0x8F, 0x90, 0x9D])) == "".join(
+        f"\u27e8{b:02X}\u27e9" for b in (0x81, 0x8D, 0x8F, 0x90, 0x9D)
+    )
+
+
+def test_arguments_of_cursor_codes_are_positions_not_characters() -> None:
+    # CRSRXY 27, 13: an ESC as an argument is a column number, never written out
+    assert DebugRenderer("ansi").feed(b"\x02\x1b\x0dA") == "\x1b[14;28HA"
+
+
+@pytest.mark.parametrize(
+    ("data", "ending"),
+    [
+        (b"", ""),  # nothing shown: the prompt's line is already fresh
+        (b"Value: 5", "\r\n"),  # an unterminated line
+        (b"Value: 5\r", ""),  # CR already started a new line
+        (b"x\x00", ""),  # CLS: an empty screen, cursor home
+        (b"x\r\x01y", "\x1b[999;1H\r\n"),  # HOME: text may be below the cursor: go below it
+        (b"\x02\x03\x04A\r", "\x1b[999;1H\r\n"),  # CRSRXY too, even after a CR
+        (b"\x00\x0f\x05", "\x1b[999;1H\r\n"),  # CRSRY
+    ],
+)
+def test_the_session_ends_on_a_fresh_line(data: bytes, ending: str) -> None:
+    r = DebugRenderer("ansi")
+    r.feed(data)
+    assert r.close() == ending
+    assert DebugRenderer("text").close() == ""  # a pipe keeps the Stamp's own lines
+
+
+def test_run_monitor_on_a_terminal_leaves_a_fresh_line() -> None:
+    out = io.BytesIO()
+    run_monitor(_FakeLink([b"Value: 5"]), out=out, ansi=True, duration=0.2)
+    assert out.getvalue() == b"Value: 5\r\n"
+    out = io.BytesIO()
+    run_monitor(_FakeLink([b"Value: 5"]), out=out, raw=True, ansi=True, duration=0.2)
+    assert out.getvalue() == b"Value: 5"  # --raw: the bytes and nothing else
+
+
+def test_keyboard_failures_reach_the_caller() -> None:
+    """An unexpected error reading stdin ends the monitor with that error, not silently;
+    an unreadable stdin (OSError, as pytest's captured one) is just the end of input."""
+
+    class _Broken(io.BytesIO):
+        def read(self, n: int | None = -1) -> bytes:
+            raise RuntimeError("keyboard driver bug")
+
+        def fileno(self) -> int:
+            raise io.UnsupportedOperation("no fd")
+
+    with pytest.raises(RuntimeError, match="keyboard driver bug"):
+        run_monitor(_FakeLink([]), out=io.BytesIO(), duration=5, stdin=_Broken())
+
+    class _Unreadable(_Broken):
+        def read(self, n: int | None = -1) -> bytes:
+            raise OSError("reading from stdin while output is captured")
+
+    assert run_monitor(_FakeLink([b"ok"]), out=io.BytesIO(), duration=0.2,
+                       stdin=_Unreadable()) == 2
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_piped_input_is_held_until_the_program_runs() -> None:
+    """Nothing goes out during the hold; then all of it, in order, with later keys after."""
+    import time
+
+    class _Clocked(_FakeLink):
+        def __init__(self) -> None:
+            super().__init__([])
+            self.times: list[float] = []
+
+        def write(self, data: bytes) -> None:
+            self.times.append(time.monotonic())
+            super().write(data)
+
+        def read_available(self, wait: float = 0.05) -> bytes:
+            if self.written:
+                raise _Stop  # seen what we came for: no wall-clock window to guess
+            time.sleep(wait)
+            return b""
+
+    link = _Clocked()
+    start = time.monotonic()
+    with pytest.raises(_Stop):
+        run_monitor(link, out=io.BytesIO(), stdin=io.BytesIO(b"42\n"), hold_input=0.4)
+    assert bytes(link.written) == b"42\n" and len(link.times) == 1
+    assert link.times[0] - start >= 0.4

@@ -121,6 +121,7 @@ def monitor(
     stamp: str = "BS2",
     csv_path: str | None = None,
     record: str | None = None,
+    hold_input: float = 1.5,
 ) -> None:
     from stampgen.bridge.monitor import run_monitor
     from stampgen.bridge.transport import SerialLink
@@ -139,7 +140,13 @@ def monitor(
             _note(f"monitoring {device} at {baud} baud (Ctrl-] quits)")
         try:
             run_monitor(
-                link, raw=raw, duration=duration, echo=not no_echo, stdin=_stdin(), tap=tap
+                link,
+                raw=raw,
+                duration=duration,
+                echo=not no_echo,
+                stdin=_stdin(),
+                tap=tap,
+                hold_input=hold_input,  # opening the port (or --reset) restarted the Stamp
             )
         finally:
             if csv_path is not None:

@@ -12,7 +12,11 @@ CRSRX and CRSRY (they may arrive in separate reads).  Two renderings:
 * ``text`` (a pipe or file): CR is a newline (CR LF / LF CR count once), TAB stays a tab,
   the other control codes and their arguments are dropped.
 
-`--raw` bypasses the renderer and writes the bytes as they came.
+In both, no byte from the Stamp reaches the user's terminal as a control of its own (a program
+sending ESC "]2;title" BEL must not retitle or recolour it): every other control byte (16-31
+with ESC, DEL, and the code page's holes) is shown as a visible placeholder, and bytes 128-255
+are the characters the Debug Terminal shows (`char`).  `--raw` bypasses the renderer and
+writes the bytes as they came.
 """
 
 from __future__ import annotations
@@ -61,6 +65,34 @@ _ANSI_SIMPLE = {
     CR: "\r\n",
 }
 _ARGS = {CRSRXY: 2, CRSRX: 1, CRSRY: 1}
+#: Codes after which the cursor may sit above text already shown (see `DebugRenderer.close`).
+_ADDRESSING = {HOME, CRSRXY, CRSRUP, CRSRY}
+
+# Bytes 128-255: the Debug Terminal is a Windows program, and Parallax's support says the
+# characters it draws for them have "nothing to do with the Stamp itself and [...] all to do
+# with the display font configured in Windows" (forums.parallax.com/discussion/97491).  The
+# Windows ANSI code page of a Western system, Windows-1252, is therefore the assumption; its five
+# undefined bytes would be C1 controls (U+0081...) and get a placeholder like the other controls.
+CODE_PAGE = "cp1252"
+
+
+def char(byte: int) -> str:
+    """What the terminal shows for a byte that is not a Parallax control code (16..255).
+
+    Printable ASCII and Windows-1252 characters as themselves; every other control byte as a
+    harmless visible placeholder: 16-31 and DEL as their Unicode control pictures (ESC is
+    U+241B), Windows-1252's undefined 0x81 0x8D 0x8F 0x90 0x9D as a bracketed hex code.
+    """
+    if 32 <= byte < 127:
+        return chr(byte)
+    if byte < 32:
+        return chr(0x2400 + byte)
+    if byte == 127:
+        return "\u2421"
+    try:
+        return bytes((byte,)).decode(CODE_PAGE)
+    except UnicodeDecodeError:
+        return f"\u27e8{byte:02X}\u27e9"
 
 
 class DebugRenderer:
@@ -73,6 +105,8 @@ class DebugRenderer:
         self._pending: int | None = None  # control code waiting for its arguments
         self._args: list[int] = []
         self._last = -1
+        self._fresh = True  # the cursor is at the start of an empty line
+        self._addressed = False  # cursor moved up/absolutely since the last CLS
 
     def feed(self, data: bytes) -> str:
         out: list[str] = []
@@ -90,9 +124,30 @@ class DebugRenderer:
             elif byte < 16:
                 out.append(self._control(byte))
             else:
-                out.append(chr(byte))  # latin-1: the Debug Terminal shows bytes as characters
+                out.append(char(byte))
+            self._track(byte)
             self._last = byte
         return "".join(out)
+
+    def _track(self, byte: int) -> None:
+        """Where the cursor is, roughly: enough for `close` to reach a fresh line."""
+        if byte == CLS:
+            self._fresh, self._addressed = True, False
+        elif byte == CR or (byte == LF and self.mode == "text"):
+            self._fresh = True
+        else:
+            self._fresh = False
+            if byte in _ADDRESSING or byte in _ARGS:
+                self._addressed = True
+
+    def close(self) -> str:
+        """What to write at the end (Ctrl-]) so the shell's prompt starts a fresh line below
+        everything shown.  Only on a terminal: a pipe keeps the lines the Stamp sent."""
+        if self.mode != "ansi":
+            return ""
+        if self._addressed:  # text may sit below the cursor: go to the bottom row first
+            return "\x1b[999;1H\r\n"
+        return "" if self._fresh else "\r\n"
 
     def _control(self, byte: int) -> str:
         if self.mode == "ansi":
@@ -144,15 +199,26 @@ class StreamLink(Protocol):
     def write(self, data: bytes) -> None: ...
 
 
-class _Keyboard:
-    """Keystrokes from stdin: raw single keys on a terminal, plain bytes from a pipe."""
+class Keyboard:
+    """Keystrokes from stdin: raw single keys on a terminal, plain bytes from a pipe.
+
+    A stdin that cannot be read (closed, or an OSError such as pytest's captured stdin) is
+    the end of input, like EOF.  Any other failure goes to `on_error` (the caller re-raises it
+    in its own thread) instead of dying silently with this thread.
+    """
 
     def __init__(
-        self, stdin: BinaryIO | None, on_key: Callable[[bytes], None], on_quit: Callable[[], None]
+        self,
+        stdin: BinaryIO | None,
+        on_key: Callable[[bytes], None],
+        on_quit: Callable[[], None],
+        on_error: Callable[[BaseException], None] | None = None,
     ) -> None:
         self.stdin = stdin
         self.on_key = on_key
         self.on_quit = on_quit
+        self.on_error = on_error
+        self.is_tty = False
         self._restore: Callable[[], None] | None = None
 
     def start(self) -> None:
@@ -175,6 +241,7 @@ class _Keyboard:
             mode[0] &= ~termios.ICRNL
             termios.tcsetattr(fd, termios.TCSANOW, mode)
             self._restore = lambda: termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+        self.is_tty = is_tty
         threading.Thread(target=self._loop, args=(fd, is_tty), daemon=True).start()
 
     def _loop(self, fd: int, is_tty: bool) -> None:
@@ -196,9 +263,11 @@ class _Keyboard:
                     return
                 self.on_key(data)
         except (OSError, ValueError):
-            return
-        except Exception:  # noqa: BLE001 - e.g. pytest's stdin refusing reads
-            return
+            return  # stdin closed or unreadable: no more input, keep going
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller's thread
+            if self.on_error is None:
+                raise
+            self.on_error(exc)
 
     def stop(self) -> None:
         if self._restore is not None:
@@ -233,11 +302,15 @@ def run_monitor(
     stdin: BinaryIO | None = None,
     initial: bytes = b"",
     tap: Callable[[bytes], None] | None = None,
+    hold_input: float = 0.0,
 ) -> int:
     """Show the DEBUG stream until Ctrl-], `duration` seconds, or the port goes away.
 
     `tap`, if given, also gets every received chunk as it arrives (without the echo of the
-    keys typed), e.g. to record telemetry.  Returns the bytes received.  PortLost propagates.
+    keys typed), e.g. to record telemetry.  Input from stdin is held back for `hold_input`
+    seconds (sent in order afterwards): a Stamp just reset by opening the port takes a byte
+    in its boot window for a downloader's and eats it.  On a terminal the session ends on a
+    fresh line.  Returns the bytes received.  PortLost propagates.
     """
     stream = out if out is not None else sys.stdout.buffer
     if ansi is None:
@@ -247,18 +320,37 @@ def run_monitor(
     renderer = DebugRenderer("ansi" if ansi else "text")
     echo_filter = None if echo else EchoFilter()
     quit_flag = threading.Event()
-    failed: list[Exception] = []  # a write error in the keyboard thread, raised by this one
+    failed: list[BaseException] = []  # an error in the keyboard thread, raised by this one
+    release_at = time.monotonic() + hold_input
+    held = bytearray()  # input waiting for release_at
+    send_lock = threading.Lock()  # keys and the release of held input go out in order
 
-    def send(data: bytes) -> None:
+    def fail(exc: BaseException) -> None:
+        failed.append(exc)
+        quit_flag.set()
+
+    def write(data: bytes) -> None:
         if echo_filter is not None:
             echo_filter.sent(data)
         try:
             link.write(data)
         except Exception as exc:  # noqa: BLE001 - re-raised below, in the caller's thread
-            failed.append(exc)
-            quit_flag.set()
+            fail(exc)
 
-    keyboard = _Keyboard(stdin, send, quit_flag.set)
+    def send(data: bytes) -> None:
+        with send_lock:
+            if held or time.monotonic() < release_at:
+                held.extend(data)
+            else:
+                write(data)
+
+    def release() -> None:
+        if held and time.monotonic() >= release_at:
+            with send_lock:
+                write(bytes(held))
+                held.clear()
+
+    keyboard = Keyboard(stdin, send, quit_flag.set, fail)
     keyboard.start()
     received = 0
     end = None if duration is None else time.monotonic() + duration
@@ -279,6 +371,7 @@ def run_monitor(
             received += len(initial)
             show(initial)
         while not quit_flag.is_set() and (end is None or time.monotonic() < end):
+            release()
             wait = 0.05 if end is None else max(0.0, min(0.05, end - time.monotonic()))
             data = link.read_available(wait)
             if data:
@@ -286,6 +379,9 @@ def run_monitor(
                 show(data)
     finally:
         keyboard.stop()
+        if not raw:
+            stream.write(renderer.close().encode("utf-8"))
+            stream.flush()
     if failed:
         raise failed[0]  # e.g. PortLost: the user must not see a clean exit
     return received
