@@ -165,6 +165,8 @@ def flash_cmd(**options: Any) -> None:
     The Stamp is reset (DTR pulse inside a BREAK), identified (model and firmware, retried),
     each packet is sent and must come back echoed and acknowledged, then the 0x00 sign-off
     starts the program. Success is reported only when every packet was acknowledged.
+    An image or packets file the virtual BS2 cannot decode is still flashed (it is yours),
+    after a one-line warning.  A source that does not compile is reported as tokenize does.
 
     \b
     Examples:

@@ -136,11 +136,48 @@ def test_too_large_and_bad_images(tmp_path: Path) -> None:
     assert code == 2 and "no such file" in err
 
 
-def test_source_error_is_one_line_before_touching_the_port(tmp_path: Path) -> None:
+def test_source_error_is_reported_as_tokenize_does_before_touching_the_port(
+    tmp_path: Path,
+) -> None:
+    """Issue 9 section 7: FILE:LINE:COL: error N: text, the line and a caret, like tokenize
+    (flash used to print the bare message); the port is never opened (no exit 10)."""
     src = tmp_path / "broken.bs2"
-    src.write_text("' {$STAMP BS2}\nDEBUG ?\n")
+    src.write_text("' {$STAMP BS2}\n' {$PBASIC 2.5}\nx VAR Word\nx = 5 +\n")
     code, _, err = run("flash", str(src), "--port", "/dev/does-not-exist")
-    assert code not in (0, 10) and len(err.strip().splitlines()) == 1, err
+    assert code == 1
+    # x = 5 + : the missing operand is at the end of line 4, column 8 (error 141)
+    assert err.splitlines() == [
+        f"{src}:4:8: error 141: Expected a constant, variable, unary operator, or '('",
+        "    x = 5 +",
+        "           ^",
+    ]
+    tokenized, _, tokenize_err = run("tokenize", str(src))
+    assert (tokenized, tokenize_err) == (1, err)
+    assert not src.with_suffix(".bin").exists()
+
+
+def test_an_image_the_vm_cannot_decode_is_flashed_with_a_warning(tmp_path: Path) -> None:
+    """Issue 9 section 7: random bytes were flashed with nothing but "every packet
+    acknowledged".  Now one warning line first (the image is still the user's to flash)."""
+    import random
+
+    rnd = tmp_path / "random.bin"
+    rnd.write_bytes(random.Random(3).randbytes(2048))
+    code, _, err = run("flash", str(rnd), "--port", "bs2sim://rnd?instant", *FAST)
+    assert code == 0, err
+    warnings = [line for line in err.splitlines() if "warning" in line]
+    assert len(warnings) == 1, err
+    # the decoder's own message (stampgen.vm.decode) inside the one line
+    assert warnings[0].startswith(
+        f"stampgen: warning: {rnd}: the virtual BS2 cannot decode this image (cannot decode "
+        "the program at bit address 0: start address "
+    ) and warnings[0].endswith("); flashing it anyway"), err
+    assert len(protocol_bs2sim._SHARED["rnd"].packets_received) == 128
+    good = tmp_path / "good.bin"
+    doc = json.loads((CORPUS / "boebot_maneuvers.json").read_text())
+    good.write_bytes(bytes.fromhex(doc["eeprom"]))
+    code, _, err = run("flash", str(good), "--port", "bs2sim://?instant", *FAST)
+    assert code == 0 and "warning" not in err, err
 
 
 def test_missing_port_and_busy_port(tmp_path: Path) -> None:

@@ -57,7 +57,11 @@ def flash(
     from stampgen.bridge.monitor import run_monitor
     from stampgen.bridge.transport import SerialLink
 
-    loaded = image.load(program, _stamp(stamp))  # a bad file fails before the port is touched
+    loaded = _load(program, stamp)  # a bad file fails before the port is touched
+    problem = image.undecodable(loaded)
+    if problem:  # still the user's image to flash (a real BS2 may know better than our VM)
+        _note(f"warning: {loaded.origin}: the virtual BS2 cannot decode this image "
+              f"({problem}); flashing it anyway")
     if slot and not loaded.model.slots:
         raise UsageError(
             f"--slot {slot}: the {loaded.model.name} has no program slots "
@@ -84,6 +88,25 @@ def flash(
         if monitor:
             _note("DEBUG output follows (Ctrl-] quits)")
             run_monitor(link, raw=raw, duration=duration, echo=not no_echo, stdin=_stdin())
+
+
+def _load(program: str, stamp: str | None):  # type: ignore[no-untyped-def]
+    """image.load; a source that does not compile is reported as `stampgen tokenize` does
+    (FILE:LINE:COL: error N: text, the line and a caret), exit code 1."""
+    from stampgen.bridge import image
+    from stampgen.pbasic import PBasicError
+
+    try:
+        return image.load(program, _stamp(stamp))
+    except PBasicError as err:
+        from stampgen.pbasic.tool import format_error
+
+        try:
+            source = image.source_text(Path(program).read_bytes())
+        except OSError:
+            source = ""  # gone since: the first line alone
+        click.echo(format_error(program, source, err), err=True)
+        sys.exit(err.exit_code)
 
 
 def identify(port: str | None, retries: int, id_timeout: float, trace: bool) -> None:

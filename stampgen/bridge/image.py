@@ -136,11 +136,34 @@ def load(path: str | Path, stamp: Model | None = None) -> FlashImage:
     return image
 
 
-def _from_source(p: Path, data: bytes) -> FlashImage:
+def source_text(data: bytes) -> str:
+    """A source file's text as `load` tokenizes it (the offsets of a PBasicError refer to it)."""
     try:
-        text = data.decode("utf-8")
+        return data.decode("utf-8")
     except UnicodeDecodeError:
-        text = data.decode("latin-1")
+        return data.decode("latin-1")
+
+
+def undecodable(image: FlashImage) -> str | None:
+    """Why the virtual BS2 cannot decode a BS2 image that was not tokenized here, or None.
+
+    Sources (our tokenizer's output) and other models (other token sets) are not checked.
+    The EEPROM is what a blank Stamp holds after the packets (see `eeprom_from_packets`).
+    """
+    if image.kind == "source" or image.model is not BS2:
+        return None
+    from stampgen.bridge.virtual import eeprom_from_packets
+    from stampgen.vm.decode import DecodeError, reachable
+
+    try:
+        reachable(eeprom_from_packets(image.packets, EEPROM_SIZE))
+    except DecodeError as exc:
+        return exc.message
+    return None
+
+
+def _from_source(p: Path, data: bytes) -> FlashImage:
+    text = source_text(data)
     from stampgen.pbasic import tokenize  # lazily: the tokenizer is its own sub-package
 
     program = tokenize(text)
