@@ -305,8 +305,8 @@ def virtual_stamp_cmd(**options: Any) -> None:
 @main.command("emulate")
 @click.argument("program", type=click.Path(exists=True, dir_okay=False),
                 metavar="SRC.bs2|IMAGE.bin")
-@click.option("--max-time", type=click.FloatRange(min=0), default=10.0, show_default=True,
-              metavar="SECONDS", help="Stop after this much virtual time.")
+@click.option("--max-time", type=click.FloatRange(min=0), default=None, metavar="SECONDS",
+              help="Stop after this much virtual time (default 10; on a terminal, none).")
 @click.option("--input", "input_text", metavar="TEXT",
               help=r"What DEBUGIN/SERIN 16 receives; escapes \r \n \t \\ \xHH are understood.")
 @click.option("--input-file", type=click.Path(exists=True, dir_okay=False), metavar="FILE",
@@ -316,9 +316,16 @@ def virtual_stamp_cmd(**options: Any) -> None:
                    "pin, event = level|pulse|tone|serial|pwm, value, detail).")
 @click.option("--stats", is_flag=True,
               help='Print {"statements", "virtual_s", "wall_s", ...} as one JSON line on stderr.')
+@click.option("--fast", is_flag=True, help="Run flat out (the default unless on a terminal).")
+@click.option("--speed", type=float, metavar="X",
+              help="Run X virtual seconds per wall second (1 = real time, the terminal's "
+                   "default).")
+@click.option("--raw", is_flag=True,
+              help="Write the DEBUG bytes unchanged (no control-code handling).")
 @expected_errors
-def emulate_cmd(program: str, max_time: float, input_text: str | None, input_file: str | None,
-                trace_path: str | None, stats: bool) -> None:
+def emulate_cmd(program: str, max_time: float | None, input_text: str | None,
+                input_file: str | None, trace_path: str | None, stats: bool, fast: bool,
+                speed: float | None, raw: bool) -> None:
     """Run a program on the virtual BS2; DEBUG output goes to stdout as it is produced.
 
     PROGRAM is PBASIC source (tokenized first), a 2048-byte EEPROM image, or a corpus JSON file.
@@ -328,14 +335,23 @@ def emulate_cmd(program: str, max_time: float, input_text: str | None, input_fil
     be decoded or tokenized or that crashes by WRITEing over its code, 2 for bad options.
 
     \b
+    On a terminal it is the Debug Terminal: real time (--fast, --speed X), the keyboard is
+    DEBUGIN (unless --input is given), no time limit, Ctrl-] or Ctrl-C stops; DEBUG's control
+    codes act as in `stampgen monitor` (CLS, HOME, CRSRXY, BKSP, TAB, CR as a new line).
+    Piped, CR ends a line and the other control codes are dropped; --raw keeps the bytes.
+    Other control bytes are shown as placeholders; 128-255 as Windows-1252 characters.
+
+    \b
     Examples:
       stampgen emulate firmware/main.bs2 --max-time 2
       stampgen emulate prog.bs2 --input '42\\r' --stats
       stampgen emulate image.bin --trace pins.csv
+      stampgen emulate prog.bs2 --raw | xxd          # the exact DEBUG bytes
     """
     from stampgen.vm import cli as vm_cli
 
-    vm_cli.emulate_command(program, max_time, input_text, input_file, trace_path, stats)
+    vm_cli.emulate_command(program, max_time, input_text, input_file, trace_path, stats,
+                           raw=raw, fast=fast, speed=speed)
 
 
 @main.command("disasm")

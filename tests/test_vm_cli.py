@@ -26,7 +26,9 @@ def test_emulate_source_prints_debug_and_stats(tmp_path: Path) -> None:
     src.write_text(HEAD + 'x VAR Word\nDEBUGIN DEC x\nDEBUG "x*2=", DEC x * 2, CR\nEND\n')
     code, out, err = invoke("emulate", str(src), "--input", r"21\r", "--stats")
     assert code == 0
-    assert out == b"x*2=42\r"
+    assert out == b"x*2=42\n"  # piped: DEBUG's CR ends a line
+    code, raw, _ = invoke("emulate", str(src), "--input", r"21\r", "--raw")
+    assert code == 0 and raw == b"x*2=42\r"  # --raw: the bytes the Stamp sends
     stats = json.loads(err.strip().splitlines()[-1])
     assert stats["statements"] == 3 and stats["reason"] == "end"
     assert stats["virtual_s"] > 0 and stats["wall_s"] > 0
@@ -154,3 +156,41 @@ def test_trace_is_written_up_to_a_vm_error(tmp_path: Path) -> None:
     assert code == 1 and f"bit address {end}: opcode 0x3f" in err
     rows = trace.read_text().splitlines()
     assert [r.split(",")[1:4] for r in rows[1:]] == [["1", "level", "1"], ["2", "level", "0"]]
+
+
+# ---- issue 12 section 4: emulate for a person at a terminal, and for pipes ---------------------
+
+SCREEN_SRC = HEAD + (
+    'DEBUG CLS, "a", CR, "b", CR, LF\n'  # CR ends each line; CLS and the LF dropped when piped
+    'DEBUG HOME, "c", CRSRXY, 3, 4, TAB, BKSP, "d", CR\n'  # cursor codes and their args dropped
+    'DEBUG 27, "[31m", 233, 128, 127, CR\n'  # ESC and DEL as placeholders, cp1252 for 233, 128
+    "END\n"
+)
+
+
+def test_emulate_piped_renders_lines_like_monitor(tmp_path: Path) -> None:
+    """Piped, DEBUG goes through monitor's screen model (text mode); --raw keeps the bytes."""
+    src = tmp_path / "screen.bs2"
+    src.write_text(SCREEN_SRC)
+    code, out, _ = invoke("emulate", str(src))
+    assert code == 0
+    assert out.decode("utf-8") == "a\nb\nc\td\n\u241b[31m\u00e9\u20ac\u2421\n"
+    code, raw, _ = invoke("emulate", str(src), "--raw")
+    assert code == 0
+    assert raw == (b"\x00a\rb\r\n" b"\x01c\x02\x03\x04\x09\x08d\r" b"\x1b[31m\xe9\x80\x7f\r")
+
+
+def test_emulate_pace_options(tmp_path: Path) -> None:
+    src = tmp_path / "tick.bs2"
+    src.write_text(HEAD + 'PAUSE 600\nDEBUG "tick", CR\nEND\n')
+    code, _, err = invoke("emulate", str(src), "--fast", "--speed", "2")
+    assert code == 2 and "--fast or --speed X, not both" in err
+    for bad in ("0", "-1", "inf", "nan"):
+        code, _, err = invoke("emulate", str(src), "--speed", bad)
+        assert code == 2 and "--speed: give a finite number" in err, err
+    import time
+
+    start = time.monotonic()
+    code, out, _ = invoke("emulate", str(src), "--speed", "2")  # 0.6 virtual s at 2x
+    assert code == 0 and out == b"tick\n"
+    assert time.monotonic() - start >= 0.3  # paced: never earlier than the wall clock allows

@@ -6,9 +6,12 @@ import csv
 import io
 import json
 import math
+import queue
 import re
 import sys
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
@@ -37,14 +40,20 @@ def unescape(text: str) -> bytes:
 
 
 class StdoutDebug(Device):
-    """Writes the bytes sent to the programming port (pin 16) to a binary stream as they come."""
+    """Writes the bytes sent to the programming port (pin 16) to a binary stream as they come.
 
-    def __init__(self, out: BinaryIO) -> None:
+    `render`, if given, turns them into what is written (the DEBUG terminal's screen model,
+    `stampgen.bridge.monitor.DebugRenderer`); without it the bytes go out unchanged (--raw).
+    """
+
+    def __init__(self, out: BinaryIO, render: Callable[[bytes], bytes] | None = None) -> None:
         self.out = out
+        self.render = render
 
     def serial(self, t_us: float, pin: int, byte: int, baud: int) -> None:
         if pin == 16:
-            self.out.write(bytes((byte,)))
+            data = bytes((byte,))
+            self.out.write(data if self.render is None else self.render(data))
             if byte in (10, 13):
                 self.out.flush()
 
@@ -81,13 +90,130 @@ class TraceRecorder(Device):
         return buf.getvalue()
 
 
-def emulate_command(program: str, max_time: float, input_text: str | None,
-                    input_file: str | None, trace_path: str | None, stats: bool) -> None:
-    """Run PROGRAM; DEBUG to stdout; notes, stats and errors to stderr."""
+def _is_tty(stream: object) -> bool:
+    try:
+        return bool(stream.isatty())  # type: ignore[attr-defined]
+    except (AttributeError, ValueError, OSError):
+        return False
+
+
+class Terminal:
+    """`emulate` for a person: the keyboard as DEBUGIN, Ctrl-] to stop, rendered echo.
+
+    Keys arrive on the keyboard thread and wait in a queue; the run loop (one thread, which
+    also owns the renderer) feeds them to the machine at its current virtual time.
+    """
+
+    def __init__(self, out: BinaryIO, render: Callable[[bytes], bytes] | None) -> None:
+        from stampgen.bridge.monitor import Keyboard
+
+        self.out = out
+        self.render = render
+        self.keys: queue.Queue[bytes] = queue.Queue()
+        self.quit = threading.Event()
+        self._wake = threading.Event()  # a key, Ctrl-] or an error: the run loop looks now
+        self.failed: list[BaseException] = []
+        self.keyboard = Keyboard(sys.stdin.buffer, self._key, self._quit, self._fail)
+
+    def _key(self, data: bytes) -> None:
+        self.keys.put(data)
+        self._wake.set()
+
+    def _quit(self) -> None:
+        self.quit.set()
+        self._wake.set()
+
+    def _fail(self, exc: BaseException) -> None:
+        self.failed.append(exc)
+        self._quit()
+
+    def start(self) -> None:
+        self.keyboard.start()
+
+    def stop(self) -> None:
+        self.keyboard.stop()
+
+    def pump(self, m: Machine) -> None:
+        """Typed keys to DEBUGIN now, and on screen as the Stamp's hardware echo shows them."""
+        while True:
+            try:
+                data = self.keys.get_nowait()
+            except queue.Empty:
+                return
+            m.feed_input(data, t_us=m.time_us)
+            self.out.write(data if self.render is None else self.render(data))
+            self.out.flush()
+
+    def wait(self, seconds: float) -> None:
+        """Sleep up to `seconds`, less if a key comes."""
+        self._wake.wait(seconds)
+        self._wake.clear()
+
+
+def run_paced(m: Machine, limit_us: float, speed: float | None,
+              terminal: Terminal | None) -> tuple[StopReason, bool]:
+    """Run to `limit_us` virtual µs: `speed` virtual seconds per wall second (None: flat out),
+    with typed keys fed as they come.  Returns (the last reason, stopped with Ctrl-]).
+
+    Flat out without a keyboard is one `Machine.run`, as it always was.  Otherwise the run is
+    cut in slices so that keys and Ctrl-] are seen at once and output keeps to the wall clock.
+    """
+    if speed is None and terminal is None:
+        return m.run(until_us=limit_us), False
+    start = time.perf_counter()
+    while True:
+        if terminal is not None:
+            if terminal.failed:
+                raise terminal.failed[0]
+            if terminal.quit.is_set():
+                return m.stop_reason or StopReason.TIME, True
+            terminal.pump(m)
+        if speed is None:
+            target = m.time_us + 100_000  # 0.1 virtual s between looks at the keyboard
+        else:
+            target = (time.perf_counter() - start) * speed * 1e6
+        target = min(target, limit_us)
+        if target > m.time_us or m.time_us >= limit_us:
+            reason = m.run(until_us=target)
+            if reason in (StopReason.END, StopReason.STOP, StopReason.CRASH):
+                return reason, False
+            if m.time_us >= limit_us:
+                return reason, False
+            if reason is StopReason.INPUT and terminal is None:
+                return reason, False  # input is closed: nothing more will come
+        if speed is None:  # flat out: pause only while the program waits for a key
+            pause = 0.05 if m.stop_reason is StopReason.INPUT else 0.0
+        else:  # ahead of the wall clock (a PAUSE ran to its end): wait; at least a tick
+            pause = min(max((m.time_us - target) / (speed * 1e6), 0.01), 0.05)
+        if terminal is not None:
+            terminal.wait(pause)
+        elif pause > 0:
+            time.sleep(pause)
+
+
+def emulate_command(program: str, max_time: float | None, input_text: str | None,
+                    input_file: str | None, trace_path: str | None, stats: bool,
+                    raw: bool = False, fast: bool = False, speed: float | None = None) -> None:
+    """Run PROGRAM; DEBUG to stdout; notes, stats and errors to stderr.
+
+    On a terminal (stdin and stdout): real time unless --fast, the keyboard is DEBUGIN (when
+    no --input is given), no time limit unless --max-time, Ctrl-] stops.  DEBUG goes through
+    the monitor's screen model: ANSI on a terminal, lines on a pipe, bytes with --raw.
+    """
     if input_text is not None and input_file is not None:
         raise UsageError("give --input or --input-file, not both")
-    if not math.isfinite(max_time):
+    if fast and speed is not None:
+        raise UsageError("give --fast or --speed X, not both")
+    if speed is not None and not (math.isfinite(speed) and speed > 0):
+        raise UsageError(f"--speed: give a finite number of virtual seconds per second > 0, "
+                         f"not {speed}")
+    interactive = _is_tty(sys.stdout) and _is_tty(sys.stdin)
+    if max_time is None:
+        max_time = math.inf if interactive else 10.0
+    elif not math.isfinite(max_time):
         raise UsageError(f"--max-time: give a finite number of seconds, not {max_time}")
+    if speed is None and interactive and not fast:
+        speed = 1.0
     data = b""
     if input_text is not None:
         data = unescape(input_text)
@@ -98,19 +224,36 @@ def emulate_command(program: str, max_time: float, input_text: str | None,
             raise StampgenError(f"{input_file}: cannot read ({exc.strerror or exc})") from None
     image = load_program(program)
     m = Machine(image)
-    m.attach(StdoutDebug(sys.stdout.buffer))
+    out = sys.stdout.buffer
+    render = None if raw else _renderer("ansi" if _is_tty(sys.stdout) else "text")
+    m.attach(StdoutDebug(out, render))
     trace = m.attach(TraceRecorder()) if trace_path else None
     m.feed_input(data)
-    m.close_input()
+    keyboard = interactive and input_text is None and input_file is None
+    terminal = Terminal(out, render) if keyboard else None
+    if terminal is None:
+        m.close_input()
+    else:
+        terminal.start()
+        print("stampgen: note: DEBUGIN from the keyboard; Ctrl-] or Ctrl-C stops",
+              file=sys.stderr)
     start = time.perf_counter()
+    quit_key = False
     try:
-        reason = m.run(until_us=max_time * 1e6)
+        reason, quit_key = run_paced(m, max_time * 1e6, speed, terminal)
     finally:
+        if terminal is not None:
+            terminal.stop()
+        if render is not None:
+            out.write(render(None))  # on a terminal: the prompt on a fresh line
         sys.stdout.buffer.flush()
         if trace is not None:  # also when the VM stops with an error: the events up to it
             write_atomic(trace_path, trace.csv_text())
     wall = time.perf_counter() - start
-    if reason is StopReason.TIME:
+    if quit_key:
+        print(f"stampgen: note: stopped with Ctrl-] at {m.time_us / 1e6:.6f} s",
+              file=sys.stderr)
+    elif reason is StopReason.TIME:
         print(f"stampgen: note: stopped at the virtual time limit ({max_time:g} s); "
               "the program had not ended (use --max-time to run longer)", file=sys.stderr)
     elif reason is StopReason.INPUT:
@@ -122,6 +265,19 @@ def emulate_command(program: str, max_time: float, input_text: str | None,
     if reason is StopReason.CRASH:  # "the program will most likely crash" (M22 p.461)
         raise StampgenError(f"the program wrote over its own code with WRITE and crashed at "
                             f"{m.time_us / 1e6:.6f} s: {m.crash_message}")
+
+
+def _renderer(mode: str) -> Callable[[bytes | None], bytes]:
+    """The monitor's screen model as bytes in, UTF-8 out; None ends the session (fresh line)."""
+    from stampgen.bridge.monitor import DebugRenderer
+
+    screen = DebugRenderer(mode)
+
+    def render(data: bytes | None) -> bytes:
+        text = screen.close() if data is None else screen.feed(data)
+        return text.encode("utf-8")
+
+    return render
 
 
 def disasm_command(program: str, items: bool = False) -> None:
