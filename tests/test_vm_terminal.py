@@ -89,9 +89,9 @@ def test_emulate_is_a_debug_terminal(tmp_path: Path) -> None:
     with on_a_terminal("emulate", str(src)) as (master, proc):
         seen = read_until(master, lambda s: b"ready\r" in s)
         assert b"\x1b[2J\x1b[Hready\r" in seen, seen  # CLS as ANSI, CR as a new line
+        typed_at = time.monotonic()  # the PAUSE below cannot start before the keys come
         os.write(master, b"21\r")  # what typing 2, 1, Enter sends
-        seen = read_until(master, lambda s: b"got 42" in s and s.endswith(b"\n"), seen)
-        typed_at = time.monotonic()
+        seen = read_until(master, lambda s: "\u00e9\r".encode() in s, seen)  # the 2nd line
         assert b"21\r" in seen  # the typed keys, shown as the hardware echo shows them
         tail = seen[seen.index(b"got 42"):]
         # the title-setting escape is visible text: U+241B, then BELL as a beep, then e acute
@@ -99,7 +99,7 @@ def test_emulate_is_a_debug_terminal(tmp_path: Path) -> None:
         assert "\u241b]2;pwned\a\u00e9".encode() in tail, tail
         assert b"\x1b]" not in seen
         seen = read_until(master, lambda s: b"tick" in s, seen)
-        assert time.monotonic() - typed_at >= 0.8  # PAUSE 1000 took real time (lower bound)
+        assert time.monotonic() - typed_at >= 0.9  # PAUSE 1000 took real time (lower bound)
         assert b"\x1b[3;5Htick" in seen  # CRSRXY 4, 2 -> row 3, column 5
         os.write(master, b"\x1d")  # Ctrl-]
         assert proc.wait(LIMIT) == 0
