@@ -427,3 +427,32 @@ def test_monitor_talks_at_the_models_speed(tmp_path: Path) -> None:
     assert right.exit_code == 0 and right.stdout == "key 65\nkey 66\n", right.stderr
     wrong = CliRunner().invoke(main, args, input=b"AB")  # the default, a BS2's 9600 baud
     assert wrong.exit_code == 0 and wrong.stdout == ""
+
+
+def test_a_slow_image_load_does_not_eat_the_first_output(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """bs2sim:// powered its Stamp up before tokenizing `image=`; on a busy machine the load
+    outlasted the 0.3 s boot window, the program "ran" during it, and the port's opening
+    flush threw its first DEBUG output away (a monitor then showed nothing)."""
+    pytest.importorskip("stampgen.vm.machine")
+    import time
+
+    from stampgen.bridge import image
+    from stampgen.bridge.transport import SerialLink
+
+    real_load = image.load
+
+    def slow_load(*args: object, **kwargs: object) -> image.FlashImage:
+        time.sleep(0.5)  # a busy machine: longer than the boot window
+        return real_load(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(image, "load", slow_load)
+    src = tmp_path / "hi.bs2"
+    src.write_text("' {$STAMP BS2}\n' {$PBASIC 2.5}\nDEBUG \"xy\"\nEND\n")
+    got = b""
+    with SerialLink(f"bs2sim://?instant&image={src}") as link:
+        deadline = time.monotonic() + 20
+        while got != b"xy" and time.monotonic() < deadline:
+            got += link.read_available(0.05)
+    assert got == b"xy"

@@ -350,3 +350,28 @@ def test_echo_42_into_monitor_reaches_debugin_whole(where: str, tmp_path: Path) 
             seen = _monitor_until(port, b"42\n", b"got ")
     # the hardware echo of "42" LF, then the program's answer
     assert seen.startswith(b"42\ngot 84"), seen
+
+
+TITLE_SRC = """' {$STAMP BS2}
+' {$PBASIC 2.5}
+DEBUG "x", 27, "]2;pwned", 7, 27, "[31m", "y"
+END
+"""
+
+
+@needs_pty
+def test_monitor_on_a_terminal_shows_escapes_and_quits_on_a_fresh_line(tmp_path: Path) -> None:
+    """Issue 9 section 3: a program's ESC "]2;..." BEL would retitle the user's terminal and
+    ESC "[31m" recolour it; the monitor shows them (U+241B) and ends on a fresh line."""
+    pytest.importorskip("stampgen.vm.machine")
+    src = tmp_path / "title.bs2"
+    src.write_text(TITLE_SRC)
+    url = f"bs2sim://?instant&image={src}"
+    with monitor_on_a_terminal("--port", url) as (master, proc):
+        seen = read_until(master, lambda seen: seen.endswith(b"y"))
+        assert "x\u241b]2;pwned\a\u241b[31my".encode() in seen, seen
+        assert b"\x1b]" not in seen and b"\x1b[31m" not in seen
+        os.write(master, b"\x1d")  # Ctrl-]
+        assert proc.wait(timeout=10) == 0
+        seen += read_until(master, lambda rest: (seen + rest).endswith(b"\n"))
+        assert seen.endswith(b"y\r\r\n"), seen  # CR LF, the tty's ONLCR adds a CR
