@@ -229,6 +229,8 @@ def flash_cmd(**options: Any) -> None:
     The Stamp is reset (DTR pulse inside a BREAK), identified (model and firmware, retried),
     each packet is sent and must come back echoed and acknowledged, then the 0x00 sign-off
     starts the program. Success is reported only when every packet was acknowledged.
+    An image or packets file the virtual BS2 cannot decode is still flashed (it is yours),
+    after a one-line warning.  A source that does not compile is reported as tokenize does.
 
     \b
     Examples:
@@ -294,6 +296,10 @@ def ports_cmd(show_all: bool, as_json: bool) -> None:
                    "in FILE, flushed as they arrive; t_s is seconds since the monitor started.")
 @click.option("--record", type=click.Path(dir_okay=False), metavar="NAME.json",
               help="With --csv: the firmware's build record, to add positions in cm.")
+@click.option("--hold-input", type=click.FloatRange(0, 60), default=1.5, show_default=True,
+              metavar="S", help="Send stdin's bytes only S seconds after the port opened: a "
+                                "just-reset Stamp takes a byte in its boot window for a "
+                                "downloader's and drops it.")
 @expected_errors
 def monitor_cmd(**options: Any) -> None:
     """DEBUG terminal: show the Stamp's DEBUG output, send keystrokes for DEBUGIN.
@@ -301,8 +307,10 @@ def monitor_cmd(**options: Any) -> None:
     \b
     On a terminal the control codes act: CLS, HOME, CRSRXY, CRSRX/Y, cursor moves, CLREOL,
     CLRDN, BELL, BKSP, TAB, CR/LF.  Piped, CR becomes a newline and the rest is dropped;
-    --raw writes the bytes unchanged.  Ctrl-] quits.  Input piped into stdin is sent to the
-    Stamp.  DTR is kept low, but Linux and macOS raise it for a moment when a port opens,
+    --raw writes the bytes unchanged.  Other control bytes (ESC, DEL, 16-31, ...) are shown as
+    Unicode control pictures, never passed to your terminal; 128-255 as Windows-1252.  Ctrl-]
+    quits.  Input piped into stdin is sent to the Stamp once the program runs (--hold-input).
+    DTR is kept low, but Linux and macOS raise it for a moment when a port opens,
     which restarts the program on most boards (a pty virtual Stamp does the same); --reset
     restarts it on purpose.
 
@@ -364,8 +372,8 @@ def virtual_stamp_cmd(**options: Any) -> None:
 @main.command("emulate")
 @click.argument("program", type=click.Path(exists=True, dir_okay=False),
                 metavar="SRC.bs2|IMAGE.bin")
-@click.option("--max-time", type=click.FloatRange(min=0), default=10.0, show_default=True,
-              metavar="SECONDS", help="Stop after this much virtual time.")
+@click.option("--max-time", type=click.FloatRange(min=0), default=None, metavar="SECONDS",
+              help="Stop after this much virtual time (default 10; on a terminal, none).")
 @click.option("--input", "input_text", metavar="TEXT",
               help=r"What DEBUGIN/SERIN 16 receives; escapes \r \n \t \\ \xHH are understood.")
 @click.option("--input-file", type=click.Path(exists=True, dir_okay=False), metavar="FILE",
@@ -375,9 +383,16 @@ def virtual_stamp_cmd(**options: Any) -> None:
                    "pin, event = level|pulse|tone|serial|pwm, value, detail).")
 @click.option("--stats", is_flag=True,
               help='Print {"statements", "virtual_s", "wall_s", ...} as one JSON line on stderr.')
+@click.option("--fast", is_flag=True, help="Run flat out (the default unless on a terminal).")
+@click.option("--speed", type=float, metavar="X",
+              help="Run X virtual seconds per wall second (1 = real time, the terminal's "
+                   "default).")
+@click.option("--raw", is_flag=True,
+              help="Write the DEBUG bytes unchanged (no control-code handling).")
 @expected_errors
-def emulate_cmd(program: str, max_time: float, input_text: str | None, input_file: str | None,
-                trace_path: str | None, stats: bool) -> None:
+def emulate_cmd(program: str, max_time: float | None, input_text: str | None,
+                input_file: str | None, trace_path: str | None, stats: bool, fast: bool,
+                speed: float | None, raw: bool) -> None:
     """Run a program on the virtual BS2; DEBUG output goes to stdout as it is produced.
 
     PROGRAM is PBASIC source (tokenized first), a 2048-byte EEPROM image, or a corpus JSON file.
@@ -387,14 +402,23 @@ def emulate_cmd(program: str, max_time: float, input_text: str | None, input_fil
     be decoded or tokenized or that crashes by WRITEing over its code, 2 for bad options.
 
     \b
+    On a terminal it is the Debug Terminal: real time (--fast, --speed X), the keyboard is
+    DEBUGIN (unless --input is given), no time limit, Ctrl-] or Ctrl-C stops; DEBUG's control
+    codes act as in `stampgen monitor` (CLS, HOME, CRSRXY, BKSP, TAB, CR as a new line).
+    Piped, CR ends a line and the other control codes are dropped; --raw keeps the bytes.
+    Other control bytes are shown as placeholders; 128-255 as Windows-1252 characters.
+
+    \b
     Examples:
       stampgen emulate firmware/main.bs2 --max-time 2
       stampgen emulate prog.bs2 --input '42\\r' --stats
       stampgen emulate image.bin --trace pins.csv
+      stampgen emulate prog.bs2 --raw | xxd          # the exact DEBUG bytes
     """
     from stampgen.vm import cli as vm_cli
 
-    vm_cli.emulate_command(program, max_time, input_text, input_file, trace_path, stats)
+    vm_cli.emulate_command(program, max_time, input_text, input_file, trace_path, stats,
+                           raw=raw, fast=fast, speed=speed)
 
 
 @main.command("disasm")

@@ -71,7 +71,11 @@ def flash(
     from stampgen.bridge.monitor import run_monitor
     from stampgen.bridge.transport import SerialLink
 
-    loaded = image.load(program, _stamp(stamp))  # a bad file fails before the port is touched
+    loaded = _load(program, stamp)  # a bad file fails before the port is touched
+    problem = image.undecodable(loaded)
+    if problem:  # still the user's image to flash (a real BS2 may know better than our VM)
+        _note(f"warning: {loaded.origin}: the virtual BS2 cannot decode this image "
+              f"({problem}); flashing it anyway")
     if slot and not loaded.model.slots:
         raise UsageError(
             f"--slot {slot}: the {loaded.model.name} has no program slots "
@@ -98,6 +102,25 @@ def flash(
         if monitor:
             _note("DEBUG output follows (Ctrl-] quits)")
             run_monitor(link, raw=raw, duration=duration, echo=not no_echo, stdin=_stdin())
+
+
+def _load(program: str, stamp: str | None):  # type: ignore[no-untyped-def]
+    """image.load; a source that does not compile is reported as `stampgen tokenize` does
+    (FILE:LINE:COL: error N: text, the line and a caret), exit code 1."""
+    from stampgen.bridge import image
+    from stampgen.pbasic import PBasicError
+
+    try:
+        return image.load(program, _stamp(stamp))
+    except PBasicError as err:
+        from stampgen.pbasic.tool import format_error
+
+        try:
+            source = image.source_text(Path(program).read_bytes())
+        except OSError:
+            source = ""  # gone since: the first line alone
+        click.echo(format_error(program, source, err), err=True)
+        sys.exit(err.exit_code)
 
 
 def identify(port: str | None, retries: int, id_timeout: float, trace: bool,
@@ -146,6 +169,7 @@ def monitor(
     stamp: str = "BS2",
     csv_path: str | None = None,
     record: str | None = None,
+    hold_input: float = 1.5,
 ) -> None:
     from stampgen.bridge.monitor import run_monitor
     from stampgen.bridge.transport import SerialLink
@@ -164,7 +188,13 @@ def monitor(
             _note(f"monitoring {device} at {baud} baud (Ctrl-] quits)")
         try:
             run_monitor(
-                link, raw=raw, duration=duration, echo=not no_echo, stdin=_stdin(), tap=tap
+                link,
+                raw=raw,
+                duration=duration,
+                echo=not no_echo,
+                stdin=_stdin(),
+                tap=tap,
+                hold_input=hold_input,  # opening the port (or --reset) restarted the Stamp
             )
         finally:
             if csv_path is not None:
@@ -240,7 +270,7 @@ def virtual_stamp(
     window = boot_window
     if window is None:
         window = BOOT_WINDOW_PTY_S if use_pty else BOOT_WINDOW_S
-    stamp = protocol_bs2sim.make_stamp(options, now=time.monotonic(), boot_window_s=window)
+    stamp = protocol_bs2sim.make_stamp(options, boot_window_s=window)  # powered once loaded
     if address is None:
         servers.serve_pty(stamp, announce=_announce, say=servers.stderr_say, link=link)
     else:
