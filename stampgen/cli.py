@@ -569,8 +569,11 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
     on P13/P12, IR on P8/P9 and P2/P0, whiskers P5/P7, piezo P4) in WORLD. Time is virtual:
     60 s of driving take a fraction of a second. Prints whether the robot reached the target,
     when, how far off it ended, how close it came to obstacles and how often it touched one.
-    The firmware's target is in its start frame, so build it for the world's target as seen
-    from the world's start pose (that is what --k1/--k2 does).
+    Exit code: 0 only when the target was reached with no collision; 1 when the mission failed
+    (not reached, collision, the program stopped or crashed; the last line says why); 2 for a
+    usage error (bad option, unreadable world). The firmware's target is in its start frame,
+    so build it for the world's target as seen from the world's start pose (that is what
+    --k1/--k2 does).
 
     \b
     Examples:
@@ -590,9 +593,10 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
     fw = commands.resolve_firmware(firmware, k1, k2, world, template=template, fr=fr, d=d,
                                    hold=hold, telemetry=telemetry, stop_radius=stop_radius,
                                    robot=robot, calibration=calibration)
-    commands.simulate_command(fw, world, max_time=max_time, trace=trace, plot=plot,
-                              as_json=as_json, robot=robot, params=params, echo=click.echo,
-                              echo_err=lambda s: click.echo(s, err=True))
+    out = commands.simulate_command(fw, world, max_time=max_time, trace=trace, plot=plot,
+                                    as_json=as_json, robot=robot, params=params, echo=click.echo,
+                                    echo_err=lambda s: click.echo(s, err=True))
+    sys.exit(commands.mission_exit_code(out))
 
 
 @main.command("sweep")

@@ -43,8 +43,12 @@ def test_simulate_text_trace_and_plot(tmp_path: Path) -> None:
     code, out, err = run(
         "simulate", FORWARD, "--world", "square", "--trace", str(trace), "--plot", str(plot)
     )
-    assert code == 0, err
+    assert code == 1, err  # a failed mission: the trace and plot are still written
     assert out.startswith("square: did NOT reach the target (100, 50)")
+    # 122 loops at full speed end ~50 cm along x: sqrt(50² + 50²) ≈ 70.7 cm from (100, 50)
+    last = out.splitlines()[-1]
+    assert last.startswith("FAIL: did not reach the target: final error 70.")
+    assert last.endswith(" cm (tolerance 3 cm); the program ended (END) at 5.00 s")
     rows = list(csv.DictReader(io.StringIO(trace.read_text())))
     assert list(rows[0]) == [
         "t_s",
@@ -69,8 +73,9 @@ def test_simulate_text_names_an_overlap() -> None:
         "simulate", "--k1", "1", "--k2", "10", "--template", "path_following", "--world",
         "square_obstacle",
     )  # fmt: skip
-    assert code == 0, err
+    assert code == 1, err  # it may end at the target, but it hit the can on the way
     assert "the body ran into an obstacle by up to " in out and "1 collision" in out
+    assert out.splitlines()[-1].startswith("FAIL: 1 collision (the body touched an obstacle")
 
 
 def test_simulate_builds_firmware_with_k1_k2() -> None:
@@ -88,7 +93,7 @@ def test_simulate_builds_firmware_with_k1_k2() -> None:
         (["simulate"], 2, "give FIRMWARE, or both --k1 and --k2"),
         (["simulate", FORWARD, "--k1", "1"], 2, "not both"),
         (["simulate", "--k1", "1"], 2, "both --k1 and --k2"),
-        (["simulate", FORWARD, "--world", "mars"], 1, "mars: no such world file"),
+        (["simulate", FORWARD, "--world", "mars"], 2, "mars: no such world file"),
         (["simulate", FORWARD, "--max-time", "0"], 2, "--max-time must be a positive"),
         (["simulate", FORWARD, "--tau-ms", "-5"], 2, "--tau-ms must be in [0, 1000]"),
         (["simulate", FORWARD, "--trim-left", "nan"], 2, "--trim-left must be in [-50, 50]"),
@@ -106,13 +111,39 @@ def test_bad_input(args: list[str], code: int, needle: str) -> None:
     assert "Traceback" not in err and out == ""
 
 
+def test_simulate_exit_codes_follow_the_mission(tmp_path: Path) -> None:
+    """0 only for target reached without collision; 1 (reason on the last line) for a miss, a
+    crash or a program that waits for input that never comes; 2 for a usage error."""
+    head = "' {$STAMP BS2}\n' {$PBASIC 2.5}\n"
+    line = tmp_path / "line.toml"
+    line.write_text("[start]\nx = 0\ny = 0\n[target]\nx = 50\ny = 0\ntolerance_cm = 2\n")
+    code, out, _ = run("simulate", FORWARD, "--world", str(line))
+    assert code == 0 and out.splitlines()[-1] == "PASS: reached the target with no collision"
+    crash = tmp_path / "crash.bs2"  # overwrites its first instruction, then loops back to it
+    crash.write_text(head + "DO\n WRITE 2046, 255\n WRITE 2045, 255\nLOOP\n")
+    code, out, _ = run("simulate", str(crash), "--world", str(line))
+    assert code == 1 and out.splitlines()[-1].startswith("FAIL: the program crashed at 0.")
+    assert "did not reach the target: final error 50.0 cm (tolerance 2 cm)" in out  # never moved
+    waits = tmp_path / "waits.bs2"
+    waits.write_text(head + "n VAR Byte\nDEBUGIN DEC n\n")
+    code, out, err = run("simulate", str(waits), "--world", str(line), "--json")
+    assert code == 1 and json.loads(out)["passed"] is False
+    assert err.strip() == (
+        "stampgen: mission failed: did not reach the target: final error 50.0 cm "
+        "(tolerance 2 cm); the program stopped waiting for serial input that never came at "
+        "0.00 s"
+    )
+    code, _, err = run("simulate", FORWARD, "--max-time", "-1")
+    assert code == 2 and err.startswith("stampgen: error: --max-time")
+
+
 def test_bad_world_file_names_the_key(tmp_path: Path) -> None:
     world = tmp_path / "w.toml"
     world.write_text(
         '[start]\nx = 0\ny = 0\n[target]\nx = 5\ny = 0\n[[obstacles]]\ntype = "circle"\n'
     )
     code, _, err = run("simulate", FORWARD, "--world", str(world))
-    assert code == 1
+    assert code == 2  # a usage error, not a failed mission
     assert (
         err.strip()
         == f"stampgen: error: {world}: obstacles[0]: a circle needs center = [x, y] and radius"
@@ -353,5 +384,7 @@ def test_simulate_a_built_program_reads_its_record(tmp_path: Path) -> None:
     s = json.loads(out)
     assert (s["k1"], s["k2"]) == (1.0, 10.0) and "host_max_deviation_cm" in s
     code, out, err = run("simulate", bs2, "--world", "waypoints_box", "--json")
-    assert code == 0
+    assert code == 1  # it drives to its own (100, 50), not to the box's waypoints
     assert "warning: the firmware drives to (100, 50) cm from its start" in err
+    assert json.loads(out)["passed"] is False
+    assert err.splitlines()[-1].startswith("stampgen: mission failed: did not reach the target")

@@ -131,3 +131,24 @@ def test_host_trajectory_ends_at_the_target() -> None:
     t, x, y = host_trajectory(1.0, 10.0, world, duration_s=30.0)
     assert math.hypot(x[-1] - 100.0, y[-1] - 50.0) < 1.5
     assert t[0] == 0.0 and (x[0], y[0]) == (0.0, 0.0)
+
+
+def test_mission_failure_names_every_reason() -> None:
+    """The verdict behind `simulate`'s exit code: only reached + no collision + no crash pass."""
+    from stampgen.sim.metrics import Summary, mission_failure
+
+    ok = Summary(True, 4.0, 1.2, 6.0, 0, 5.0, 112.0)
+    assert mission_failure(ok, 3.0, "end", 5.0) is None
+    assert mission_failure(ok, 3.0, "rest", 7.5) is None
+    hit = Summary(True, 4.0, 1.2, -2.5, 2, 5.0, 112.0)
+    assert mission_failure(hit, 3.0, "end", 5.0) == (
+        "2 collisions (the body touched an obstacle or left the platform)"
+    )
+    missed = Summary(False, None, 42.04, None, 0, 60.0, 80.0)
+    assert mission_failure(missed, 3.0, "time", 60.0) == (
+        "did not reach the target: final error 42.0 cm (tolerance 3 cm); the time limit ran "
+        "out at 60.00 s"
+    )
+    assert mission_failure(ok, 3.0, "crash", 0.25, "bad opcode at 123") == (
+        "the program crashed at 0.25 s: bad opcode at 123"
+    )

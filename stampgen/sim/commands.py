@@ -18,11 +18,11 @@ from stampgen.design.robot import DEFAULT_ROBOT, Robot, load_calibration
 from stampgen.errors import UsageError
 from stampgen.files import write_atomic
 from stampgen.sim.loop import SimResult, run_image
-from stampgen.sim.metrics import path_deviation
+from stampgen.sim.metrics import mission_failure, path_deviation
 from stampgen.sim.robot import RobotParams
 from stampgen.sim.sweep import SweepResult, host_trajectory, parse_range, sweep
 from stampgen.sim.telemetry import rows_to_csv
-from stampgen.sim.world import World, load_world
+from stampgen.sim.world import World, WorldError, load_world
 
 Echo = Callable[[str], None]
 #: progress(total, label) -> a context manager whose value has update(n) (click.progressbar's)
@@ -193,7 +193,16 @@ def resolve_firmware(
         return load_firmware(firmware)
     if k1 is None or k2 is None:
         raise UsageError("give FIRMWARE, or both --k1 and --k2 to build firmware for the world")
-    return build_firmware(k1, k2, load_world(world_spec), **build_options)
+    return build_firmware(k1, k2, mission_world(world_spec), **build_options)
+
+
+def mission_world(spec: str) -> World:
+    """The world of a `simulate` run: a bad world is a usage error (exit 2), so that exit 1
+    always means the mission ran and failed."""
+    try:
+        return load_world(spec)
+    except WorldError as exc:
+        raise UsageError(exc.message) from None
 
 
 # ---- simulate -----------------------------------------------------------------------------------
@@ -239,6 +248,11 @@ def report(
         "statements": result.statements,
         "loop_period_ms": round(period * 1000, 3) if period else None,
     }
+    failure = mission_failure(
+        result.summary, world.tolerance_cm, result.reason, result.virtual_s, result.crash
+    )
+    out["passed"] = failure is None
+    out["failure"] = failure
     host = None
     control = control_period_s(firmware.record) or period
     if firmware.k1 is not None and firmware.k2 is not None and control:
@@ -293,7 +307,20 @@ def summary_text(out: dict[str, Any], world: World) -> str:
         f"path {out['path_length_cm']:.1f} cm; {out['virtual_s']:.2f} s of virtual time "
         f"(ended: {out['ended']}){period}; {out['wall_s']:.3f} s wall"
     )
+    lines.append(verdict_line(out))
     return "\n".join(lines)
+
+
+def verdict_line(out: dict[str, Any]) -> str:
+    """The last line `simulate` prints: PASS, or FAIL and why (what the exit code says)."""
+    if out["passed"]:
+        return "PASS: reached the target with no collision"
+    return f"FAIL: {out['failure']}"
+
+
+def mission_exit_code(out: dict[str, Any]) -> int:
+    """0 when the mission succeeded, 1 when it failed (usage errors exit 2 before a run)."""
+    return 0 if out["passed"] else 1
 
 
 #: the trace's columns (the issue's t, x, y, θ, both pulse widths, the IR readings), in order
@@ -357,8 +384,12 @@ def simulate_command(
     echo: Echo,
     echo_err: Echo | None = None,
 ) -> dict[str, Any]:
-    """Run, then print the summary (text or JSON) and write the trace and plot if asked."""
-    world = load_world(world_spec)
+    """Run, then print the summary (text or JSON) and write the trace and plot if asked.
+
+    The text summary ends with the verdict line; with JSON the verdict is the `passed` and
+    `failure` fields, and a failure is also said on stderr (stdout stays one JSON object).
+    """
+    world = mission_world(world_spec)
     warning = check_firmware_target(firmware, world)
     if warning and echo_err:
         echo_err(f"stampgen: {warning}")
@@ -378,6 +409,8 @@ def simulate_command(
                 "(no build record NAME.json beside the firmware)"
             )
     echo(json.dumps(out) if as_json else summary_text(out, world))
+    if as_json and not out["passed"] and echo_err:
+        echo_err(f"stampgen: mission failed: {out['failure']}")
     return out
 
 

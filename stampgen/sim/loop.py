@@ -50,11 +50,12 @@ class SimResult:
     debug: bytes
     serial: SerialLog
     tones: list[tuple[float, float, int, int]]
-    reason: str  #: "end", "stop", "input", "time" or "rest"
+    reason: str  #: "end", "stop", "input", "crash", "time" or "rest"
     virtual_s: float
     wall_s: float
     statements: int
     bot: BoeBot = field(repr=False)
+    crash: str | None = None  #: with reason "crash": the decode error where the program crashed
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(t, x, y, theta) of the trace rows as numpy arrays."""
@@ -128,6 +129,7 @@ def run_image(
         wall_s=wall,
         statements=machine.statements,
         bot=bot,
+        crash=machine.crash_message if reason == "crash" else None,
     )
 
 

@@ -6,6 +6,9 @@ trace row: for the firmware that is its first servo pulse, after the start-up be
 `final_error_cm`, `min_clearance_cm` (closest approach of the robot's body to an obstacle or
 wall, None in an empty world) and `collisions` (how many times the body came into contact with
 an obstacle or left the bounds; each contact counts once however long it lasts).
+
+`mission_failure` is the verdict `simulate`'s exit code follows: a mission succeeds only when
+the target was reached with no collision and the program did not crash.
 """
 
 from __future__ import annotations
@@ -126,3 +129,44 @@ def path_deviation(
     t = np.clip(((px - ax) * dx + (py - ay) * dy) / den, 0.0, 1.0)
     d = np.hypot(ax + t * dx - px, ay + t * dy - py).min(axis=1)
     return float(d.max())
+
+
+#: how a run's end reads in a failure message (SimResult.reason)
+_ENDINGS = {
+    "end": "the program ended (END)",
+    "stop": "the program stopped (STOP)",
+    "input": "the program stopped waiting for serial input that never came",
+    "time": "the time limit ran out",
+    "rest": "the robot came to rest",
+}
+
+
+def mission_failure(
+    summary: Summary,
+    tolerance_cm: float,
+    ended: str,
+    virtual_s: float,
+    crash: str | None = None,
+) -> str | None:
+    """Why the mission failed, in one line, or None when it succeeded.
+
+    Success is the target reached (within `tolerance_cm` at the end) with no collision, by a
+    program that did not crash: a CI job must fail on anything less.
+    """
+    reasons = []
+    if ended == "crash":
+        detail = f": {crash}" if crash else ""
+        reasons.append(f"the program crashed at {virtual_s:.2f} s{detail}")
+    if summary.collisions:
+        n = summary.collisions
+        reasons.append(
+            f"{n} collision{'s' if n != 1 else ''} (the body touched an obstacle or left the "
+            "platform)"
+        )
+    if not summary.reached:
+        how = _ENDINGS.get(ended)
+        reasons.append(
+            f"did not reach the target: final error {summary.final_error_cm:.1f} cm "
+            f"(tolerance {tolerance_cm:g} cm)" + (f"; {how} at {virtual_s:.2f} s" if how else "")
+        )
+    return "; ".join(reasons) if reasons else None
