@@ -662,6 +662,45 @@ def _terminal_progress() -> Callable[[int, str], Any] | None:
     return bar
 
 
+# ---- scenario tests: test (stampgen.scenario) -------------------------------------------------
+
+
+@main.command("test", short_help="Run scenario files against programs on the virtual BS2.")
+@click.argument("scenarios", nargs=-1, type=click.Path(dir_okay=False), metavar="SCENARIO.toml...")
+@click.option("--junit", type=click.Path(dir_okay=False), metavar="FILE.xml",
+              help="Also write the results as JUnit XML (for CI test reports).")
+@click.option("--jobs", "-j", type=click.IntRange(1, 256), default=None, metavar="N",
+              help="Scenarios run at once. Default: one per available core.")
+@click.option("--help-scenario", is_flag=True, help="Show the scenario file format.")
+@expected_errors
+def test_cmd(scenarios: tuple[str, ...], junit: str | None, jobs: int | None,
+             help_scenario: bool) -> None:
+    """Drive programs on the virtual BS2 through the steps of scenario files, in virtual time.
+
+    Exit code: 0 when every scenario passed, 1 when any failed (one line per failure: the
+    step, what was expected, what was seen, the virtual time), 2 when a scenario file is
+    invalid (FILE:LINE: key: problem). Several files run in parallel.
+
+    \b
+    Examples:
+      stampgen test examples/hello.toml
+      stampgen test tests/*.toml --junit report.xml
+      stampgen test --help-scenario              the scenario file format
+    """
+    from stampgen import scenario
+    from stampgen.errors import UsageError
+    from stampgen.scenario.runner import scenario_command
+
+    if help_scenario:
+        doc = scenario.__doc__ or ""
+        click.echo(doc[doc.index("A scenario is"):].rstrip())
+        return
+    if not scenarios:
+        raise UsageError("give one or more SCENARIO.toml files (format: --help-scenario)")
+    sys.exit(scenario_command(scenarios, junit=junit, jobs=jobs, echo=click.echo,
+                              echo_err=lambda s: click.echo(s, err=True)))
+
+
 # ---- the command index `stampgen --help` shows (one line each, fits an 80-column terminal) -----
 _SUMMARIES = {
     "build": "Design gains and tables; render PBASIC into firmware/.",
