@@ -9,6 +9,7 @@ waits); nothing here sleeps.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -29,6 +30,7 @@ class Probe(Device):
 
     def __init__(self) -> None:
         self.driven: dict[int, int] = {}
+        self.last_us = 0.0  #: time stamp of the latest event recorded
         self.pulses: dict[int, list[tuple[float, float]]] = {}
         self.debug_times: list[float] = []
 
@@ -37,19 +39,21 @@ class Probe(Device):
 
     def pulse(self, t_us: float, pin: int, width_us: float) -> None:
         self.pulses.setdefault(pin, []).append((float(t_us), float(width_us)))
+        self.last_us = max(self.last_us, float(t_us))
 
     def serial(self, t_us: float, pin: int, byte: int, baud: int) -> None:
         if pin == 16:
             self.debug_times.append(float(t_us))
+            self.last_us = max(self.last_us, float(t_us))
 
 
 def robot_setup(robot: str) -> tuple[Robot, RobotParams]:
     """A scenario's `robot`: "ideal", "noisy" (as `simulate --noise --seed 1`) or a calibration
     file (the robot model, no noise)."""
-    from stampgen.sim.commands import robot_model, robot_params
-
     if robot == "ideal":
         return DEFAULT_ROBOT, RobotParams()
+    from stampgen.sim.commands import robot_model, robot_params  # numpy: only when needed
+
     if robot == "noisy":
         return DEFAULT_ROBOT, robot_params(1, True, 0.0, 0.0, None)
     return robot_model(robot), RobotParams()
@@ -76,6 +80,7 @@ class Bench:
         self.now_us = 0.0  #: virtual time; goes on after the program has stopped
         self.cursor = 0  #: wait_debug searches the DEBUG output from here
         self.halted: StopReason | None = None  #: END, STOP or CRASH once the program stopped
+        self._fed = True  #: input was sent or a pin set since the machine last ran
 
     # ---- state ---------------------------------------------------------------------------
 
@@ -85,7 +90,12 @@ class Bench:
 
     @property
     def debug(self) -> bytes:
-        return self.machine.debug_output
+        """The DEBUG bytes sent by now (the machine may have sent more, ahead of the clock)."""
+        out = self.machine.debug_output
+        times = self.probe.debug_times
+        if len(times) != len(out) or not times or times[-1] <= self.now_us:
+            return out
+        return out[: bisect.bisect_right(times, self.now_us)]
 
     def debug_time_s(self, index: int) -> float:
         """When DEBUG byte `index` was sent (s); the current time if it was not recorded."""
@@ -107,7 +117,7 @@ class Bench:
 
     def pulses(self, pin: int) -> list[float]:
         """The widths (µs) of every PULSOUT on `pin` so far."""
-        return [w for _, w in self.probe.pulses.get(pin, [])]
+        return [w for _, w in self.pulses_until_now(pin)]
 
     def distance_to_target(self) -> float:
         """How far the robot's axle midpoint is from the world's target (cm)."""
@@ -129,33 +139,53 @@ class Bench:
     def send(self, data: bytes) -> None:
         """Bytes for DEBUGIN / SERIN 16, arriving now."""
         self.machine.feed_input(data, t_us=math.ceil(self.now_us))
+        self._fed = True
 
     def set_pin(self, pin: int, level: int | None) -> None:
         """Drive input `pin` (0/1) from now on; None lets go of it."""
+        self._fed = True
         if level is None:
             self.probe.driven.pop(pin, None)
         else:
             self.probe.driven[pin] = level & 1
 
     def advance(
-        self, until_us: float, done: Callable[[], bool] | None = None, chunk_us: float = CHECK_US
+        self,
+        until_us: float,
+        done: Callable[[], bool] | None = None,
+        chunk_us: float = CHECK_US,
+        jump: bool = True,
     ) -> bool:
-        """Run to virtual time `until_us`, or until `done()` is true (checked every `chunk_us`
-        and at the start). True when `done` came true. A stopped program lets time pass."""
+        """Move the clock to `until_us`, or until `done()` is true (checked at the start and
+        every `chunk_us`); True when `done` came true.
+
+        The machine runs whole instructions, so it may be ahead of the clock (inside a
+        PAUSE 1000): it is not run again until the clock catches up, and what it did counts
+        only once the clock has passed its time stamp. While it is ahead and nothing it did
+        lies ahead of the clock, nothing can change before it is due, so the clock jumps
+        there (`jump=False` for a condition on the robot, which moves on its own).
+        """
         if done is not None and done():
             return True
         step = chunk_us if done is not None else math.inf
+        m = self.machine
         while self.now_us < until_us:
             target = min(until_us, self.now_us + step)
-            if self.halted is None:
-                reason = self.machine.run(until_us=target)
+            # waiting for input that cannot come before the next step (no robot on the pins):
+            # it wakes up at its timeout, not earlier
+            wake = None if self.bot is not None or self._fed else m.input_wait_until_us
+            if self.halted is None and m.time_us < target and (wake is None or wake <= target):
+                reason = m.run(until_us=target)
+                self._fed = False
                 if reason in (StopReason.END, StopReason.STOP, StopReason.CRASH):
                     self.halted = reason
-                self.now_us = max(float(self.machine.time_us), target)
-                if self.halted is not None:
-                    self.now_us = max(float(self.machine.time_us), self.now_us)
-            else:
-                self.now_us = target
+                wake = None if self.bot is not None else m.input_wait_until_us
+            if jump and done is not None and self.probe.last_us <= target:
+                due = math.inf if self.halted is not None else float(m.time_us)
+                if wake is not None:
+                    due = max(due, wake)
+                target = min(until_us, max(target, due))
+            self.now_us = target
             if self.bot is not None:
                 self.bot.advance(self.now_us)
             if done is not None and done():
@@ -164,10 +194,15 @@ class Bench:
                 return False
         return False
 
-    def find_debug(self, text: bytes) -> int:
-        """Index just past the first `text` in the DEBUG output after the cursor, or -1."""
-        out = self.machine.debug_output
-        i = out.find(text, self.cursor)
+    def pulses_until_now(self, pin: int) -> list[tuple[float, float]]:
+        """(start µs, width µs) of the PULSOUTs on `pin` that started by now."""
+        return [p for p in self.probe.pulses.get(pin, []) if p[0] <= self.now_us]
+
+    def find_debug(self, text: bytes, start: int | None = None) -> int:
+        """Index just past the first `text` in the DEBUG output sent by now from `start` (the
+        cursor by default), or -1."""
+        out = self.debug
+        i = out.find(text, self.cursor if start is None else start)
         return -1 if i < 0 else i + len(text)
 
 

@@ -105,7 +105,10 @@ class KeyLines:
         while key:
             if key in self.lines:
                 return self.lines[key]
-            key = key.rsplit(".", 1)[0] if "." in key else ""
+            if key.endswith("]") and "[" in key:  # fail_debug[0] -> fail_debug
+                key = key[: key.rindex("[")]
+            else:
+                key = key.rsplit(".", 1)[0] if "." in key else ""
         return 1
 
 

@@ -150,13 +150,13 @@ def run_step(bench: Bench, step: Step, watch: _Watch) -> Failure | None:
                            f"P{v['pin']} = {level} ({how})", bench.time_s)
     elif kind == "expect_pulse":
         pin = v["pin"]
-        before = len(bench.probe.pulses.get(pin, []))
+        before = len(bench.pulses_until_now(pin))
         found = bench.advance(
-            deadline, lambda: len(bench.probe.pulses.get(pin, [])) > before or interrupted()
+            deadline, lambda: len(bench.pulses_until_now(pin)) > before or interrupted()
         )
         lo, hi = v["min_us"], v["max_us"]
         want = f"a PULSOUT on P{pin} of {lo:g}..{hi:g} µs within {step.timeout:g} s"
-        got = bench.probe.pulses.get(pin, [])[before:]
+        got = bench.pulses_until_now(pin)[before:]
         if not got:
             if found:
                 return None
@@ -168,7 +168,8 @@ def run_step(bench: Bench, step: Step, watch: _Watch) -> Failure | None:
         assert bench.world is not None and bench.bot is not None
         within = v["within_cm"] or bench.world.tolerance_cm
         found = bench.advance(
-            deadline, lambda: bench.distance_to_target() <= within or interrupted(), 10_000.0
+            deadline, lambda: bench.distance_to_target() <= within or interrupted(), 10_000.0,
+            jump=False,
         )
         if not found:
             gx, gy = bench.world.target

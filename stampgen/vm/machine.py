@@ -285,6 +285,18 @@ class Machine:
         """Fed bytes not yet read by the program."""
         return len(self._rx16[0]) - self._rx16[1]
 
+    @property
+    def input_wait_until_us(self) -> float | None:
+        """While the program waits for input (the last run returned StopReason.INPUT): when
+        that wait's timeout expires (µs; inf without one). None when it is not waiting.
+
+        Until then, or until input comes, running it again changes nothing: a test bench may
+        let the clock jump there.
+        """
+        if self._pc != WAIT_PC:
+            return None
+        return math.inf if self._wait_deadline is None else float(self._wait_deadline)
+
     # ---- running ---------------------------------------------------------------------------
 
     def run(self, until_us: float | None = None) -> StopReason:
