@@ -336,3 +336,21 @@ def test_help_scenario_documents_every_step_kind() -> None:
         assert f"{kind} = " in out
     code, out, _ = run("test", "--help")
     assert code == 0 and "Examples:" in out and "--junit" in out
+
+
+def test_machine_says_until_when_it_waits_for_input() -> None:
+    """The bench's jump over input waits rests on this: DEBUGIN waits for ever, SERIN 16 with a
+    500 ms timeout until 500 ms after the wait began; a program that is not waiting: None."""
+    from stampgen.pbasic import tokenize
+    from stampgen.vm.machine import Machine, StopReason
+
+    m = Machine(bytes(tokenize(HEAD + "n VAR Byte\nDEBUGIN DEC n\n").eeprom))
+    assert m.input_wait_until_us is None  # not run yet
+    assert m.run(until_us=10_000) is StopReason.INPUT and m.input_wait_until_us == float("inf")
+    m.feed_input(b"5\r")
+    assert m.run(until_us=20_000) is StopReason.END and m.input_wait_until_us is None
+    m = Machine(bytes(tokenize(HEAD + "n VAR Byte\nSERIN 16, 84, 500, nope, [DEC n]\nnope:\n"
+                                "PAUSE 1000\n").eeprom))
+    assert m.run(until_us=10_000) is StopReason.INPUT
+    start = m.input_wait_until_us
+    assert start is not None and 500_000 <= start < 510_000  # begun within the first 10 ms

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from stampgen.errors import StampgenError
 from stampgen.scenario.engine import Bench, load_image, robot_setup
 from stampgen.scenario.parse import Step
 from stampgen.scenario.runner import Failure, _Watch, run_step, show
@@ -55,7 +56,11 @@ class VirtualStamp:
     ) -> VirtualStamp:
         """A file (relative to the test's folder, or the working directory), PBASIC source or
         a 2048-byte image; with `world` (boebot: "square" unless given) on a simulated robot."""
-        image = load_image(program, self._base)
+        __tracebackhide__ = True
+        try:
+            image = load_image(program, self._base)
+        except StampgenError as exc:  # a broken program fails the test, in one line
+            raise AssertionError(f"cannot load the program: {exc}") from None
         world_name = world or self._default_world
         w = None
         model, params = robot_setup("ideal")
