@@ -36,13 +36,17 @@ def test_the_scenario_catches_the_broken_variant() -> None:
     code, out, _ = run("test", str(broken))
     assert code == 1
     # step 4 waits 2 s for "Twice that is 42\r" after step 3 sent "21\r"; the program said 43.
-    # "Number? " is matched at the 1 ms check after its last byte starts: 6 + 8 bytes of
-    # 1.04 ms from t = 0 -> 13 × 1.04 = 13.5 ms -> 14 ms; plus the 2 s timeout: 2.014..2.016 s
+    # "Number? " is matched when its last byte starts: "Ready\r" + "Number? " are 14 bytes
+    # of 1.04 ms from t ≈ 0, the last at 13 × 1.04 = 13.5 ms (plus the two DEBUGs' own
+    # instruction time, ~1 ms); with the 2 s timeout the failure is at 2.014..2.016 s
     line = out.splitlines()[1]
-    assert line.startswith(
-        f"{broken}: step 4 (wait_debug): expected DEBUG output containing "
-        "'Twice that is 42\\r' within 2 s; seen 'Twice that is 43\\rNumber? ' (t = 2.01"
-    )
+    assert re.fullmatch(
+        re.escape(
+            f"{broken}: step 4 (wait_debug): expected DEBUG output containing "
+            "'Twice that is 42\\r' within 2 s; seen 'Twice that is 43\\rNumber? ' (t = "
+        ) + r"2\.01[4-6] s\)",
+        line,
+    ), line
 
 
 def copy_examples(pytester: pytest.Pytester) -> None:

@@ -201,17 +201,17 @@ def test_expect_pulse_checks_the_next_pulsout_width(tmp_path: Path) -> None:
 
 
 def test_wait_and_wait_debug_in_virtual_time(tmp_path: Path) -> None:
-    """"go" is matched at the 1 ms check after its "o" starts (1.04 ms after the "g"): 2 ms.
-    "A" comes after PAUSE 1000, so a 0.05 s wait for it after a 0.9 s wait fails at
-    0.002 + 0.9 + 0.05 = 0.952 s, a 0.2 s one passes; the failure shows the DEBUG output
-    since the last match."""
+    """"go" is matched the moment its "o" starts: 1.04 ms (10 bits at 9600 baud) after the
+    "g", sent at once. "A" comes after PAUSE 1000, so a 0.05 s wait for it after a 0.9 s wait
+    fails at 0.001 + 0.9 + 0.05 = 0.951 s, a 0.2 s one passes; the failure shows the DEBUG
+    output since the last match."""
     prog = 'DEBUG "go", CR\nPAUSE 1000\nDEBUG "A"\nEND\n'
     late = '[[step]]\nwait_debug = "go"\n[[step]]\nwait = 0.9\n' \
            '[[step]]\nwait_debug = "A"\ntimeout = 0.05\n'
     line, _ = outcome(tmp_path, prog, late)
     assert line.endswith(
         "step 3 (wait_debug): expected DEBUG output containing 'A' within 0.05 s; "
-        "seen '\\r' (t = 0.952 s)"
+        "seen '\\r' (t = 0.951 s)"
     )  # "go" was matched; the CR after it is what came since
     assert outcome(tmp_path, prog, late.replace("0.05", "0.2"))[0] is None
 

@@ -40,8 +40,10 @@ A scenario is a TOML file. Paths are relative to the scenario file; times are vi
 Each [[step]] has exactly one of the keys above, and may have `timeout` (virtual seconds) to
 override the default for that step. Steps are numbered from 1 in reports. Texts may use the
 escapes \\r \\n \\t \\\\ and \\xNN (also in TOML 'literal strings'); a text is bytes 0..255.
-A step that waits (wait_debug, expect_pulse, expect_reached) takes effect within 1 ms of
-virtual time: the next step starts at most that much after its condition came true.
+A waiting step (wait_debug, expect_pulse) ends at the time stamp of the DEBUG byte or pulse
+that satisfied it (expect_reached: within 10 ms of the robot getting there); the program
+itself may then be up to 1 ms ahead (plus the rest of a long instruction such as PAUSE), so a
+pin checked right after a DEBUG may not show what the next instruction does: `wait` a little.
 
 The scenario fails at its first failing step, or when the program crashes (a program that
 ends with END or STOP only fails a step that still waits for it). `stampgen test` exits 0

@@ -33,6 +33,7 @@ class Probe(Device):
         self.last_us = 0.0  #: time stamp of the latest event recorded
         self.pulses: dict[int, list[tuple[float, float]]] = {}
         self.debug_times: list[float] = []
+        self.out = bytearray()  #: the DEBUG bytes (as Machine.debug_output, without copying)
 
     def sample(self, t_us: float, pin: int) -> int | None:
         return self.driven.get(pin)
@@ -43,6 +44,7 @@ class Probe(Device):
 
     def serial(self, t_us: float, pin: int, byte: int, baud: int) -> None:
         if pin == 16:
+            self.out.append(byte)
             self.debug_times.append(float(t_us))
             self.last_us = max(self.last_us, float(t_us))
 
@@ -81,6 +83,7 @@ class Bench:
         self.cursor = 0  #: wait_debug searches the DEBUG output from here
         self.halted: StopReason | None = None  #: END, STOP or CRASH once the program stopped
         self._fed = True  #: input was sent or a pin set since the machine last ran
+        self._scanned: dict[tuple[bytes, int], int] = {}  #: find_debug: searched up to here
 
     # ---- state ---------------------------------------------------------------------------
 
@@ -88,14 +91,17 @@ class Bench:
     def time_s(self) -> float:
         return self.now_us / 1e6
 
+    def sent(self) -> int:
+        """How many DEBUG bytes were sent by now (the machine may be ahead of the clock)."""
+        times = self.probe.debug_times
+        if not times or times[-1] <= self.now_us:
+            return len(times)
+        return bisect.bisect_right(times, self.now_us)
+
     @property
     def debug(self) -> bytes:
-        """The DEBUG bytes sent by now (the machine may have sent more, ahead of the clock)."""
-        out = self.machine.debug_output
-        times = self.probe.debug_times
-        if len(times) != len(out) or not times or times[-1] <= self.now_us:
-            return out
-        return out[: bisect.bisect_right(times, self.now_us)]
+        """The DEBUG bytes sent by now."""
+        return bytes(self.probe.out[: self.sent()])
 
     def debug_time_s(self, index: int) -> float:
         """When DEBUG byte `index` was sent (s); the current time if it was not recorded."""
@@ -194,16 +200,71 @@ class Bench:
                 return False
         return False
 
+    def advance_to_event(self, until_us: float, when: Callable[[], float]) -> bool:
+        """Move the clock to `until_us`, or to the moment a condition on recorded events
+        comes true; True then. `when()` is the earliest time at which it holds by what the
+        machine did so far (inf if it does not): a DEBUG byte's or a pulse's time stamp, so
+        the step ends exactly then.
+
+        The machine runs `CHECK_US` at a time ahead of the clock (plus the rest of its last
+        instruction); while it is blocked on input nobody can send before the next step, it
+        is not run until its timeout.
+        """
+        m = self.machine
+        while True:
+            horizon = math.inf
+            if self.halted is None:
+                wake = None if self.bot is not None or self._fed else m.input_wait_until_us
+                target = min(until_us, self.now_us + CHECK_US)
+                if m.time_us <= self.now_us and (wake is None or wake <= target):
+                    reason = m.run(until_us=target)
+                    self._fed = False
+                    if reason in (StopReason.END, StopReason.STOP, StopReason.CRASH):
+                        self.halted = reason
+                    wake = None if self.bot is not None else m.input_wait_until_us
+                if self.halted is None:
+                    horizon = float(m.time_us) if wake is None else max(float(m.time_us), wake)
+            t = when()
+            if t <= min(horizon, until_us):
+                self._move(max(self.now_us, t))
+                return True
+            if horizon >= until_us or self.halted is StopReason.CRASH:
+                self._move(max(self.now_us, until_us if horizon >= until_us else self.now_us))
+                return False
+            self._move(max(self.now_us, horizon))
+
+    def _move(self, t_us: float) -> None:
+        self.now_us = t_us
+        if self.bot is not None:
+            self.bot.advance(t_us)
+
+    def debug_when(self, text: bytes, start: int) -> float:
+        """When the first `text` from DEBUG byte `start` on was complete (its last byte's time
+        stamp), among all the bytes the machine sent, also ahead of the clock; inf if none."""
+        out = self.probe.out
+        key = (b"\0all", text, start)
+        i = out.find(text, max(start, self._scanned.get(key, start)))
+        if i < 0:
+            self._scanned[key] = max(start, len(out) - len(text) + 1)
+            return math.inf
+        return self.probe.debug_times[i + len(text) - 1]
+
     def pulses_until_now(self, pin: int) -> list[tuple[float, float]]:
         """(start µs, width µs) of the PULSOUTs on `pin` that started by now."""
         return [p for p in self.probe.pulses.get(pin, []) if p[0] <= self.now_us]
 
     def find_debug(self, text: bytes, start: int | None = None) -> int:
         """Index just past the first `text` in the DEBUG output sent by now from `start` (the
-        cursor by default), or -1."""
-        out = self.debug
-        i = out.find(text, self.cursor if start is None else start)
-        return -1 if i < 0 else i + len(text)
+        cursor by default), or -1. Each byte is searched once per (text, start), however
+        often a waiting step asks."""
+        start = self.cursor if start is None else start
+        end = self.sent()
+        key = (text, start)
+        i = self.probe.out.find(text, max(start, self._scanned.get(key, start)), end)
+        if i < 0:
+            self._scanned[key] = max(start, end - len(text) + 1)
+            return -1
+        return i + len(text)
 
 
 def load_image(program: str | Path | bytes, base: Path | None = None) -> bytes:

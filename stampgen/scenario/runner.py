@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -76,17 +77,20 @@ class _Watch:
     def add(self, text: bytes, start: int, step: int) -> None:
         self.texts.append((text, start, step))
 
+    def when(self, bench: Bench) -> float:
+        """The earliest time a watched text was complete (inf if none was)."""
+        return min((bench.debug_when(text, start) for text, start, _ in self.texts),
+                   default=math.inf)
+
     def check(self, bench: Bench, step: Step | None) -> Failure | None:
-        out = bench.debug
         for text, start, _ in self.texts:
-            i = out.find(text, start)
-            if i >= 0:
-                end = i + len(text)
+            end = bench.find_debug(text, start)
+            if end >= 0:
                 return Failure(
                     step.number if step else 0,
                     step.kind if step else "fail_debug",
                     f"no {show(text)} in the DEBUG output (fail_debug)",
-                    show(out[max(start, end - 60) : end]),
+                    show(bytes(bench.probe.out[max(start, end - 60) : end])),
                     bench.debug_time_s(end - 1),
                 )
         return None
@@ -123,17 +127,22 @@ def run_step(bench: Bench, step: Step, watch: _Watch) -> Failure | None:
     def interrupted() -> bool:
         return watch.check(bench, step) is not None
 
+    def or_watched(t: float) -> float:
+        return min(t, watch.when(bench))
+
     if kind == "send":
         bench.send(v)
     elif kind == "set_pin":
         bench.set_pin(v["pin"], None if v["level"] < 0 else v["level"])
     elif kind == "fail_debug":
-        watch.add(v, len(bench.debug), n)
+        watch.add(v, bench.sent(), n)
     elif kind == "wait":
         bench.advance(bench.now_us + v * 1e6)
     elif kind == "wait_debug":
         start = bench.cursor
-        found = bench.advance(deadline, lambda: bench.find_debug(v) >= 0 or interrupted())
+        found = bench.advance_to_event(
+            deadline, lambda: or_watched(bench.debug_when(v, bench.cursor))
+        )
         end = bench.find_debug(v)
         if found and end >= 0:
             bench.cursor = end
@@ -151,9 +160,12 @@ def run_step(bench: Bench, step: Step, watch: _Watch) -> Failure | None:
     elif kind == "expect_pulse":
         pin = v["pin"]
         before = len(bench.pulses_until_now(pin))
-        found = bench.advance(
-            deadline, lambda: len(bench.pulses_until_now(pin)) > before or interrupted()
-        )
+
+        def next_pulse() -> float:
+            pulses = bench.probe.pulses.get(pin, [])
+            return or_watched(pulses[before][0] if len(pulses) > before else math.inf)
+
+        found = bench.advance_to_event(deadline, next_pulse)
         lo, hi = v["min_us"], v["max_us"]
         want = f"a PULSOUT on P{pin} of {lo:g}..{hi:g} µs within {step.timeout:g} s"
         got = bench.pulses_until_now(pin)[before:]
@@ -253,9 +265,17 @@ def junit_xml(results: Sequence[Result]) -> str:
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suites, "unicode") + "\n"
 
 
+#: the most DEBUG output a JUnit report keeps per scenario (its end)
+JUNIT_DEBUG_BYTES = 64 * 1024
+
+
 def _xml_text(data: bytes) -> str:
-    """DEBUG bytes as XML-safe text: CR as a line end, other control bytes as \\xNN."""
+    """DEBUG bytes as XML-safe text: CR as a line end, other control bytes as \\xNN; only the
+    last JUNIT_DEBUG_BYTES of a long run."""
     out = []
+    if len(data) > JUNIT_DEBUG_BYTES:
+        out.append(f"[... the first {len(data) - JUNIT_DEBUG_BYTES} bytes left out]\n")
+        data = data[-JUNIT_DEBUG_BYTES:]
     for b in data.replace(b"\r\n", b"\n").replace(b"\r", b"\n"):
         out.append(chr(b) if b in (9, 10) or 32 <= b < 127 or b >= 160 else f"\\x{b:02X}")
     return "".join(out)
