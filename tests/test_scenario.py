@@ -134,6 +134,11 @@ def test_parse_a_full_scenario() -> None:
          "t.toml:2: robot: only with world (the robot drives in it)"),
         ('program = "p.bs2"\nfail_debug = [""]\n[[step]]\nwait = 1\n',
          "t.toml:2: fail_debug[0]: must not be empty"),
+        ('program = "p.bs2"\n[step]\nwait = 1\n',
+         "t.toml:2: step: must be [[step]] tables (an array), got a table"),
+        ('program = "p.bs2"\nworld = "square"\n[[step]]\nexpect_reached = true\n',
+         "t.toml:4: step[1].expect_reached: must be an inline table { } of within_cm, got a "
+         "boolean"),
     ],
 )
 def test_invalid_scenarios_name_line_and_key(text: str, message: str) -> None:
@@ -309,7 +314,7 @@ def test_command_exit_codes_report_and_junit(tmp_path: Path) -> None:
     suite = root.find("testsuite")
     assert suite is not None and (suite.get("tests"), suite.get("failures")) == ("2", "1")
     cases = suite.findall("testcase")
-    assert [c.get("name") for c in cases] == [str(bad), str(ok)]
+    assert [(c.get("name"), c.get("file")) for c in cases] == [("bad", str(bad)), ("ok", str(ok))]
     fail = cases[0].find("failure")
     assert fail is not None and fail.get("message") == lines[1]
     assert cases[1].find("failure") is None and cases[1].findtext("system-out").startswith("hi")

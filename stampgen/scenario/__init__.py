@@ -3,7 +3,7 @@
 A scenario is a TOML file. Paths are relative to the scenario file; times are virtual seconds
 (the program runs on the virtual BS2's clock, so a 10-minute scenario takes seconds).
 
-    name = "hello"                   # optional: shown in reports (default: the file name)
+    name = "hello"                   # optional: the JUnit test name (default: the file name)
     program = "hello.bs2"            # required: PBASIC source, 2048-byte image or corpus JSON
     timeout = 5.0                    # default virtual seconds each waiting step may take
     fail_debug = ["Error"]           # optional: text that fails the scenario whenever it

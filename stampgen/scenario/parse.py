@@ -227,8 +227,8 @@ class _Validator:
 
     def table(self, value: Any, key: str, required: set[str], optional: set[str]) -> dict:
         if not isinstance(value, dict):
-            raise self.fail(key, f"must be a table like {{ {', '.join(sorted(required))} }}, "
-                                 f"got {_kind(value)}")
+            keys = ", ".join(sorted(required) + sorted(optional))
+            raise self.fail(key, f"must be an inline table {{ }} of {keys}, got {_kind(value)}")
         self.known(value, key, required | optional)
         missing = sorted(required - set(value))
         if missing:
@@ -274,6 +274,8 @@ class _Validator:
             if robot not in ("ideal", "noisy"):
                 robot = self.path(robot, "robot")
         raw_steps = doc.get("step")
+        if "step" in doc and not isinstance(raw_steps, list):
+            raise self.fail("step", f"must be [[step]] tables (an array), got {_kind(raw_steps)}")
         if not isinstance(raw_steps, list) or not raw_steps:
             raise self.fail("step", "missing: give at least one [[step]]")
         steps = tuple(

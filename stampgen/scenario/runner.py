@@ -254,8 +254,8 @@ def junit_xml(results: Sequence[Result]) -> str:
                           tests=str(len(results)), failures=str(fails), errors="0",
                           skipped="0", time=total)
     for r in results:
-        case = ET.SubElement(suite, "testcase", classname="stampgen.scenario", name=r.origin,
-                             time=f"{r.wall_s:.3f}")
+        case = ET.SubElement(suite, "testcase", classname="stampgen.scenario", name=r.name,
+                             file=r.origin, time=f"{r.wall_s:.3f}")
         if r.failure is not None:
             line = r.failure.line(r.origin)
             ET.SubElement(case, "failure", message=line, type="ScenarioFailure").text = line
