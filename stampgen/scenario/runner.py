@@ -68,7 +68,7 @@ def show(data: bytes, limit: int = 60) -> str:
     return f"'{text}'"
 
 
-class _Watch:
+class Watch:
     """fail_debug texts, each watched from the DEBUG position where it was set."""
 
     def __init__(self) -> None:
@@ -100,7 +100,7 @@ def run_steps(bench: Bench, steps: Sequence[Step], fail_debug: Sequence[bytes] =
     Failure | None, int
 ]:
     """Run the steps on the bench: (the first failure or None, how many steps passed)."""
-    watch = _Watch()
+    watch = Watch()
     for text in fail_debug:
         watch.add(text, 0, 0)
     passed = 0
@@ -116,7 +116,7 @@ def run_steps(bench: Bench, steps: Sequence[Step], fail_debug: Sequence[bytes] =
     return None, passed
 
 
-def run_step(bench: Bench, step: Step, watch: _Watch) -> Failure | None:
+def run_step(bench: Bench, step: Step, watch: Watch) -> Failure | None:
     """One step; a Failure when it did not go as expected."""
     v, n, kind = step.value, step.number, step.kind
     deadline = bench.now_us + step.timeout * 1e6

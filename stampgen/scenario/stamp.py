@@ -8,11 +8,16 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from stampgen.errors import StampgenError
 from stampgen.scenario.engine import Bench, load_image, robot_setup
 from stampgen.scenario.parse import Step
-from stampgen.scenario.runner import Failure, _Watch, run_step, show
+from stampgen.scenario.runner import Failure, Watch, run_step, show
+
+if TYPE_CHECKING:  # pragma: no cover
+    from stampgen.sim.metrics import Summary
+    from stampgen.sim.robot import BoeBot
 
 
 class Pin:
@@ -47,7 +52,7 @@ class VirtualStamp:
         self._default_world = world
         self._bench: Bench | None = None
         self._steps = 0
-        self._watch = _Watch()
+        self._watch = Watch()
 
     # ---- setting up ----------------------------------------------------------------------
 
@@ -158,7 +163,7 @@ class VirtualStamp:
     # ---- the robot (boebot) ------------------------------------------------------------
 
     @property
-    def robot(self):  # noqa: ANN201 - a stampgen.sim.robot.BoeBot
+    def robot(self) -> BoeBot | None:
         """The simulated Boe-Bot (x, y in cm, theta in rad, samples), or None without a world."""
         return self.bench.bot
 
@@ -167,7 +172,7 @@ class VirtualStamp:
         """cm from the robot to the world's target."""
         return self.bench.distance_to_target()
 
-    def summary(self):  # noqa: ANN201 - a stampgen.sim.metrics.Summary
+    def summary(self) -> Summary:
         """The run so far as `simulate` judges it: reached, collisions, clearance, path length."""
         from stampgen.sim.loop import sample_arrays
         from stampgen.sim.metrics import summarize
