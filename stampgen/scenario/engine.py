@@ -21,7 +21,7 @@ from stampgen.sim.world import World
 from stampgen.vm.devices import Device
 from stampgen.vm.machine import Machine, StopReason
 
-#: virtual time between checks of a waiting condition (µs): one DEBUG byte takes 1.04 ms
+#: how far (µs) the machine is run ahead of the clock while a step waits for an event
 CHECK_US = 1000.0
 
 
@@ -83,7 +83,7 @@ class Bench:
         self.cursor = 0  #: wait_debug searches the DEBUG output from here
         self.halted: StopReason | None = None  #: END, STOP or CRASH once the program stopped
         self._fed = True  #: input was sent or a pin set since the machine last ran
-        self._scanned: dict[tuple[bytes, int], int] = {}  #: find_debug: searched up to here
+        self._scanned: dict[tuple, int] = {}  #: find_debug, debug_when: searched up to here
 
     # ---- state ---------------------------------------------------------------------------
 
@@ -156,20 +156,14 @@ class Bench:
             self.probe.driven[pin] = level & 1
 
     def advance(
-        self,
-        until_us: float,
-        done: Callable[[], bool] | None = None,
-        chunk_us: float = CHECK_US,
-        jump: bool = True,
+        self, until_us: float, done: Callable[[], bool] | None = None, chunk_us: float = 10_000.0
     ) -> bool:
         """Move the clock to `until_us`, or until `done()` is true (checked at the start and
-        every `chunk_us`); True when `done` came true.
+        every `chunk_us`: a condition on the robot, which moves on its own); True when `done`
+        came true. Without `done` the machine runs to `until_us` in one go.
 
         The machine runs whole instructions, so it may be ahead of the clock (inside a
-        PAUSE 1000): it is not run again until the clock catches up, and what it did counts
-        only once the clock has passed its time stamp. While it is ahead and nothing it did
-        lies ahead of the clock, nothing can change before it is due, so the clock jumps
-        there (`jump=False` for a condition on the robot, which moves on its own).
+        PAUSE 1000); it is not run again until the clock catches up.
         """
         if done is not None and done():
             return True
@@ -177,23 +171,12 @@ class Bench:
         m = self.machine
         while self.now_us < until_us:
             target = min(until_us, self.now_us + step)
-            # waiting for input that cannot come before the next step (no robot on the pins):
-            # it wakes up at its timeout, not earlier
-            wake = None if self.bot is not None or self._fed else m.input_wait_until_us
-            if self.halted is None and m.time_us < target and (wake is None or wake <= target):
+            if self.halted is None and m.time_us < target:
                 reason = m.run(until_us=target)
                 self._fed = False
                 if reason in (StopReason.END, StopReason.STOP, StopReason.CRASH):
                     self.halted = reason
-                wake = None if self.bot is not None else m.input_wait_until_us
-            if jump and done is not None and self.probe.last_us <= target:
-                due = math.inf if self.halted is not None else float(m.time_us)
-                if wake is not None:
-                    due = max(due, wake)
-                target = min(until_us, max(target, due))
-            self.now_us = target
-            if self.bot is not None:
-                self.bot.advance(self.now_us)
+            self._move(target)
             if done is not None and done():
                 return True
             if self.halted is StopReason.CRASH:

@@ -180,8 +180,7 @@ def run_step(bench: Bench, step: Step, watch: Watch) -> Failure | None:
         assert bench.world is not None and bench.bot is not None
         within = v["within_cm"] or bench.world.tolerance_cm
         found = bench.advance(
-            deadline, lambda: bench.distance_to_target() <= within or interrupted(), 10_000.0,
-            jump=False,
+            deadline, lambda: bench.distance_to_target() <= within or interrupted()
         )
         if not found:
             gx, gy = bench.world.target
