@@ -160,6 +160,13 @@ def test_load_checks_the_files_it_names(tmp_path: Path) -> None:
     path = write(tmp_path, 'program = "prog.bs2"\nworld = "mars"\n[[step]]\nwait = 1\n', "END\n")
     with pytest.raises(ScenarioError, match=r"s\.toml:2: world: mars: no such world file"):
         load_scenario(path)
+    path = write(tmp_path, 'program = "prog.bs2"\nworld = "square"\nrobot = "bot.toml"\n'
+                           "[[step]]\nwait = 1\n")
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    assert err.value.message == (
+        f"{path}:3: robot: {tmp_path}/bot.toml: calibration file not found"
+    )
     (tmp_path / "w.toml").write_text(LINE_WORLD)  # a world file beside the scenario
     path = write(tmp_path, 'program = "prog.bs2"\nworld = "w.toml"\n[[step]]\nwait = 1\n')
     assert load_scenario(path).world == str(tmp_path / "w.toml")

@@ -174,8 +174,13 @@ def load_scenario(path: str | Path) -> Scenario:
             load_world(sc.world)
         except StampgenError as exc:
             raise ScenarioError(f"{p}:{sc.lines.get('world', 1)}: world: {exc.message}") from None
-    if sc.robot not in ("ideal", "noisy") and not Path(sc.robot).is_file():
-        raise ScenarioError(f"{p}:{sc.lines.get('robot', 1)}: robot: no such file: {sc.robot}")
+    if sc.robot not in ("ideal", "noisy"):
+        from stampgen.design.robot import load_calibration
+
+        try:
+            load_calibration(sc.robot)
+        except StampgenError as exc:
+            raise ScenarioError(f"{p}:{sc.lines.get('robot', 1)}: robot: {exc.message}") from None
     if not Path(sc.program).is_file():
         raise ScenarioError(
             f"{p}:{sc.lines.get('program', 1)}: program: no such file: {sc.program}"
