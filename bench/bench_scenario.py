@@ -10,7 +10,8 @@ a step that waits the whole 10 minutes:
   waiting for a text it never sends (a check every virtual ms while bytes are on the wire);
 * robot: the servo loop on the simulated Boe-Bot, waiting to reach a target it never reaches.
 
-Then four copies of the servo scenario, one process vs a pool (what `--jobs` changes).
+Then four copies of the servo scenario cut to 60 s, one process vs a pool (what `--jobs`
+changes; the pool pays for its start-up).
 Run: python bench/bench_scenario.py [--repeat N]
 """
 
@@ -70,6 +71,7 @@ def main() -> None:
             wall = statistics.median(walls)
             print(f"{name:6s} {virtual:7.1f} s virtual in {wall:6.3f} s wall (median of "
                   f"{args.repeat}): {virtual / wall:8.0f}x real time")
+        STEPS["servo"] = STEPS["servo"].replace("600", "60")
         copies = [load_scenario(write(folder, "servo"))] * 4
         for jobs in (1, available_cores()):
             walls = []
