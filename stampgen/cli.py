@@ -670,8 +670,11 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
     on P13/P12, IR on P8/P9 and P2/P0, whiskers P5/P7, piezo P4) in WORLD. Time is virtual:
     60 s of driving take a fraction of a second. Prints whether the robot reached the target,
     when, how far off it ended, how close it came to obstacles and how often it touched one.
-    The firmware's target is in its start frame, so build it for the world's target as seen
-    from the world's start pose (that is what --k1/--k2 does).
+    Exit code: 0 only when the target was reached with no collision; 1 when the mission failed
+    (not reached, collision, the program stopped or crashed; the last line says why); 2 for a
+    usage error (bad option, unreadable world). The firmware's target is in its start frame,
+    so build it for the world's target as seen from the world's start pose (that is what
+    --k1/--k2 does).
 
     \b
     Examples:
@@ -691,9 +694,10 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
     fw = commands.resolve_firmware(firmware, k1, k2, world, template=template, fr=fr, d=d,
                                    hold=hold, telemetry=telemetry, stop_radius=stop_radius,
                                    robot=robot, calibration=calibration)
-    commands.simulate_command(fw, world, max_time=max_time, trace=trace, plot=plot,
-                              as_json=as_json, robot=robot, params=params, echo=click.echo,
-                              echo_err=lambda s: click.echo(s, err=True))
+    out = commands.simulate_command(fw, world, max_time=max_time, trace=trace, plot=plot,
+                                    as_json=as_json, robot=robot, params=params, echo=click.echo,
+                                    echo_err=lambda s: click.echo(s, err=True))
+    sys.exit(commands.mission_exit_code(out))
 
 
 @main.command("sweep")
@@ -757,6 +761,45 @@ def _terminal_progress() -> Callable[[int, str], Any] | None:
         return click.progressbar(length=total, label=label, file=sys.stderr)
 
     return bar
+
+
+# ---- scenario tests: test (stampgen.scenario) -------------------------------------------------
+
+
+@main.command("test", short_help="Run scenario files against programs on the virtual BS2.")
+@click.argument("scenarios", nargs=-1, type=click.Path(dir_okay=False), metavar="SCENARIO.toml...")
+@click.option("--junit", type=click.Path(dir_okay=False), metavar="FILE.xml",
+              help="Also write the results as JUnit XML (for CI test reports).")
+@click.option("--jobs", "-j", type=click.IntRange(1, 256), default=None, metavar="N",
+              help="Scenarios run at once. Default: one per available core.")
+@click.option("--help-scenario", is_flag=True, help="Show the scenario file format.")
+@expected_errors
+def test_cmd(scenarios: tuple[str, ...], junit: str | None, jobs: int | None,
+             help_scenario: bool) -> None:
+    """Drive programs on the virtual BS2 through the steps of scenario files, in virtual time.
+
+    Exit code: 0 when every scenario passed, 1 when any failed (one line per failure: the
+    step, what was expected, what was seen, the virtual time), 2 when a scenario file is
+    invalid (FILE:LINE: key: problem). Several files run in parallel.
+
+    \b
+    Examples:
+      stampgen test examples/hello.toml
+      stampgen test tests/*.toml --junit report.xml
+      stampgen test --help-scenario              the scenario file format
+    """
+    from stampgen import scenario
+    from stampgen.errors import UsageError
+    from stampgen.scenario.runner import scenario_command
+
+    if help_scenario:
+        doc = scenario.__doc__ or ""
+        click.echo(doc[doc.index("A scenario is"):].rstrip())
+        return
+    if not scenarios:
+        raise UsageError("give one or more SCENARIO.toml files (format: --help-scenario)")
+    sys.exit(scenario_command(scenarios, junit=junit, jobs=jobs, echo=click.echo,
+                              echo_err=lambda s: click.echo(s, err=True)))
 
 
 # ---- the command index `stampgen --help` shows (one line each, fits an 80-column terminal) -----
