@@ -113,3 +113,18 @@ def test_project_defaults_are_not_reported_as_unused_options(project: Path) -> N
     assert code == 0 and "not used by" not in err, err
     code, _, err = run("build", "--template", "servo_centering", "--k2", "3")
     assert "stampgen: warning: --k2: not used by the servo_centering template" in err
+
+
+def test_the_readme_project_file_is_valid_and_does_what_it_says(project: Path) -> None:
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    section = readme.split("## A project file for a class", 1)[1]
+    block = section.split("```toml\n", 1)[1].split("```", 1)[0]
+    project.write_text(block)
+    code, out, err = run("config", "--json")
+    assert code == 0, err
+    rows = {(r["command"], r["option"]): r for r in json.loads(out)["settings"]}
+    assert rows["flash", "--port"]["value"] == "/dev/ttyUSB0"
+    assert rows["sweep", "--calibration"]["value"] == str(project.parent / "mybot.toml")
+    assert rows["simulate", "--world"]["value"] == "square_obstacle"
+    assert rows["build", "--k1"]["value"] == 1.0
+    assert rows["build", "--telemetry"]["value"] == 10
