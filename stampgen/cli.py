@@ -254,8 +254,8 @@ def monitor_cmd(**options: Any) -> None:
 @click.option("--pty", "use_pty", is_flag=True,
               help="Serve on a new pseudo-terminal; its path is printed on stdout (POSIX).")
 @click.option("--rfc2217", metavar="[HOST:]PORT",
-              help="Serve over RFC 2217 (carries DTR and BREAK); 127.0.0.1 unless HOST is given; "
-                   "port 0 picks a free one. The URL is printed on stdout.")
+              help="Serve over RFC 2217 (carries DTR and BREAK); 127.0.0.1 unless HOST is given "
+                   "([::1]:PORT for IPv6); port 0 picks a free one. The URL is printed on stdout.")
 @click.option("--instant", is_flag=True, help="No wire timing (default: real 9600-baud pacing).")
 @click.option("--model", type=click.Choice(_MODELS, case_sensitive=False), default="BS2",
               show_default=True, help="Which module to be.")
@@ -267,6 +267,9 @@ def monitor_cmd(**options: Any) -> None:
 @click.option("--image", "image_path", type=click.Path(dir_okay=False, exists=True),
               metavar="FILE", help="Start with this program in EEPROM (any input flash accepts).")
 @click.option("--link", metavar="PATH", help="With --pty: also make PATH a symlink to the pty.")
+@click.option("--idle-timeout", type=click.FloatRange(0), default=120, show_default=True,
+              metavar="S", help="With --rfc2217: drop a client after S seconds with no traffic "
+                                "either way (0: never).")
 @click.option("--boot-window", type=click.FloatRange(0.01, 60), metavar="S",
               help="After a reset without BREAK, run the program if no ID byte came within S "
                    "seconds (default 1.0 on a pty, where BREAK is invisible; 0.3 otherwise).")
@@ -278,6 +281,13 @@ def virtual_stamp_cmd(**options: Any) -> None:
     packet's checksum, writes its EEPROM, and after the sign-off runs the image on the virtual
     BS2, streaming DEBUG output back and taking DEBUGIN input.  On a pty (no DTR/BREAK) the
     host's receive flush is the reset signal (protocol.md section 8).
+
+    \b
+    RFC 2217 limits (the network is hostile): one client at a time, a second one is
+    told "busy" and closed at once; a malformed or unknown telnet/RFC 2217 message is
+    answered or dropped and logged as one line (10 per connection); a subnegotiation
+    longer than 256 bytes is dropped unread; at most 64 KiB wait for a client that
+    does not read before it is dropped, and --idle-timeout drops a silent one.
 
     \b
     Examples:

@@ -197,6 +197,7 @@ def virtual_stamp(
     image_path: str | None,
     link: str | None,
     boot_window: float | None = None,
+    idle_timeout: float = 120.0,
 ) -> None:
     from stampgen.bridge import servers
     from stampgen.bridge.urlhandler import protocol_bs2sim
@@ -223,7 +224,11 @@ def virtual_stamp(
         name = f"rfc2217-server-{os.getpid()}"
         protocol_bs2sim._SHARED[name] = stamp
         servers.serve_rfc2217(
-            f"bs2sim://{name}", address, announce=_announce, say=servers.stderr_say
+            f"bs2sim://{name}",
+            address,
+            announce=_announce,
+            say=servers.stderr_say,
+            idle_timeout=idle_timeout,
         )
 
 

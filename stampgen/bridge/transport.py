@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import serial
+from serial import rfc2217
 
 from stampgen.bridge import errors
 from stampgen.bridge.protocol import hexb
@@ -60,6 +61,63 @@ class ResetTiming:
             ("sleep", self.relax_s),
             ("flush", True),
         ]
+
+
+class Rfc2217Client(rfc2217.Serial):
+    """pyserial's RFC 2217 client, plus one thing: a server that refuses COM-PORT-OPTION
+    during the open (our virtual Stamp does so when it is busy with another client, after a
+    "busy" banner) fails the open at once with EBUSY, instead of pyserial's misleading "does
+    not seem to support RFC2217" three seconds later."""
+
+    _refused = False
+    _opening = False
+
+    def open(self) -> None:
+        self._refused, self._opening = False, True
+        try:
+            super().open()
+        finally:
+            self._opening = False
+
+    def _telnet_negotiate_option(self, command: bytes, option: bytes) -> None:
+        if self._opening and command == rfc2217.DONT and option == rfc2217.COM_PORT_OPTION:
+            self._refused = True
+        super()._telnet_negotiate_option(command, option)
+
+    def _reconfigure_port(self) -> None:
+        if self._opening and self._refused:
+            said = self._said().decode("ascii", "replace").strip()
+            if "busy" in said.lower():
+                raise serial.SerialException(errno.EBUSY, f"resource busy ({said})")
+            raise serial.SerialException(f"the server refused RFC 2217 ({said or 'no reason'})")
+        super()._reconfigure_port()
+
+    def _said(self) -> bytes:
+        """The text the server sent before refusing (read() would refuse too: by now the
+        server has hung up and pyserial's reader thread has ended)."""
+        said = bytearray()
+        pending = getattr(self, "_read_buffer", None)
+        while pending is not None and len(said) < 4096:
+            try:
+                byte = pending.get_nowait()
+            except Exception:  # noqa: BLE001 - queue.Empty: all read
+                break
+            if byte is None:  # pyserial's end-of-stream mark
+                break
+            said += byte
+        return bytes(said)
+
+
+def open_url(url: str, **kwargs: Any) -> Any:
+    """`serial.serial_for_url`, with `Rfc2217Client` for rfc2217:// URLs."""
+    if not url.lower().startswith("rfc2217://"):
+        return serial.serial_for_url(url, **kwargs)
+    do_not_open = kwargs.pop("do_not_open", False)
+    port = Rfc2217Client(None, **kwargs)
+    port.port = url
+    if not do_not_open:
+        port.open()
+    return port
 
 
 def open_error(exc: BaseException, port: str, platform: str = sys.platform) -> errors.BridgeError:
@@ -127,7 +185,7 @@ class SerialLink:
         self.trace = trace
         self.modem_lines = reset_dtr
         self._t0 = time.monotonic()
-        opener = opener or serial.serial_for_url
+        opener = opener or open_url
         try:
             ser = opener(
                 port,
