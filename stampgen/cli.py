@@ -266,7 +266,9 @@ def monitor_cmd(**options: Any) -> None:
               help="Keep the EEPROM in FILE (loaded at start, saved after every download).")
 @click.option("--image", "image_path", type=click.Path(dir_okay=False, exists=True),
               metavar="FILE", help="Start with this program in EEPROM (any input flash accepts).")
-@click.option("--link", metavar="PATH", help="With --pty: also make PATH a symlink to the pty.")
+@click.option("--link", metavar="PATH", help="With --pty: also make PATH a symlink to the pty "
+              "(refused if PATH exists, unless --force).")
+@click.option("--force", is_flag=True, help="Let --link replace an existing file or symlink.")
 @click.option("--idle-timeout", type=click.FloatRange(0), default=120, show_default=True,
               metavar="S", help="With --rfc2217: drop a client after S seconds with no traffic "
                                 "either way (0: never).")
@@ -280,7 +282,8 @@ def virtual_stamp_cmd(**options: Any) -> None:
     It echoes every byte, answers identification as a BS2 with firmware 1.0, checks each
     packet's checksum, writes its EEPROM, and after the sign-off runs the image on the virtual
     BS2, streaming DEBUG output back and taking DEBUGIN input.  On a pty (no DTR/BREAK) the
-    host's receive flush is the reset signal (protocol.md section 8).
+    host's receive flush is the reset signal (protocol.md section 8); the pty starts at
+    9600 baud, raw, like a real adapter.
 
     \b
     RFC 2217 limits (the network is hostile): one client at a time, a second one is

@@ -197,6 +197,7 @@ def virtual_stamp(
     image_path: str | None,
     link: str | None,
     boot_window: float | None = None,
+    force: bool = False,
     idle_timeout: float = 120.0,
 ) -> None:
     from stampgen.bridge import servers
@@ -205,6 +206,8 @@ def virtual_stamp(
 
     if use_pty == bool(rfc2217):
         raise UsageError("give exactly one of --pty or --rfc2217 [HOST:]PORT")
+    if link and not use_pty:
+        raise UsageError("--link PATH needs --pty (an RFC 2217 server has no device to link)")
     address = None if use_pty else servers.parse_host_port(rfc2217 or "")
     options: dict[str, list[str]] = {"model": [model], "fault": list(faults)}
     if instant:
@@ -218,7 +221,9 @@ def virtual_stamp(
         window = BOOT_WINDOW_PTY_S if use_pty else BOOT_WINDOW_S
     stamp = protocol_bs2sim.make_stamp(options, now=time.monotonic(), boot_window_s=window)
     if address is None:
-        servers.serve_pty(stamp, announce=_announce, say=servers.stderr_say, link=link)
+        servers.serve_pty(
+            stamp, announce=_announce, say=servers.stderr_say, link=link, force=force
+        )
     else:
         # The RFC 2217 server talks to the Stamp through a bs2sim:// port object (DTR, BREAK).
         name = f"rfc2217-server-{os.getpid()}"

@@ -56,6 +56,7 @@ def serve_pty(
     announce: Say,
     say: Say,
     link: str | None = None,
+    force: bool = False,
     until: Callable[[], bool] | None = None,
 ) -> None:
     """Create a pty pair, announce the slave's path, serve until a signal or the port closes."""
@@ -68,18 +69,21 @@ def serve_pty(
     import termios
     import tty
 
+    stop = _stop_on_signals()  # before the link and the announce: cleanup must run
     master, slave = pty.openpty()
-    tty.setraw(slave)  # no line discipline between the host and the Stamp
+    _line_like_an_adapter(slave, termios, tty)
     fcntl.ioctl(master, termios.TIOCPKT, b"\x01\x00\x00\x00")
     os.set_blocking(master, False)
     path = os.ttyname(slave)
-    if link:
-        if os.path.islink(link):
-            os.unlink(link)
-        os.symlink(path, link)
+    try:
+        if link:
+            _make_link(link, path, force)
+    except BaseException:
+        os.close(master)
+        os.close(slave)
+        raise
     announce(link or path)
     say(f"virtual {stamp.model.name} on {path}: Ctrl-C stops it")
-    stop = _stop_on_signals()
     tell = _LogTail(stamp, say)
     # We keep the slave open ourselves so the master does not see EIO between hosts.
     pending = bytearray()  # bytes for the host that the pty did not take yet
@@ -120,8 +124,52 @@ def serve_pty(
                 os.close(fd)
             except OSError:
                 pass
-        if link and os.path.islink(link):
-            os.unlink(link)
+        if link and _links_to(link, path):
+            os.unlink(link)  # only our own link: never what replaced it meanwhile
+
+
+def _line_like_an_adapter(fd: int, termios, tty) -> None:  # type: ignore[no-untyped-def]
+    """Raw 9600 8N1, what a USB adapter starts with: a host that never sets termios (stampbc)
+    then talks at the Stamp's speed, where the pty's own default (38400) would garble it."""
+    tty.setraw(fd)  # no line discipline between the host and the Stamp
+    attrs = termios.tcgetattr(fd)
+    attrs[2] |= termios.CLOCAL | termios.CREAD
+    attrs[4] = attrs[5] = termios.B9600
+    termios.tcsetattr(fd, termios.TCSANOW, attrs)
+
+
+def _make_link(link: str, target: str, force: bool) -> None:
+    """`link` -> `target`; an existing path is refused unless `force` (then replaced
+    atomically), a directory always."""
+    if os.path.isdir(link) and not os.path.islink(link):
+        raise BridgeError(f"--link {link}: is a directory", exit_code=2)
+    try:
+        if not force:
+            os.symlink(target, link)  # fails if anything is there: no check-then-act race
+            return
+        temp = f"{link}.{os.getpid()}.tmp"
+        os.symlink(target, temp)
+        try:
+            os.replace(temp, link)
+        except OSError:
+            os.unlink(temp)
+            raise
+    except FileExistsError:
+        what = "a symlink" if os.path.islink(link) else "a file"
+        raise BridgeError(
+            f"--link {link}: {what} is already there; use --force to replace it", exit_code=2
+        ) from None
+    except OSError as exc:
+        raise BridgeError(
+            f"--link {link}: cannot create the link ({exc.strerror})", exit_code=2
+        ) from None
+
+
+def _links_to(link: str, target: str) -> bool:
+    try:
+        return os.readlink(link) == target
+    except OSError:
+        return False
 
 
 def _write_some(master: int, pending: bytearray) -> None:
@@ -268,10 +316,10 @@ def serve_rfc2217(
     except BridgeError:
         port.close()
         raise
+    loop = _Rfc2217Loop(port, server, say, idle_timeout, max_subneg)
+    stop = _stop_on_signals()  # before the announce: a client may stop us right after it
     announce(_url(server))
     say(f"virtual {port.stamp.model.name} at {_url(server)}: Ctrl-C stops it")
-    loop = _Rfc2217Loop(port, server, say, idle_timeout, max_subneg)
-    stop = _stop_on_signals()
     try:
         while not stop[0] and not (until is not None and until()):
             if loop.step():

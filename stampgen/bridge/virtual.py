@@ -31,7 +31,8 @@ BOOT_WINDOW_S = 0.3
 #: On a pty no BREAK is visible, so every reset looks like one without BREAK: wait longer for a
 #: downloader's first ID byte (hosts pause up to ~200 ms after the reset, protocol.md 2).
 BOOT_WINDOW_PTY_S = 1.0
-#: Choice: after packets but no sign-off, run the program once the line is idle this long.
+#: Choice: once identification has begun but no sign-off came (stampbc sends none, after a
+#: download or after an identify-only session), run the program once the line is idle this long.
 SIGNOFF_IDLE_S = 2.0
 #: Choice: a gap this long inside an 18-byte packet abandons it (protocol.md 8 suggests ~1 s).
 PACKET_GAP_S = 1.0
@@ -298,7 +299,7 @@ class VirtualStamp:
             times.append(self._out[0][0])
         if self.state is State.WAIT_ID and not self.break_seen and self._id_index == 0:
             times.append(self.reset_time + self.boot_window_s)
-        if self.state is State.WAIT_PKT and self._download_count:
+        if self._waiting_for_sign_off():
             times.append(self._last_rx + SIGNOFF_IDLE_S)
         if self.state is State.RUNNING and self._to_run is not None and self._echo_sent():
             times.append(now)
@@ -332,9 +333,8 @@ class VirtualStamp:
             boot = self.reset_time + self.boot_window_s
             if now >= boot:
                 self._start_program(boot)
-        elif self.state is State.WAIT_PKT and self._download_count:
-            if not self._packet and now >= self._last_rx + SIGNOFF_IDLE_S:
-                self._start_program(self._last_rx + SIGNOFF_IDLE_S)
+        elif self._waiting_for_sign_off() and now >= self._last_rx + SIGNOFF_IDLE_S:
+            self._start_program(self._last_rx + SIGNOFF_IDLE_S)
         if self.state is State.RUNNING and self._to_run is not None and self._echo_sent():
             self._build_runner(now)
         if self.state is State.RUNNING and self.runner is not None:
@@ -343,6 +343,13 @@ class VirtualStamp:
             if self.runner.error is not None and self.runner_error is None:
                 self.runner_error = self.runner.error
                 self.log.append(f"{now - self._t0:.3f} the program stopped: {self.runner.error}")
+
+    def _waiting_for_sign_off(self) -> bool:
+        """In the download monitor after a first ID byte was answered, between packets: the
+        same idle rule ends an identify-only session and a download without sign-off."""
+        if self.state in (State.WAIT_VERSION, State.WAIT_SLOT, State.WAIT_PKT):
+            return not self._packet  # inside a packet the gap rule applies (PACKET_GAP_S)
+        return self.state is State.WAIT_ID and self._id_index > 0
 
     def _handle(self, byte: int, t: float) -> None:
         if self.state is State.CLOSED:
