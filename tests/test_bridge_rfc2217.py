@@ -493,3 +493,16 @@ def test_thousands_of_hostile_connections_then_a_real_flash() -> None:
         ][:5]
         assert sum("more malformed messages" in line for line in log) > 0  # the cap worked
         flash_and_read_debug(server.url)
+
+
+def test_help_states_the_bounds_in_force() -> None:
+    """The limits in `virtual-stamp --help` are the ones the server applies."""
+    from click.testing import CliRunner
+
+    from stampgen.cli import main
+
+    shown = " ".join(CliRunner().invoke(main, ["virtual-stamp", "--help"]).output.split())
+    assert f"longer than {telnet.MAX_SUBNEG} bytes is dropped" in shown
+    assert f"({servers.PROBLEM_LINES} per connection)" in shown
+    assert f"at most {servers.OUT_LIMIT // 1024} KiB wait" in shown
+    assert f"[default: {servers.IDLE_TIMEOUT_S:g};" in shown
