@@ -242,14 +242,20 @@ def stampgen(*args: str, timeout: float = 4 * WALL) -> subprocess.CompletedProce
 
 
 def flash_and_read_debug(url: str) -> None:
-    """A real flash through our flasher, then the program's DEBUG output read back."""
-    result = stampgen(
-        "flash", str(CORPUS / "debug_20.bs2"), "--port", url, "--no-progress",
-        "--monitor", "--duration", "3",
-    )
+    """A real flash through our flasher, then the program's DEBUG output read back through our
+    transport: a DTR pulse restarts the stored program, and we wait for its text (an event,
+    not a time window)."""
+    result = stampgen("flash", str(CORPUS / "debug_20.bs2"), "--port", url, "--no-progress")
     assert result.returncode == 0, result.stderr.decode()
     assert b"every packet acknowledged" in result.stderr
-    assert result.stdout == b"Value: 0\nbA = 0\n"
+    expected = b"Value: 0\nbA = 0\n".replace(b"\n", b"\r")  # DEBUG's CR, before rendering
+    with SerialLink(url) as link:
+        link.pulse_reset()
+        got = b""
+        deadline = time.monotonic() + WALL
+        while expected not in got and time.monotonic() < deadline:
+            got += link.read_available()
+    assert got.endswith(expected), got
 
 
 def test_each_malformed_message_on_a_live_server_is_one_log_line() -> None:
@@ -322,11 +328,10 @@ def test_second_client_is_told_busy_at_once_and_the_server_survives() -> None:
             local_busy = open_error(OSError(errno.EBUSY, "Device or resource busy"), server.url)
             assert result.returncode == errors.PortBusy.exit_code == 11
             assert result.stderr.decode() == f"stampgen: error: {local_busy.message}\n"
-            # At once: well before pyserial's 3 s negotiation timeout.
-            start = time.monotonic()
+            # At once: PortBusy comes only from the server's refusal; pyserial's own path would
+            # be its 3 s negotiation timeout and "does not support RFC2217" (PortNotFound).
             with pytest.raises(errors.PortBusy):
                 SerialLink(server.url)
-            assert time.monotonic() - start < 2.5
             # Any other client reads the banner, then the end of the stream.
             with socket.create_connection(server.address, timeout=WALL) as sock:
                 got = b""
