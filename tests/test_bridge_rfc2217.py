@@ -188,6 +188,19 @@ def test_negotiation_answers_once_and_never_loops(session: ComPortServer) -> Non
     assert session.receive(sb(5, 11)) == sb(105, 11)  # no change, no notification
 
 
+def test_session_survives_seeded_hostile_streams(session: ComPortServer) -> None:
+    """1,500 hostile inputs through one session: no exception, every problem one line."""
+    rng = random.Random(9)
+    for _ in range(1500):
+        session.receive(hostile(rng))
+        assert all("\n" not in line for line in session.problems)
+        session.problems.clear()
+    # Whatever state the garbage left, a closed SB plus a fresh query gets its answer.
+    tail = session.receive(bytes([IAC, SE, IAC, SE]) + sb(1, 0, 0, 0, 0))
+    baud = int(session.port.baudrate).to_bytes(4, "big")
+    assert tail.endswith(telnet.subnegotiation(101, baud))
+
+
 # ---- live servers -----------------------------------------------------------------------------
 class Served:
     """A running `stampgen virtual-stamp`: its URL, and its stderr lines as they come."""

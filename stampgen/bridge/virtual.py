@@ -209,6 +209,7 @@ class VirtualStamp:
         self._t0 = now
         self.host_baud: int | None = None  # the host's line speed, when the front end knows it
         self._dirty = False
+        self._last_rx = now
         self._power_up(now)
 
     # ---- events from the front end ------------------------------------------------------------
@@ -333,7 +334,7 @@ class VirtualStamp:
             boot = self.reset_time + self.boot_window_s
             if now >= boot:
                 self._start_program(boot)
-        elif self._waiting_for_sign_off() and now >= self._last_rx + SIGNOFF_IDLE_S:
+        elif now >= self._last_rx + SIGNOFF_IDLE_S and self._waiting_for_sign_off():
             self._start_program(self._last_rx + SIGNOFF_IDLE_S)
         if self.state is State.RUNNING and self._to_run is not None and self._echo_sent():
             self._build_runner(now)
@@ -347,9 +348,10 @@ class VirtualStamp:
     def _waiting_for_sign_off(self) -> bool:
         """In the download monitor after a first ID byte was answered, between packets: the
         same idle rule ends an identify-only session and a download without sign-off."""
-        if self.state in (State.WAIT_VERSION, State.WAIT_SLOT, State.WAIT_PKT):
+        state = self.state  # identity tests: this runs for every byte received
+        if state is State.WAIT_PKT or state is State.WAIT_SLOT or state is State.WAIT_VERSION:
             return not self._packet  # inside a packet the gap rule applies (PACKET_GAP_S)
-        return self.state is State.WAIT_ID and self._id_index > 0
+        return state is State.WAIT_ID and self._id_index > 0
 
     def _handle(self, byte: int, t: float) -> None:
         if self.state is State.CLOSED:
