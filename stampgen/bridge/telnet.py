@@ -96,6 +96,14 @@ class TelnetParser:
         self._command = 0
         self._sb = bytearray()
         self._skipping = False  # an oversized subnegotiation: drop up to its IAC SE
+        self._run = bytearray()  # data bytes not yet made into a Data event
+
+    def _event(self, events: list[Event], event: Event) -> None:
+        """Events keep stream order: the data before `event` becomes one Data first."""
+        if self._run:
+            events.append(Data(bytes(self._run)))
+            self._run.clear()
+        events.append(event)
 
     def feed(self, data: bytes) -> list[Event]:
         events: list[Event] = []
@@ -106,9 +114,13 @@ class TelnetParser:
                 j = data.find(b"\xff", i)
                 end = n if j < 0 else j
                 if end > i:
-                    _add_data(events, data[i:end])
+                    self._run += data[i:end]
                 if j < 0:
                     break
+                if data[j + 1 : j + 2] == b"\xff":  # an escaped 0xFF: stay in data
+                    self._run.append(IAC)
+                    i = j + 2
+                    continue
                 self._state = _IAC
                 i = j + 1
             elif state == _SB:
@@ -122,6 +134,9 @@ class TelnetParser:
             else:
                 self._byte(data[i], events)
                 i += 1
+        if self._run:
+            events.append(Data(bytes(self._run)))
+            self._run.clear()
         return events
 
     def _byte(self, byte: int, events: list[Event]) -> None:
@@ -129,7 +144,7 @@ class TelnetParser:
         if state == _IAC:
             self._after_iac(byte, events)
         elif state == _NEG:
-            events.append(Negotiation(self._command, byte))
+            self._event(events, Negotiation(self._command, byte))
             self._state = _DATA
         else:  # _SB_IAC
             if byte == IAC:
@@ -138,17 +153,15 @@ class TelnetParser:
             elif byte == SE:
                 if not self._skipping:
                     if self._sb:
-                        events.append(Subnegotiation(self._sb[0], bytes(self._sb[1:])))
+                        self._event(events, Subnegotiation(self._sb[0], bytes(self._sb[1:])))
                     else:
-                        events.append(Malformed("IAC SB IAC SE with no option: dropped"))
+                        self._event(events, Malformed("IAC SB IAC SE with no option: dropped"))
                 self._sb.clear()
                 self._skipping = False
                 self._state = _DATA
             else:
-                events.append(
-                    Malformed(f"IAC {_name(byte)} inside a subnegotiation: the subnegotiation "
-                              "is dropped")
-                )
+                reason = f"IAC {_name(byte)} inside a subnegotiation: the subnegotiation is dropped"
+                self._event(events, Malformed(reason))
                 self._sb.clear()
                 self._skipping = False
                 self._after_iac(byte, events)
@@ -156,7 +169,7 @@ class TelnetParser:
     def _after_iac(self, byte: int, events: list[Event]) -> None:
         self._state = _DATA
         if byte == IAC:
-            _add_data(events, b"\xff")
+            self._run.append(IAC)
         elif byte in (WILL, WONT, DO, DONT):
             self._command = byte
             self._state = _NEG
@@ -165,9 +178,9 @@ class TelnetParser:
             self._skipping = False
             self._state = _SB
         elif byte == SE:
-            events.append(Malformed("IAC SE without IAC SB: dropped"))
+            self._event(events, Malformed("IAC SE without IAC SB: dropped"))
         elif byte not in PLAIN_COMMANDS:
-            events.append(Malformed(f"IAC 0x{byte:02X} is not a telnet command: dropped"))
+            self._event(events, Malformed(f"IAC 0x{byte:02X} is not a telnet command: dropped"))
 
     def _collect(self, chunk: bytes, events: list[Event]) -> None:
         if self._skipping or not chunk:
@@ -176,18 +189,10 @@ class TelnetParser:
         if len(chunk) <= room:
             self._sb += chunk
             return
-        events.append(
-            Malformed(f"subnegotiation longer than {self.max_subneg} bytes: dropped")
-        )
+        reason = f"subnegotiation longer than {self.max_subneg} bytes: dropped"
+        self._event(events, Malformed(reason))
         self._sb.clear()
         self._skipping = True
-
-
-def _add_data(events: list[Event], chunk: bytes) -> None:
-    if events and isinstance(events[-1], Data):
-        events[-1] = Data(events[-1].data + chunk)
-    else:
-        events.append(Data(chunk))
 
 
 def _name(byte: int) -> str:
