@@ -252,6 +252,8 @@ def virtual_stamp(
     image_path: str | None,
     link: str | None,
     boot_window: float | None = None,
+    force: bool = False,
+    idle_timeout: float = 120.0,
 ) -> None:
     from stampgen.bridge import servers
     from stampgen.bridge.urlhandler import protocol_bs2sim
@@ -259,6 +261,8 @@ def virtual_stamp(
 
     if use_pty == bool(rfc2217):
         raise UsageError("give exactly one of --pty or --rfc2217 [HOST:]PORT")
+    if link and not use_pty:
+        raise UsageError("--link PATH needs --pty (an RFC 2217 server has no device to link)")
     address = None if use_pty else servers.parse_host_port(rfc2217 or "")
     options: dict[str, list[str]] = {"model": [model], "fault": list(faults)}
     if instant:
@@ -272,13 +276,19 @@ def virtual_stamp(
         window = BOOT_WINDOW_PTY_S if use_pty else BOOT_WINDOW_S
     stamp = protocol_bs2sim.make_stamp(options, boot_window_s=window)  # powered once loaded
     if address is None:
-        servers.serve_pty(stamp, announce=_announce, say=servers.stderr_say, link=link)
+        servers.serve_pty(
+            stamp, announce=_announce, say=servers.stderr_say, link=link, force=force
+        )
     else:
         # The RFC 2217 server talks to the Stamp through a bs2sim:// port object (DTR, BREAK).
         name = f"rfc2217-server-{os.getpid()}"
         protocol_bs2sim._SHARED[name] = stamp
         servers.serve_rfc2217(
-            f"bs2sim://{name}", address, announce=_announce, say=servers.stderr_say
+            f"bs2sim://{name}",
+            address,
+            announce=_announce,
+            say=servers.stderr_say,
+            idle_timeout=idle_timeout,
         )
 
 
