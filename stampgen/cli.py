@@ -5,10 +5,12 @@ Each command imports its sub-package lazily so that `stampgen --help` starts fas
 
 from __future__ import annotations
 
+import errno
+import os
 import sys
 from collections.abc import Callable
 from functools import wraps
-from typing import Any, TypeVar
+from typing import Any, NoReturn, TypeVar
 
 import click
 
@@ -31,8 +33,39 @@ def expected_errors(fn: F) -> F:
         except KeyboardInterrupt:
             click.echo("stampgen: interrupted", err=True)
             sys.exit(130)
+        except OSError as exc:
+            if exc.filename is not None:  # files are reported as StampgenError: this is a bug
+                raise
+            output_failed(exc)
 
     return wrapper  # type: ignore[return-value]
+
+
+def output_failed(exc: OSError) -> NoReturn:
+    """stdout or stderr cannot be written (a closed pipe, a full disk, /dev/full): exit 1.
+
+    Silent for a closed pipe (`stampgen ... | head -1`), else one line if stderr still works.
+    The failed stream is then pointed at /dev/null, so that the interpreter's final flush does
+    not print "Exception ignored ... BrokenPipeError" after us.
+    """
+    if exc.errno != errno.EPIPE:
+        try:
+            sys.stderr.write(f"stampgen: error: cannot write the output "
+                             f"({exc.strerror or exc})\n")
+            sys.stderr.flush()
+        except (OSError, ValueError):
+            pass
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            try:
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, stream.fileno())
+                os.close(devnull)
+            except (OSError, ValueError, AttributeError):  # not a real file (click's CliRunner)
+                pass
+    sys.exit(1)
 
 
 class _OneLineUsageError(click.UsageError):
@@ -57,6 +90,14 @@ class StampgenGroup(click.Group):
     """The top-level group: it and every command report usage errors in one line."""
 
     command_class = OneLineErrors
+
+    def main(self, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return super().main(*args, **kwargs)
+        except OSError as exc:  # click passes on all but EPIPE: e.g. `--help > /dev/full`
+            if exc.filename is not None:
+                raise
+            output_failed(exc)
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
         if not args and self.no_args_is_help:  # plain `stampgen`: the help, not an error
@@ -305,7 +346,9 @@ def virtual_stamp_cmd(**options: Any) -> None:
               help="Take the DEBUGIN input bytes from FILE instead.")
 @click.option("--trace", "trace_path", type=click.Path(dir_okay=False), metavar="FILE.csv",
               help="Write every pin event with its virtual time to FILE.csv (columns t_us, "
-                   "pin, event = level|pulse|tone|serial|pwm, value, detail).")
+                   "pin, event = level|pulse|tone|serial|pwm, value, detail). Streamed; "
+                   "FILE.csv appears when the run ends, after Ctrl-C the rows so far are kept "
+                   "in FILE.csv.partial.")
 @click.option("--stats", is_flag=True,
               help='Print {"statements", "virtual_s", "wall_s", ...} as one JSON line on stderr.')
 @expected_errors

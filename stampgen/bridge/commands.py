@@ -16,6 +16,7 @@ from stampgen.bridge import ports as ports_mod
 from stampgen.bridge import protocol
 from stampgen.bridge.session import ProgressBar, Timeouts
 from stampgen.errors import StampgenError, UsageError
+from stampgen.files import refuse_same_file
 
 
 def _note(text: str) -> None:
@@ -126,6 +127,7 @@ def monitor(
     from stampgen.bridge.transport import SerialLink
 
     baud = protocol.model_by_name(stamp).baud  # DEBUG runs at the download speed (protocol.md 7)
+    refuse_same_file([("--csv", csv_path)], [record, port])
     pos_per_cm = _position_unit(record) if record else None  # bad record: fail before the port
     device = _device(port)
     with contextlib.ExitStack() as stack:
@@ -205,6 +207,7 @@ def virtual_stamp(
     if use_pty == bool(rfc2217):
         raise UsageError("give exactly one of --pty or --rfc2217 [HOST:]PORT")
     address = None if use_pty else servers.parse_host_port(rfc2217 or "")
+    refuse_same_file([("--eeprom", eeprom)], [image_path])  # each download would overwrite it
     options: dict[str, list[str]] = {"model": [model], "fault": list(faults)}
     if instant:
         options["instant"] = [""]

@@ -36,7 +36,7 @@ def build_command(*, k1: float, k2: float, fr: float, d: float, hold: int = 4,
                         telemetry=telemetry, stop_radius_cm=stop_radius, distance_cm=distance,
                         name=name, timing=timing, hold_cycles=hold)
     result = build(opts)
-    bs2_path, json_path = write_build(result, output)
+    bs2_path, json_path = write_build(result, output, inputs=(waypoints, calibration))
     for warning in result.record["warnings"]:
         echo_err(f"stampgen: warning: {warning}")
     if as_json:

@@ -32,6 +32,7 @@ import functools
 import json
 import math
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,7 +47,7 @@ from stampgen.design.render import render, template_info
 from stampgen.design.robot import DEFAULT_ROBOT, Robot
 from stampgen.design.vmtiming import measure_passes
 from stampgen.errors import StampgenError, UsageError
-from stampgen.files import write_atomic
+from stampgen.files import refuse_same_file, write_atomic
 from stampgen.pbasic import PBasicError, Program, tokenize
 
 POS_PER_CM = 32
@@ -679,7 +680,8 @@ def _utility(opts: BuildOptions, base: dict[str, Any]) -> tuple[str, dict[str, A
     return source, rec
 
 
-def write_build(result: Build, out_dir: str | Path) -> tuple[Path, Path]:
+def write_build(result: Build, out_dir: str | Path,
+                inputs: Iterable[str | Path | None] = ()) -> tuple[Path, Path]:
     """Write NAME.json and NAME.bs2 into out_dir, both or neither (each one atomically).
 
     A target that cannot be a file is refused before anything is written; if the .bs2 still
@@ -690,6 +692,7 @@ def write_build(result: Build, out_dir: str | Path) -> tuple[Path, Path]:
         raise StampgenError(f"{folder}: not a folder (-o/--output names the folder to write "
                             "NAME.bs2 and NAME.json into; it is created if missing)")
     json_path, bs2_path = folder / f"{result.name}.json", folder / f"{result.name}.bs2"
+    refuse_same_file([("build output", json_path), ("build output", bs2_path)], inputs)
     for target in (json_path, bs2_path):
         if target.exists() and not target.is_file():
             raise StampgenError(f"{target}: exists and is not a file; choose another --name or -o")

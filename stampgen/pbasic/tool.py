@@ -10,7 +10,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from stampgen.errors import StampgenError, UsageError
-from stampgen.files import write_atomic
+from stampgen.files import refuse_same_file, same_path, write_atomic
 from stampgen.pbasic import PBasicError, Program, tokenize
 from stampgen.pbasic.program import (
     FLAG_DATA,
@@ -149,7 +149,8 @@ def run_tokenize(
     failed = 0
     for name in sources:
         try:
-            ok = _tokenize_one(name, output, output_dir, packets, show_map, echo, echo_err)
+            ok = _tokenize_one(name, output, output_dir, packets, show_map, echo, echo_err,
+                               inputs=sources)
         except StampgenError as exc:  # unreadable source, unwritable output: go on with the rest
             echo_err(f"stampgen: error: {exc.message}")
             ok = False
@@ -159,34 +160,38 @@ def run_tokenize(
 
 def _tokenize_one(name: str, output: str | None, output_dir: str | None, packets: str | None,
                   show_map: bool, echo: Callable[[str], None],
-                  echo_err: Callable[[str], None]) -> bool:
+                  echo_err: Callable[[str], None], inputs: Sequence[str] = ()) -> bool:
     """Tokenize one source and write its image (and packets); False if it does not compile.
 
     A program that does not compile writes nothing. StampgenError if a file cannot be read or
     written.
     """
     path = Path(name)
+    if output:
+        image_path, image_what = Path(output), "-o/--output"
+    elif output_dir:
+        image_path, image_what = Path(output_dir) / (path.stem + ".bin"), "--output-dir:"
+    else:
+        image_path, image_what = path.with_suffix(".bin"), "the image"
+    tok_path = Path(packets) if packets else None
+    if output_dir and not packets:
+        tok_path = Path(output_dir) / (path.stem + ".tok")
+    tok_what = "--packets" if packets else "--output-dir:"
+    refuse_same_file([(image_what, image_path), (tok_what, tok_path)], [name, *inputs])
+    if tok_path is not None and same_path(image_path, tok_path):
+        raise UsageError(f"the image and the packets would both go to {image_path}; "
+                         "give --packets another file")
     source = read_source(path)
     try:
         program = tokenize(source)
     except PBasicError as err:
         echo_err(format_error(name, source, err))
         return False
-    if output:
-        image_path = Path(output)
-    elif output_dir:
-        image_path = Path(output_dir) / (path.stem + ".bin")
-    else:
-        image_path = path.with_suffix(".bin")
     write_atomic(image_path, program.eeprom)
     wrote = [str(image_path)]
-    if packets:
-        write_atomic(packets, program.packet_bytes)
-        wrote.append(str(packets))
-    elif output_dir:
-        tok = Path(output_dir) / (path.stem + ".tok")
-        write_atomic(tok, program.packet_bytes)
-        wrote.append(str(tok))
+    if tok_path is not None:
+        write_atomic(tok_path, program.packet_bytes)
+        wrote.append(str(tok_path))
     used = sum(1 for f in program.flags if f & 3)
     count = len(program.packets)
     echo(f"{name}: {used} of 2048 EEPROM bytes used, {_plural(count, 'packet')} -> "

@@ -16,7 +16,7 @@ import numpy as np
 from stampgen.design.reference import Avoidance
 from stampgen.design.robot import DEFAULT_ROBOT, Robot, load_calibration
 from stampgen.errors import UsageError
-from stampgen.files import write_atomic
+from stampgen.files import refuse_same_file, same_path, write_atomic
 from stampgen.sim.loop import SimResult, run_image
 from stampgen.sim.metrics import path_deviation
 from stampgen.sim.robot import RobotParams
@@ -40,6 +40,8 @@ class Firmware:
     pos_per_cm: float | None = None
     stop_radius_cm: float = 1.0
     record: dict[str, Any] | None = None
+    #: the files it was read or built from, which no output may overwrite
+    sources: tuple[str, ...] = ()
 
 
 def world_help() -> str:
@@ -82,6 +84,7 @@ def load_firmware(path: str) -> Firmware:
 
     image = load_program(path)
     record = None
+    sources = (path,)
     side = Path(path).with_suffix(".json")
     if side.is_file() and side != Path(path):
         try:
@@ -90,7 +93,8 @@ def load_firmware(path: str) -> Firmware:
             doc = None
         if isinstance(doc, dict) and "eeprom" not in doc:
             record = doc
-    return firmware_from_record(image, Path(path).name, record)
+            sources += (str(side),)
+    return replace(firmware_from_record(image, Path(path).name, record), sources=sources)
 
 
 def firmware_from_record(image: bytes, label: str, record: dict[str, Any] | None) -> Firmware:
@@ -190,10 +194,13 @@ def resolve_firmware(
     if firmware is not None:
         if k1 is not None or k2 is not None:
             raise UsageError("give FIRMWARE or --k1/--k2 (to build one), not both")
-        return load_firmware(firmware)
-    if k1 is None or k2 is None:
+        fw = load_firmware(firmware)
+    elif k1 is None or k2 is None:
         raise UsageError("give FIRMWARE, or both --k1 and --k2 to build firmware for the world")
-    return build_firmware(k1, k2, load_world(world_spec), **build_options)
+    else:
+        fw = build_firmware(k1, k2, load_world(world_spec), **build_options)
+    calibration = build_options.get("calibration")
+    return replace(fw, sources=fw.sources + ((calibration,) if calibration else ()))
 
 
 # ---- simulate -----------------------------------------------------------------------------------
@@ -358,6 +365,9 @@ def simulate_command(
     echo_err: Echo | None = None,
 ) -> dict[str, Any]:
     """Run, then print the summary (text or JSON) and write the trace and plot if asked."""
+    refuse_same_file([("--trace", trace), ("--plot", plot)], [*firmware.sources, world_spec])
+    if trace and plot and same_path(trace, plot):
+        raise UsageError(f"--trace and --plot both name {trace}; give each its own file")
     world = load_world(world_spec)
     warning = check_firmware_target(firmware, world)
     if warning and echo_err:
@@ -449,6 +459,9 @@ def sweep_command(
     avoidance. `progress(total, label)`, if given, makes a bar (a context manager with
     `update(n)`) for the sweep and for the verification runs.
     """
+    refuse_same_file([("--csv", csv_path), ("--plot", plot)], [world_spec, calibration])
+    if csv_path and plot and same_path(csv_path, plot):
+        raise UsageError(f"--csv and --plot both name {csv_path}; give each its own file")
     world = load_world(world_spec)
     k1s, k2s = parse_range(k1_spec, "--k1"), parse_range(k2_spec, "--k2")
     if stop_radius is None:

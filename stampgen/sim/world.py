@@ -154,7 +154,12 @@ def load_world(spec: str | Path) -> World:
     """Load a world from a file path, or by the name of a bundled world ("square_obstacle")."""
     path = Path(spec)
     if path.is_file():
-        return parse_world(path.read_bytes(), str(path), json_format=path.suffix.lower() == ".json")
+        try:
+            data = path.read_bytes()
+        except OSError as exc:  # unreadable (permissions, an I/O error): one line
+            why = exc.strerror or exc
+            raise WorldError(f"{path}: cannot read the world file ({why})") from None
+        return parse_world(data, str(path), json_format=path.suffix.lower() == ".json")
     name = str(spec)
     folder = resources.files("stampgen.sim") / "worlds"
     for ext in (".toml", ".json"):

@@ -3,20 +3,19 @@
 from __future__ import annotations
 
 import csv
-import io
 import json
 import math
 import re
 import sys
 import time
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, TextIO
 
 from stampgen.errors import StampgenError, UsageError
-from stampgen.files import write_atomic
+from stampgen.files import AtomicStream, refuse_same_file, write_error
 from stampgen.vm.devices import Device
 from stampgen.vm.emulate import load_program, run_stats
-from stampgen.vm.machine import Machine, StopReason
+from stampgen.vm.machine import Machine, StopReason, VMError
 
 _ESCAPES = {"r": "\r", "n": "\n", "t": "\t", "\\": "\\", "0": "\0"}
 
@@ -53,32 +52,50 @@ class StdoutDebug(Device):
 
 
 class TraceRecorder(Device):
-    """Records every pin event for `--trace` (CSV: t_us, pin, event, value, detail)."""
+    """Streams every pin event for `--trace` as CSV (t_us, pin, event, value, detail).
 
-    def __init__(self) -> None:
+    Rows go out in chunks of `chunk`, so memory stays bounded however long the run; a failed
+    write is a StampgenError naming `name`.
+    """
+
+    def __init__(self, out: TextIO, name: str = "--trace", chunk: int = 4096) -> None:
         self.rows: list[tuple] = []
+        self._out, self._name, self._chunk = out, name, chunk
+        self._writer = csv.writer(out, lineterminator="\n")
+        self.rows.append(("t_us", "pin", "event", "value", "detail"))
 
     def level(self, t_us: float, pin: int, value: int, output: bool) -> None:
         self.rows.append((t_us, pin, "level", value, "output" if output else "input"))
+        if len(self.rows) >= self._chunk:
+            self.flush()
 
     def pulse(self, t_us: float, pin: int, width_us: float) -> None:
         self.rows.append((t_us, pin, "pulse", width_us, "width_us"))
+        if len(self.rows) >= self._chunk:
+            self.flush()
 
     def tone(self, t_us: float, pin: int, duration_us: float, freq1: int, freq2: int) -> None:
         self.rows.append((t_us, pin, "tone", duration_us, f"{freq1} {freq2}"))
+        if len(self.rows) >= self._chunk:
+            self.flush()
 
     def serial(self, t_us: float, pin: int, byte: int, baud: int) -> None:
         self.rows.append((t_us, pin, "serial", byte, str(baud)))
+        if len(self.rows) >= self._chunk:
+            self.flush()
 
     def pwm(self, t_us: float, pin: int, duration_us: float, duty: int) -> None:
         self.rows.append((t_us, pin, "pwm", duration_us, f"duty {duty}"))
+        if len(self.rows) >= self._chunk:
+            self.flush()
 
-    def csv_text(self) -> str:
-        buf = io.StringIO()
-        w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["t_us", "pin", "event", "value", "detail"])
-        w.writerows(self.rows)
-        return buf.getvalue()
+    def flush(self) -> None:
+        """Write the pending rows out."""
+        rows, self.rows = self.rows, []
+        try:
+            self._writer.writerows(rows)
+        except OSError as exc:
+            raise write_error(self._name, exc) from None
 
 
 def emulate_command(program: str, max_time: float, input_text: str | None,
@@ -88,6 +105,7 @@ def emulate_command(program: str, max_time: float, input_text: str | None,
         raise UsageError("give --input or --input-file, not both")
     if not math.isfinite(max_time):
         raise UsageError(f"--max-time: give a finite number of seconds, not {max_time}")
+    refuse_same_file([("--trace", trace_path)], [program, input_file])
     data = b""
     if input_text is not None:
         data = unescape(input_text)
@@ -99,16 +117,23 @@ def emulate_command(program: str, max_time: float, input_text: str | None,
     image = load_program(program)
     m = Machine(image)
     m.attach(StdoutDebug(sys.stdout.buffer))
-    trace = m.attach(TraceRecorder()) if trace_path else None
+    sink = AtomicStream(trace_path) if trace_path else None
+    trace = m.attach(TraceRecorder(sink.file, str(sink.path))) if sink else None
     m.feed_input(data)
     m.close_input()
     start = time.perf_counter()
     try:
         reason = m.run(until_us=max_time * 1e6)
+    except VMError:  # the program stopped with an error: the trace up to it is complete
+        _end_trace(sink, trace, done=True)
+        raise
+    except BaseException:
+        _end_trace(sink, trace, done=False)
+        raise
+    else:
+        _end_trace(sink, trace, done=True)
     finally:
         sys.stdout.buffer.flush()
-        if trace is not None:  # also when the VM stops with an error: the events up to it
-            write_atomic(trace_path, trace.csv_text())
     wall = time.perf_counter() - start
     if reason is StopReason.TIME:
         print(f"stampgen: note: stopped at the virtual time limit ({max_time:g} s); "
@@ -122,6 +147,24 @@ def emulate_command(program: str, max_time: float, input_text: str | None,
     if reason is StopReason.CRASH:  # "the program will most likely crash" (M22 p.461)
         raise StampgenError(f"the program wrote over its own code with WRITE and crashed at "
                             f"{m.time_us / 1e6:.6f} s: {m.crash_message}")
+
+
+def _end_trace(sink: AtomicStream | None, trace: TraceRecorder | None, done: bool) -> None:
+    """Publish the finished trace; after Ctrl-C or a failure keep it as FILE.partial, say so."""
+    if sink is None or trace is None:
+        return
+    if done:
+        trace.flush()
+        sink.commit()
+        return
+    try:
+        trace.flush()
+    except StampgenError:
+        pass
+    kept = sink.keep_partial()
+    if kept is not None:
+        print(f"stampgen: note: the run did not end: the trace so far is in {kept} "
+              f"({sink.path} is as it was)", file=sys.stderr)
 
 
 def disasm_command(program: str, items: bool = False) -> None:
