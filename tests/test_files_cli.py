@@ -368,3 +368,17 @@ def test_closed_stderr_pipe_and_full_stderr(tmp_path: Path) -> None:
 def test_json_summary_still_reaches_a_working_stdout() -> None:
     res = run_into(["simulate", str(FIRMWARE), "--max-time", "0.5", "--json"])
     assert res.returncode == 0 and "reached" in json.loads(res.stdout)
+
+
+def test_virtual_stamp_eeprom_fifo_is_not_read(tmp_path: Path) -> None:
+    from stampgen.bridge.urlhandler.protocol_bs2sim import make_stamp
+
+    fifo = tmp_path / "ee.fifo"
+    os.mkfifo(fifo)  # reading it would wait for a writer forever (/dev/zero: fill the memory)
+    made: list[object] = []
+    t = threading.Thread(target=lambda: made.append(make_stamp({"eeprom": [str(fifo)]}, now=0)),
+                         daemon=True)
+    t.start()
+    t.join(timeout=WALL)
+    assert made and bytes(made[0].eeprom) == bytes(2048)  # type: ignore[attr-defined]
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)

@@ -63,7 +63,7 @@ def make_stamp(
         eeprom = eeprom_from_packets(loaded.packets, model.eeprom_size)
     if options.get("eeprom"):
         path = Path(options["eeprom"][-1])
-        if path.exists():
+        if path.is_file():  # not a FIFO or a device such as /dev/zero: they are written only
             eeprom = path.read_bytes()
 
         def on_download(data: bytes, path: Path = path) -> None:
