@@ -98,6 +98,12 @@ class StampgenGroup(click.Group):
             if exc.filename is not None:
                 raise
             output_failed(exc)
+        except SystemExit:  # flush now: at shutdown a failure is "Exception ignored", exit 120
+            try:
+                sys.stdout.flush()
+            except OSError as exc:
+                output_failed(exc)
+            raise
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
         if not args and self.no_args_is_help:  # plain `stampgen`: the help, not an error

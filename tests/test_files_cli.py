@@ -218,6 +218,14 @@ def test_build_refuses_to_overwrite_its_waypoints(tmp_path: Path) -> None:
     assert not (tmp_path / "tour.bs2").exists()
 
 
+def test_flash_refuses_a_virtual_eeprom_file_that_is_the_program(tmp_path: Path,
+                                                                  src: Path) -> None:
+    code, _, err = invoke("flash", str(src), "--port", f"bs2sim://?instant&eeprom={src}")
+    assert code == 1
+    one_error_line(err, "eeprom=", src, "same file")
+    assert src.read_text() == COUNT
+
+
 def test_monitor_and_virtual_stamp_refuse_outputs_over_inputs(tmp_path: Path) -> None:
     rec = tmp_path / "fw.json"
     rec.write_bytes(FIRMWARE.with_suffix(".json").read_bytes())
@@ -313,9 +321,11 @@ def test_unreadable_world_is_one_line(world: str, code: int, why: str) -> None:
 
 def run_into(args: list[str], stdout: int | None = None, stderr: int | None = None
              ) -> subprocess.CompletedProcess[bytes]:
+    # stdout block-buffered as a user has it (PYTHONUNBUFFERED hides the failing final flush)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
     return subprocess.run([*STAMPGEN, *args], stdout=stdout if stdout is not None
                           else subprocess.PIPE, stderr=stderr if stderr is not None
-                          else subprocess.PIPE, stdin=subprocess.DEVNULL, timeout=WALL)
+                          else subprocess.PIPE, stdin=subprocess.DEVNULL, timeout=WALL, env=env)
 
 
 COMMANDS_THAT_PRINT = [

@@ -65,6 +65,7 @@ def flash(
             "(slots 0-7 are for the BS2e, BS2sx, BS2p, BS2pe and BS2px)"
         )
     device = _device(port)
+    refuse_same_file(_port_outputs(device), [program])
     timeouts = Timeouts(id_s=id_timeout, packet_s=packet_timeout, attempts=retries)
     bar = ProgressBar(enabled=not no_progress)
     with SerialLink(device, trace=_trace(trace)) as link:
@@ -146,6 +147,19 @@ def monitor(
         finally:
             if csv_path is not None:
                 _note(f"{rows()} telemetry rows written to {csv_path}")
+
+
+def _port_outputs(device: str) -> list[tuple[str, str | None]]:
+    """The files a port writes: a bs2sim:// URL's eeprom=FILE, saved after every download."""
+    if not device.lower().startswith("bs2sim:"):
+        return []
+    from stampgen.bridge.urlhandler.protocol_bs2sim import parse_url
+
+    try:
+        _, options = parse_url(device)
+    except Exception:  # noqa: BLE001 (a bad URL is reported when the port opens)
+        return []
+    return [("the port's eeprom=", path) for path in options.get("eeprom", [])]
 
 
 def _position_unit(record: str) -> float | None:
