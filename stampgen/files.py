@@ -42,6 +42,9 @@ def write_atomic(path: PathLike, data: bytes | str) -> Path:
     except OSError as exc:
         tmp.discard()
         raise StampgenError(f"{target}: cannot write ({exc.strerror or exc})") from None
+    except BaseException:  # Ctrl-C: no temporary file left behind either
+        tmp.discard()
+        raise
     return target
 
 
@@ -172,8 +175,8 @@ def _make_temp(real: Path) -> _Temp:
 def _real_target(target: Path) -> Path | None:
     """Where the atomic rename must land (a symlink's final target), or None: write in place.
 
-    None means the path exists and is neither a regular file nor a folder (a device, FIFO,
-    socket, terminal), reached directly or through links.
+    None means the path exists and is not a regular file (a device, FIFO, socket, terminal),
+    reached directly or through links; a folder is a StampgenError.
     """
     try:
         st = os.stat(target)
@@ -183,7 +186,9 @@ def _real_target(target: Path) -> Path | None:
         if exc.errno == errno.ELOOP:
             raise StampgenError(f"{target}: cannot write (a loop of symbolic links)") from None
         st = None
-    if st is not None and not (stat.S_ISREG(st.st_mode) or stat.S_ISDIR(st.st_mode)):
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        raise StampgenError(f"{target}: cannot write (it is a folder; name a file)")
+    if st is not None and not stat.S_ISREG(st.st_mode):
         return None
     if target.is_symlink():  # the link stays; its (possibly not yet existing) target is written
         return Path(os.path.realpath(target))
