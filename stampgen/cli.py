@@ -5,12 +5,10 @@ Each command imports its sub-package lazily so that `stampgen --help` starts fas
 
 from __future__ import annotations
 
-import errno
-import os
 import sys
 from collections.abc import Callable
 from functools import wraps
-from typing import Any, NoReturn, TypeVar
+from typing import Any, TypeVar
 
 import click
 
@@ -36,36 +34,11 @@ def expected_errors(fn: F) -> F:
         except OSError as exc:
             if exc.filename is not None:  # files are reported as StampgenError: this is a bug
                 raise
+            from stampgen.files import output_failed
+
             output_failed(exc)
 
     return wrapper  # type: ignore[return-value]
-
-
-def output_failed(exc: OSError) -> NoReturn:
-    """stdout or stderr cannot be written (a closed pipe, a full disk, /dev/full): exit 1.
-
-    Silent for a closed pipe (`stampgen ... | head -1`), else one line if stderr still works.
-    The failed stream is then pointed at /dev/null, so that the interpreter's final flush does
-    not print "Exception ignored ... BrokenPipeError" after us.
-    """
-    if exc.errno != errno.EPIPE:
-        try:
-            sys.stderr.write(f"stampgen: error: cannot write the output "
-                             f"({exc.strerror or exc})\n")
-            sys.stderr.flush()
-        except (OSError, ValueError):
-            pass
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):
-            try:
-                devnull = os.open(os.devnull, os.O_WRONLY)
-                os.dup2(devnull, stream.fileno())
-                os.close(devnull)
-            except (OSError, ValueError, AttributeError):  # not a real file (click's CliRunner)
-                pass
-    sys.exit(1)
 
 
 class _OneLineUsageError(click.UsageError):
@@ -97,11 +70,15 @@ class StampgenGroup(click.Group):
         except OSError as exc:  # click passes on all but EPIPE: e.g. `--help > /dev/full`
             if exc.filename is not None:
                 raise
+            from stampgen.files import output_failed
+
             output_failed(exc)
         except SystemExit:  # flush now: at shutdown a failure is "Exception ignored", exit 120
             try:
                 sys.stdout.flush()
             except OSError as exc:
+                from stampgen.files import output_failed
+
                 output_failed(exc)
             raise
 

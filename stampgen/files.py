@@ -14,10 +14,11 @@ from __future__ import annotations
 import errno
 import os
 import stat
+import sys
 import tempfile
 from collections.abc import Iterable
 from pathlib import Path
-from typing import IO
+from typing import IO, NoReturn
 
 from stampgen.errors import StampgenError
 
@@ -141,6 +142,33 @@ def write_error(path: PathLike, exc: OSError) -> StampgenError:
     return StampgenError(f"{path}: cannot write ({exc.strerror or exc})")
 
 
+def output_failed(exc: OSError) -> NoReturn:
+    """stdout or stderr cannot be written (a closed pipe, a full disk, /dev/full): exit 1.
+
+    Silent for a closed pipe (`stampgen ... | head -1`), else one line if stderr still works.
+    The failed stream is then pointed at /dev/null, so that the interpreter's final flush does
+    not print "Exception ignored ... BrokenPipeError" after us.
+    """
+    if exc.errno != errno.EPIPE:
+        try:
+            sys.stderr.write(f"stampgen: error: cannot write the output "
+                             f"({exc.strerror or exc})\n")
+            sys.stderr.flush()
+        except (OSError, ValueError):
+            pass
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            try:
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, stream.fileno())
+                os.close(devnull)
+            except (OSError, ValueError, AttributeError):  # not a real file (click's CliRunner)
+                pass
+    sys.exit(1)
+
+
 # ---- helpers --------------------------------------------------------------------------------
 
 
@@ -227,4 +255,6 @@ def _final_mode(target: Path) -> int:
         return 0o666 & ~umask
 
 
-__all__ = ["AtomicStream", "refuse_same_file", "same_path", "write_atomic", "write_error"]
+__all__ = [
+    "AtomicStream", "output_failed", "refuse_same_file", "same_path", "write_atomic", "write_error",
+]
