@@ -2,20 +2,20 @@
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import re
 import sys
 import time
 from pathlib import Path
-from typing import BinaryIO, TextIO
+from typing import BinaryIO
 
 from stampgen.errors import StampgenError, UsageError
-from stampgen.files import AtomicStream, refuse_same_file, write_error
+from stampgen.files import refuse_same_file
 from stampgen.vm.devices import Device
 from stampgen.vm.emulate import load_program, run_stats
 from stampgen.vm.machine import Machine, StopReason, VMError
+from stampgen.vm.trace import TraceRecorder
 
 _ESCAPES = {"r": "\r", "n": "\n", "t": "\t", "\\": "\\", "0": "\0"}
 
@@ -51,53 +51,6 @@ class StdoutDebug(Device):
         self.out.flush()
 
 
-class TraceRecorder(Device):
-    """Streams every pin event for `--trace` as CSV (t_us, pin, event, value, detail).
-
-    Rows go out in chunks of `chunk`, so memory stays bounded however long the run; a failed
-    write is a StampgenError naming `name`.
-    """
-
-    def __init__(self, out: TextIO, name: str = "--trace", chunk: int = 4096) -> None:
-        self.rows: list[tuple] = []
-        self._out, self._name, self._chunk = out, name, chunk
-        self._writer = csv.writer(out, lineterminator="\n")
-        self.rows.append(("t_us", "pin", "event", "value", "detail"))
-
-    def level(self, t_us: float, pin: int, value: int, output: bool) -> None:
-        self.rows.append((t_us, pin, "level", value, "output" if output else "input"))
-        if len(self.rows) >= self._chunk:
-            self.flush()
-
-    def pulse(self, t_us: float, pin: int, width_us: float) -> None:
-        self.rows.append((t_us, pin, "pulse", width_us, "width_us"))
-        if len(self.rows) >= self._chunk:
-            self.flush()
-
-    def tone(self, t_us: float, pin: int, duration_us: float, freq1: int, freq2: int) -> None:
-        self.rows.append((t_us, pin, "tone", duration_us, f"{freq1} {freq2}"))
-        if len(self.rows) >= self._chunk:
-            self.flush()
-
-    def serial(self, t_us: float, pin: int, byte: int, baud: int) -> None:
-        self.rows.append((t_us, pin, "serial", byte, str(baud)))
-        if len(self.rows) >= self._chunk:
-            self.flush()
-
-    def pwm(self, t_us: float, pin: int, duration_us: float, duty: int) -> None:
-        self.rows.append((t_us, pin, "pwm", duration_us, f"duty {duty}"))
-        if len(self.rows) >= self._chunk:
-            self.flush()
-
-    def flush(self) -> None:
-        """Write the pending rows out."""
-        rows, self.rows = self.rows, []
-        try:
-            self._writer.writerows(rows)
-        except OSError as exc:
-            raise write_error(self._name, exc) from None
-
-
 def emulate_command(program: str, max_time: float, input_text: str | None,
                     input_file: str | None, trace_path: str | None, stats: bool) -> None:
     """Run PROGRAM; DEBUG to stdout; notes, stats and errors to stderr."""
@@ -117,23 +70,20 @@ def emulate_command(program: str, max_time: float, input_text: str | None,
     image = load_program(program)
     m = Machine(image)
     m.attach(StdoutDebug(sys.stdout.buffer))
-    sink = AtomicStream(trace_path) if trace_path else None
-    trace = m.attach(TraceRecorder(sink.file, str(sink.path))) if sink else None
+    trace = m.attach(TraceRecorder(trace_path)) if trace_path else None
     m.feed_input(data)
     m.close_input()
     start = time.perf_counter()
     try:
         reason = m.run(until_us=max_time * 1e6)
-    except VMError:  # the program stopped with an error: the trace up to it is complete
-        _end_trace(sink, trace, done=True)
+    except BaseException as exc:  # a VM error ends the trace too; Ctrl-C: FILE.partial
+        if trace is not None:
+            trace.close(finished=isinstance(exc, VMError))
         raise
-    except BaseException:
-        _end_trace(sink, trace, done=False)
-        raise
-    else:
-        _end_trace(sink, trace, done=True)
     finally:
         sys.stdout.buffer.flush()
+    if trace is not None:
+        trace.close(finished=True)
     wall = time.perf_counter() - start
     if reason is StopReason.TIME:
         print(f"stampgen: note: stopped at the virtual time limit ({max_time:g} s); "
@@ -147,24 +97,6 @@ def emulate_command(program: str, max_time: float, input_text: str | None,
     if reason is StopReason.CRASH:  # "the program will most likely crash" (M22 p.461)
         raise StampgenError(f"the program wrote over its own code with WRITE and crashed at "
                             f"{m.time_us / 1e6:.6f} s: {m.crash_message}")
-
-
-def _end_trace(sink: AtomicStream | None, trace: TraceRecorder | None, done: bool) -> None:
-    """Publish the finished trace; after Ctrl-C or a failure keep it as FILE.partial, say so."""
-    if sink is None or trace is None:
-        return
-    if done:
-        trace.flush()
-        sink.commit()
-        return
-    try:
-        trace.flush()
-    except StampgenError:
-        pass
-    kept = sink.keep_partial()
-    if kept is not None:
-        print(f"stampgen: note: the run did not end: the trace so far is in {kept} "
-              f"({sink.path} is as it was)", file=sys.stderr)
 
 
 def disasm_command(program: str, items: bool = False) -> None:
