@@ -31,12 +31,10 @@ def expected_errors(fn: F) -> F:
         except KeyboardInterrupt:
             click.echo("stampgen: interrupted", err=True)
             sys.exit(130)
-        except OSError as exc:
-            if exc.filename is not None:  # files are reported as StampgenError: this is a bug
-                raise
+        except OSError as exc:  # stdout/stderr failed (a closed pipe, a full disk): one line
             from stampgen.files import output_failed
 
-            output_failed(exc)
+            output_failed(exc)  # anything else is raised again: files are StampgenErrors
 
     return wrapper  # type: ignore[return-value]
 
@@ -68,8 +66,6 @@ class StampgenGroup(click.Group):
         try:
             return super().main(*args, **kwargs)
         except OSError as exc:  # click passes on all but EPIPE: e.g. `--help > /dev/full`
-            if exc.filename is not None:
-                raise
             from stampgen.files import output_failed
 
             output_failed(exc)

@@ -142,13 +142,22 @@ def write_error(path: PathLike, exc: OSError) -> StampgenError:
     return StampgenError(f"{path}: cannot write ({exc.strerror or exc})")
 
 
+#: what a failing write to stdout/stderr raises (a file's own errors carry its name)
+_OUTPUT_ERRNOS = frozenset(
+    getattr(errno, name) for name in ("EPIPE", "ENOSPC", "EIO", "EDQUOT", "EFBIG", "EBADF",
+                                      "EAGAIN", "EROFS") if hasattr(errno, name))
+
+
 def output_failed(exc: OSError) -> NoReturn:
     """stdout or stderr cannot be written (a closed pipe, a full disk, /dev/full): exit 1.
 
     Silent for a closed pipe (`stampgen ... | head -1`), else one line if stderr still works.
     The failed stream is then pointed at /dev/null, so that the interpreter's final flush does
-    not print "Exception ignored ... BrokenPipeError" after us.
+    not print "Exception ignored ... BrokenPipeError" after us. Any other OSError is raised
+    again (an unexpected one keeps its traceback).
     """
+    if exc.filename is not None or exc.errno not in _OUTPUT_ERRNOS:
+        raise exc
     if exc.errno != errno.EPIPE:
         try:
             sys.stderr.write(f"stampgen: error: cannot write the output "

@@ -3,6 +3,7 @@ would give; devices, symlinks and inputs named as outputs are never destroyed.""
 
 from __future__ import annotations
 
+import errno
 import os
 import stat
 import threading
@@ -11,7 +12,13 @@ from pathlib import Path
 import pytest
 
 from stampgen.errors import StampgenError
-from stampgen.files import AtomicStream, refuse_same_file, same_path, write_atomic
+from stampgen.files import (
+    AtomicStream,
+    output_failed,
+    refuse_same_file,
+    same_path,
+    write_atomic,
+)
 
 
 def test_new_file_gets_umask_mode(tmp_path: Path) -> None:
@@ -182,3 +189,15 @@ def test_stream_into_a_fifo_and_through_a_symlink(tmp_path: Path) -> None:
     s.file.write("x\n")
     s.commit()
     assert (tmp_path / "l.csv").is_symlink() and target.read_text() == "x\n"
+
+
+def test_output_failed_passes_on_other_errors() -> None:
+    # only a failing write to stdout/stderr becomes one line; a file's error (it carries the
+    # name) or a network error is not an output failure and keeps its traceback
+    for exc in (ConnectionResetError(errno.ECONNRESET, "Connection reset by peer"),
+                FileNotFoundError(errno.ENOENT, "No such file or directory", "x.bin")):
+        with pytest.raises(type(exc)):
+            output_failed(exc)
+    with pytest.raises(SystemExit) as stop:
+        output_failed(BrokenPipeError(errno.EPIPE, "Broken pipe"))
+    assert stop.value.code == 1
