@@ -31,6 +31,10 @@ def expected_errors(fn: F) -> F:
         except KeyboardInterrupt:
             click.echo("stampgen: interrupted", err=True)
             sys.exit(130)
+        except OSError as exc:  # stdout/stderr failed (a closed pipe, a full disk): one line
+            from stampgen.files import output_failed
+
+            output_failed(exc)  # anything else is raised again: files are StampgenErrors
 
     return wrapper  # type: ignore[return-value]
 
@@ -57,6 +61,22 @@ class StampgenGroup(click.Group):
     """The top-level group: it and every command report usage errors in one line."""
 
     command_class = OneLineErrors
+
+    def main(self, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return super().main(*args, **kwargs)
+        except OSError as exc:  # click passes on all but EPIPE: e.g. `--help > /dev/full`
+            from stampgen.files import output_failed
+
+            output_failed(exc)
+        except SystemExit:  # flush now: at shutdown a failure is "Exception ignored", exit 120
+            try:
+                sys.stdout.flush()
+            except OSError as exc:
+                from stampgen.files import output_failed
+
+                output_failed(exc)
+            raise
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
         if not args and self.no_args_is_help:  # plain `stampgen`: the help, not an error
@@ -393,7 +413,9 @@ def virtual_stamp_cmd(**options: Any) -> None:
               help="Take the DEBUGIN input bytes from FILE instead.")
 @click.option("--trace", "trace_path", type=click.Path(dir_okay=False), metavar="FILE.csv",
               help="Write every pin event with its virtual time to FILE.csv (columns t_us, "
-                   "pin, event = level|pulse|tone|serial|pwm, value, detail).")
+                   "pin, event = level|pulse|tone|serial|pwm, value, detail). Streamed; "
+                   "FILE.csv appears when the run ends, after Ctrl-C the rows so far are kept "
+                   "in FILE.csv.partial.")
 @click.option("--stats", is_flag=True,
               help='Print {"statements", "virtual_s", "wall_s", ...} as one JSON line on stderr.')
 @click.option("--fast", is_flag=True, help="Run flat out (the default unless on a terminal).")

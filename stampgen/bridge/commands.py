@@ -16,6 +16,7 @@ from stampgen.bridge import ports as ports_mod
 from stampgen.bridge import protocol
 from stampgen.bridge.session import ProgressBar, Timeouts
 from stampgen.errors import StampgenError, UsageError
+from stampgen.files import refuse_same_file
 
 
 def _note(text: str) -> None:
@@ -82,6 +83,7 @@ def flash(
             "(slots 0-7 are for the BS2e, BS2sx, BS2p, BS2pe and BS2px)"
         )
     device = _device(port, _port_directive(program) if loaded.kind == "source" else None)
+    refuse_same_file(_port_outputs(device), [program])
     timeouts = Timeouts(id_s=id_timeout, packet_s=packet_timeout, attempts=retries)
     bar = ProgressBar(enabled=not no_progress)
     with SerialLink(device, trace=_trace(trace)) as link:
@@ -175,6 +177,7 @@ def monitor(
     from stampgen.bridge.transport import SerialLink
 
     baud = protocol.model_by_name(stamp).baud  # DEBUG runs at the download speed (protocol.md 7)
+    refuse_same_file([("--csv", csv_path)], [record, port])
     pos_per_cm = _position_unit(record) if record else None  # bad record: fail before the port
     device = _device(port)
     with contextlib.ExitStack() as stack:
@@ -199,6 +202,19 @@ def monitor(
         finally:
             if csv_path is not None:
                 _note(f"{rows()} telemetry rows written to {csv_path}")
+
+
+def _port_outputs(device: str) -> list[tuple[str, str | None]]:
+    """The files a port writes: a bs2sim:// URL's eeprom=FILE, saved after every download."""
+    if not device.lower().startswith("bs2sim:"):
+        return []
+    from stampgen.bridge.urlhandler.protocol_bs2sim import parse_url
+
+    try:
+        _, options = parse_url(device)
+    except Exception:  # noqa: BLE001 (a bad URL is reported when the port opens)
+        return []
+    return [("the port's eeprom=", path) for path in options.get("eeprom", [])]
 
 
 def _position_unit(record: str) -> float | None:
@@ -264,6 +280,7 @@ def virtual_stamp(
     if link and not use_pty:
         raise UsageError("--link PATH needs --pty (an RFC 2217 server has no device to link)")
     address = None if use_pty else servers.parse_host_port(rfc2217 or "")
+    refuse_same_file([("--eeprom", eeprom)], [image_path])  # each download would overwrite it
     options: dict[str, list[str]] = {"model": [model], "fault": list(faults)}
     if instant:
         options["instant"] = [""]

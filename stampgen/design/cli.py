@@ -48,7 +48,7 @@ def build_command(*, k1: float, k2: float, fr: float, d: float, hold: int = 4,
     if ignored:
         flags = ", ".join("--" + o.replace("_", "-") for o in ignored)
         echo_err(f"stampgen: warning: {flags}: not used by the {template} template (ignored)")
-    bs2_path, json_path = write_build(result, output)
+    bs2_path, json_path = write_build(result, output, inputs=(waypoints, calibration))
     for warning in result.record["warnings"]:
         echo_err(f"stampgen: warning: {warning}")
     for note in result.record.get("notes", []):

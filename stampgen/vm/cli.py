@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import queue
@@ -16,10 +14,11 @@ from pathlib import Path
 from typing import BinaryIO
 
 from stampgen.errors import StampgenError, UsageError
-from stampgen.files import write_atomic
+from stampgen.files import refuse_same_file
 from stampgen.vm.devices import Device
 from stampgen.vm.emulate import load_program, run_stats
-from stampgen.vm.machine import Machine, StopReason
+from stampgen.vm.machine import Machine, StopReason, VMError
+from stampgen.vm.trace import TraceRecorder
 
 _ESCAPES = {"r": "\r", "n": "\n", "t": "\t", "\\": "\\", "0": "\0"}
 
@@ -59,35 +58,6 @@ class StdoutDebug(Device):
 
     def finish(self, t_us: float) -> None:
         self.out.flush()
-
-
-class TraceRecorder(Device):
-    """Records every pin event for `--trace` (CSV: t_us, pin, event, value, detail)."""
-
-    def __init__(self) -> None:
-        self.rows: list[tuple] = []
-
-    def level(self, t_us: float, pin: int, value: int, output: bool) -> None:
-        self.rows.append((t_us, pin, "level", value, "output" if output else "input"))
-
-    def pulse(self, t_us: float, pin: int, width_us: float) -> None:
-        self.rows.append((t_us, pin, "pulse", width_us, "width_us"))
-
-    def tone(self, t_us: float, pin: int, duration_us: float, freq1: int, freq2: int) -> None:
-        self.rows.append((t_us, pin, "tone", duration_us, f"{freq1} {freq2}"))
-
-    def serial(self, t_us: float, pin: int, byte: int, baud: int) -> None:
-        self.rows.append((t_us, pin, "serial", byte, str(baud)))
-
-    def pwm(self, t_us: float, pin: int, duration_us: float, duty: int) -> None:
-        self.rows.append((t_us, pin, "pwm", duration_us, f"duty {duty}"))
-
-    def csv_text(self) -> str:
-        buf = io.StringIO()
-        w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["t_us", "pin", "event", "value", "detail"])
-        w.writerows(self.rows)
-        return buf.getvalue()
 
 
 def _is_tty(stream: object) -> bool:
@@ -214,6 +184,7 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
         raise UsageError(f"--max-time: give a finite number of seconds, not {max_time}")
     if speed is None and interactive and not fast:
         speed = 1.0
+    refuse_same_file([("--trace", trace_path)], [program, input_file])
     data = b""
     if input_text is not None:
         data = unescape(input_text)
@@ -227,7 +198,7 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
     out = sys.stdout.buffer
     render = None if raw else _renderer("ansi" if _is_tty(sys.stdout) else "text")
     m.attach(StdoutDebug(out, render))
-    trace = m.attach(TraceRecorder()) if trace_path else None
+    trace = m.attach(TraceRecorder(trace_path)) if trace_path else None
     m.feed_input(data)
     keyboard = interactive and input_text is None and input_file is None
     terminal = Terminal(out, render) if keyboard else None
@@ -241,14 +212,18 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
     quit_key = False
     try:
         reason, quit_key = run_paced(m, max_time * 1e6, speed, terminal)
+    except BaseException as exc:  # a VM error ends the trace too; Ctrl-C: FILE.partial
+        if trace is not None:
+            trace.close(finished=isinstance(exc, VMError))
+        raise
     finally:
         if terminal is not None:
             terminal.stop()
         if render is not None:
             out.write(render(None))  # on a terminal: the prompt on a fresh line
         sys.stdout.buffer.flush()
-        if trace is not None:  # also when the VM stops with an error: the events up to it
-            write_atomic(trace_path, trace.csv_text())
+    if trace is not None:
+        trace.close(finished=True)
     wall = time.perf_counter() - start
     if quit_key:
         print(f"stampgen: note: stopped with Ctrl-] at {m.time_us / 1e6:.6f} s",
