@@ -554,15 +554,25 @@ def _world_help() -> str:
               help="Move the simulated right servo's stop point (PULSOUT units).")
 @click.option("--tau-ms", type=float, default=None, metavar="MS",
               help="Wheel speed lag time constant (default 60 ms).")
+@click.option("--robot", "robot_spec", default="ideal", show_default=True, metavar="SPEC",
+              help="The simulated robot: ideal (the model the firmware was built for), "
+                   "random:SEED (one drawn from a population of real Boe-Bots) or FILE.toml.")
+@click.option("--robots", type=int, default=None, metavar="N",
+              help="Monte-Carlo: run on N drawn robots random:SEED.. (--seed); exit 1 unless "
+                   "all succeed.")
+@click.option("--min-success", type=float, default=None, metavar="F",
+              help="With --robots: exit 0 when at least this fraction succeeds.")
 @click.option("--help-world", is_flag=True, help="Show the world file format and the bundled "
               "worlds.")
+@click.option("--help-robot", is_flag=True, help="Show the robot population and file format.")
 @expected_errors
 def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str | None,
                  plot: str | None, as_json: bool, k1: float | None, k2: float | None,
                  template: str | None, fr: float, d: float, hold: int, telemetry: int,
                  stop_radius: float | None,
                  calibration: str | None, noise: bool, seed: int, trim_left: float,
-                 trim_right: float, tau_ms: float | None, help_world: bool) -> None:
+                 trim_right: float, tau_ms: float | None, help_world: bool, robot_spec: str,
+                 robots: int | None, min_success: float | None, help_robot: bool) -> None:
     """Drive a simulated Boe-Bot with the exact firmware image on the virtual BS2.
 
     The image runs on the virtual BASIC Stamp with its pins wired to a simulated robot (servos
@@ -578,21 +588,42 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
       stampgen simulate firmware/path_k1_1_k2_10.bs2 --world square --json
       stampgen simulate --k1 1 --k2 10 --world square_obstacle --trace run.csv
       stampgen simulate --k1 10 --k2 0 --noise --seed 3 --trim-left 5
+      stampgen simulate --k1 1 --k2 10 --robot random:7   one real (imperfect) robot
+      stampgen simulate --k1 1 --k2 10 --robots 50 --seed 1 --plot pop.png --json
       stampgen simulate --help-world                  the world file format
+      stampgen simulate --help-robot                  the robot population and file format
     """
     from stampgen.sim import commands
 
     if help_world:
         click.echo(commands.world_help())
         return
+    if help_robot:
+        from stampgen.sim.population import help_text
+
+        click.echo(help_text())
+        return
     robot = commands.robot_model(calibration)
     params = commands.robot_params(seed, noise, trim_left, trim_right, tau_ms)
+    truth = commands.robot_truth(robot_spec, noise, (trim_left, trim_right), tau_ms)
+    if robots is not None and (truth is not None or trace):
+        raise commands.UsageError("--robots draws its own robots: not with --robot or --trace")
+    if min_success is not None and robots is None:
+        raise commands.UsageError("--min-success goes with --robots N")
     fw = commands.resolve_firmware(firmware, k1, k2, world, template=template, fr=fr, d=d,
                                    hold=hold, telemetry=telemetry, stop_radius=stop_radius,
                                    robot=robot, calibration=calibration)
+    if robots is not None:
+        from stampgen.sim.montecarlo import population_command
+        from stampgen.sim.world import load_world
+
+        sys.exit(population_command(
+            fw.image, fw.label, load_world(world), robots, seed, max_time=max_time, plot=plot,
+            as_json=as_json, min_success=min_success, echo=click.echo,
+            echo_err=lambda s: click.echo(s, err=True)))
     commands.simulate_command(fw, world, max_time=max_time, trace=trace, plot=plot,
                               as_json=as_json, robot=robot, params=params, echo=click.echo,
-                              echo_err=lambda s: click.echo(s, err=True))
+                              echo_err=lambda s: click.echo(s, err=True), truth=truth)
 
 
 @main.command("sweep")

@@ -19,6 +19,7 @@ from stampgen.errors import UsageError
 from stampgen.files import write_atomic
 from stampgen.sim.loop import SimResult, run_image
 from stampgen.sim.metrics import path_deviation
+from stampgen.sim.population import Truth
 from stampgen.sim.robot import RobotParams
 from stampgen.sim.sweep import SweepResult, host_trajectory, parse_range, sweep
 from stampgen.sim.telemetry import rows_to_csv
@@ -74,6 +75,23 @@ def robot_params(
             raise UsageError(f"--tau-ms must be in [0, 1000] ms, got {tau_ms:g}")
         p = replace(p, tau_s=tau_ms / 1000.0)
     return p
+
+
+def robot_label(truth: Truth | None) -> str:
+    """How outputs and captions name the simulated robot."""
+    return "ideal robot" if truth is None else truth.name
+
+
+def robot_truth(spec: str, noise: bool, trims: tuple[float, float], tau_ms: float | None
+                ) -> Truth | None:
+    """`--robot SPEC` (None = ideal); a real robot brings its own noise, trims and lag."""
+    from stampgen.sim.population import parse_robot_spec
+
+    truth = parse_robot_spec(spec)
+    if truth is not None and (noise or any(trims) or tau_ms is not None):
+        raise UsageError("--noise, --trim-left/--trim-right and --tau-ms apply to the ideal "
+                         f"robot only; --robot {spec} has its own")
+    return truth
 
 
 def load_firmware(path: str) -> Firmware:
@@ -271,6 +289,8 @@ def summary_text(out: dict[str, Any], world: World) -> str:
             f"{world.name}: did NOT reach the target ({gx:g}, {gy:g}): final error "
             f"{out['final_error_cm']:.1f} cm (tolerance {world.tolerance_cm:g} cm)"
         )
+    if "robot" in out:
+        lines.append(f"robot: {out['robot']}")
     if out["min_clearance_cm"] is not None:
         gap = out["min_clearance_cm"]
         near = (
@@ -356,8 +376,13 @@ def simulate_command(
     params: RobotParams,
     echo: Echo,
     echo_err: Echo | None = None,
+    truth: Truth | None = None,
 ) -> dict[str, Any]:
-    """Run, then print the summary (text or JSON) and write the trace and plot if asked."""
+    """Run, then print the summary (text or JSON) and write the trace and plot if asked.
+
+    `truth`: the robot as it really is (`--robot random:SEED|FILE`); None = the ideal robot,
+    the very model (`robot`) the firmware was built from.
+    """
     world = load_world(world_spec)
     warning = check_firmware_target(firmware, world)
     if warning and echo_err:
@@ -366,12 +391,18 @@ def simulate_command(
         from stampgen.sim.plot import pyplot
 
         pyplot()  # fail before the run, not after it, when matplotlib is missing
-    result = simulate_firmware(firmware, world, max_time=max_time, robot=robot, params=params)
+    if truth is None:
+        result = simulate_firmware(firmware, world, max_time=max_time, robot=robot,
+                                   params=params)
+    else:
+        result = simulate_firmware(firmware, world, max_time=max_time, robot=truth.robot(),
+                                   params=truth.params(params))
     out, host = report(firmware, world, result, robot)
+    out["robot"] = robot_label(truth)
     if trace:
         write_atomic(trace, trace_csv(result, firmware.pos_per_cm))
     if plot:
-        plot_run(plot, firmware, world, result, host, params)
+        plot_run(plot, firmware, world, result, host, params, robot_name=out["robot"])
         if host is None and echo_err:
             echo_err(
                 "stampgen: note: the plot has no host-model path: the gains are unknown "
@@ -389,6 +420,7 @@ def plot_run(
     host: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
     params: RobotParams,
     title: str | None = None,
+    robot_name: str = "ideal robot",
 ) -> None:
     from stampgen.sim.plot import Track, plot_tracks
 
@@ -414,7 +446,8 @@ def plot_run(
         path,
         world,
         tracks,
-        title=title or f"{world.name}: {gains}",
+        title=f"{title or f'{world.name}: {gains}'} "
+        f"({robot_name if robot_name == 'ideal robot' else 'robot ' + robot_name})",
         body_radius=params.body_radius_cm,
         marks=marks,
         note=note,

@@ -221,3 +221,46 @@ def _save(fig: Any, path: str | Path) -> Path:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", bbox_inches="tight", pad_inches=0.1)
     return write_atomic(path, buf.getvalue())
+
+
+def plot_population(
+    path: str | Path,
+    world: World,
+    panels: Sequence[tuple[Sequence[Any], str]],
+    *,
+    title: str,
+    body_radius: float = 7.0,
+) -> Path:
+    """One panel per population: every robot's path, green if it succeeded, red if not.
+
+    `panels`: (runs, caption) pairs; a run has `.x`, `.y` and `.success` (montecarlo.RobotRun).
+    """
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.0 * len(panels), 5.6), dpi=110,
+                             squeeze=False)
+    try:
+        for ax, (runs, caption) in zip(axes[0], panels, strict=True):
+            draw_world(ax, world, body_radius)
+            good = sum(1 for r in runs if r.success)
+            for r in runs:
+                color = "tab:green" if r.success else "tab:red"
+                ax.plot(r.x, r.y, "-", color=color, linewidth=0.7, alpha=0.6, zorder=4)
+                if len(r.x):
+                    ax.plot([r.x[-1]], [r.y[-1]], ".", color=color, markersize=3, zorder=5)
+            ax.plot([], [], "-", color="tab:green", label="reached, no collision")
+            ax.plot([], [], "-", color="tab:red", label="missed or collided")
+            ax.set_aspect("equal")
+            ax.set_xlabel("x (cm)")
+            ax.set_ylabel("y (cm)")
+            ax.set_title(f"{caption}\n{good} of {len(runs)} succeed", fontsize=9)
+            ax.legend(loc="upper left", fontsize=7, framealpha=0.9)
+            ax.grid(True, alpha=0.3)
+            if world.bounds is not None:
+                b = world.bounds
+                ax.set_xlim(b.x_min - 5, b.x_max + 5)
+                ax.set_ylim(b.y_min - 5, b.y_max + 5)
+        fig.suptitle(title, fontsize=10)
+        fig.tight_layout()
+        return _save(fig, path)
+    finally:
+        plt.close(fig)

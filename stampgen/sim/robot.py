@@ -32,7 +32,9 @@ Model (numbers from ../shared/spec/robot.md §4; each is a field of `RobotParams
   yawed ±`whisker_yaw_deg`; a wire touching an obstacle pulls its pin to 0.
 * Piezo: every burst on P4 is recorded as (t_s, duration_s, f1, f2).
 * Noise (all off by default, all drawn from one seeded generator): per-wheel speed gain spread,
-  per-read IR misses and false detections, a heading random walk.
+  per-read IR misses and false detections, a heading random walk, per-pulse speed jitter
+  (`jitter`, a fraction), and battery sag (`sag_per_s`: the fraction of speed lost per second
+  since the start). `stampgen.sim.population` draws these for a population of real robots.
 """
 
 from __future__ import annotations
@@ -136,6 +138,8 @@ class RobotParams:
     ir_miss: float = 0.0
     ir_false: float = 0.0
     heading_walk_deg: float = 0.0
+    jitter: float = 0.0
+    sag_per_s: float = 0.0
 
 
 class Sample(NamedTuple):
@@ -193,6 +197,7 @@ class BoeBot(Device):
         if p.speed_spread > 0:
             self._gain = [max(0.0, self._rng.gauss(1.0, p.speed_spread)) for _ in range(2)]
         self._tau_us = p.tau_s * 1e6
+        self._imperfect = bool(p.jitter or p.sag_per_s)
         self._half_l = self.robot.wheelbase_cm / 2.0
         self._speed_tables = [
             self._speed_table("left", p.trim_left),
@@ -246,7 +251,14 @@ class BoeBot(Device):
             speed = table[n]
         else:  # beyond the table (a runaway width): ask the curve itself
             speed = self._speed_table_value("left" if side == 0 else "right", width)
-        event = (t_us + width_us, side, speed * self._gain[side])
+        speed *= self._gain[side]
+        if self._imperfect:
+            p = self.params
+            if p.sag_per_s:
+                speed *= max(0.0, 1.0 - p.sag_per_s * t_us * 1e-6)
+            if p.jitter:
+                speed *= 1.0 + self._rng.gauss(0.0, p.jitter)
+        event = (t_us + width_us, side, speed)
         pend = self._pending
         if pend and pend[-1] > event:  # never on a BS2 (PULSOUT blocks), but keep the order
             bisect.insort(pend, event)
