@@ -58,6 +58,11 @@ TARGET_PERIOD_MS = 23.0  # per pass: under the servos' ~25 ms pulse timeout, wit
 RAM_LIMIT = 26
 EEPROM_LIMIT = 2048
 MAX_WAYPOINTS = 16  # wp is a Nib
+#: the dead-reckoning speed tables (signed words) hold the fastest wheel speed as this many
+#: units: (right - left) * 4 passes * 2 (rounding) = 32512 and (left + right) * 4 stay in 16
+#: bits; byte tables (127 units, 0.13 cm/s) made the heading drift by up to 0.17 °/s on a
+#: slight turn, as the two wheels' rounding errors differ
+DR_PEAK = 2032
 K_MAX = 100.0
 NAVIGATION = ("navigation",)
 
@@ -240,14 +245,51 @@ def _gains(opts: BuildOptions, period_ms: float,
     kth = fixed_multiplier("Kth", "heading change per pass per speed unit", dr_unit * t
                            / r.wheelbase_cm * 256 / (2 * math.pi) * 256,
                            param="wheel base / period")
-    kxy = fixed_multiplier("Kxy", "travel per pass per speed unit * 127", dr_unit * t
-                           * POS_PER_CM * 256 / (2 * 127), param="loop period")
+    kxy = fixed_multiplier("Kxy", "travel per pass per speed unit", dr_unit * t
+                           * POS_PER_CM * 256 / 2, param="loop period")
     w_peak = 128 * (ka.represented if ka else 0.0) + 127 * 127 * kb.represented
     if w_peak > V_CAP:
         limit = (V_CAP - 127 * 127 * kb.represented) / 128 / per_k2
         raise UsageError(f"--k2 = {opts.k2:g} with --k1 = {opts.k1:g}: the turning term would "
                          f"overflow 16 bits; allowed --k2 up to {max(limit, 0):.4g} for this k1")
     return {"kv": kv, "ka": ka, "kb": kb, "kth": kth, "kxy": kxy}
+
+
+def gain_grid(k1s: Any, k2s: Any,
+              robot: Robot = DEFAULT_ROBOT) -> tuple[np.ndarray, np.ndarray]:
+    """What `build` makes of each (k1, k2): DistCap in cm per k1 (NaN where k1 is refused) and
+    a (len(k2s), len(k1s)) mask of the pairs `build` refuses.
+
+    `sweep` uses it so it neither ranks pairs `build` refuses nor models a different law: the
+    firmware caps d at DistCap in v = k1 d cos(alpha) (205 cm at k1 = 10, 20.5 cm at 100).
+    The same checks as `_gains` (the multipliers Kv, Ka, Kb, the turning term's 16 bits),
+    separated by gain so that a million-pair grid costs one check per value.
+    """
+    half_l = robot.wheelbase_cm / 2
+    per_k1_v = 1.0 / POS_PER_CM / SPEED_UNIT
+    per_k2 = (2 * math.pi / 256) * half_l / SPEED_UNIT
+    per_k1_w = half_l / SPEED_UNIT / 127**2
+    k1a, k2a = np.asarray(k1s, dtype=float), np.asarray(k2s, dtype=float)
+    caps, kb_rep = np.full(k1a.shape, np.nan), np.full(k1a.shape, np.inf)
+    for i, k1 in enumerate(k1a):
+        try:
+            _check_range("--k1", float(k1), 0.0, K_MAX, lo_open=True)
+            kv = fixed_multiplier("Kv", "", k1 * per_k1_v)
+            kb = fixed_multiplier("Kb", "", k1 * per_k1_w)
+        except UsageError:
+            continue
+        caps[i] = min(65535, int(V_CAP / kv.represented)) / POS_PER_CM
+        kb_rep[i] = kb.represented
+    ka_rep = np.full(k2a.shape, np.inf)
+    for j, k2 in enumerate(k2a):
+        try:
+            _check_range("--k2", float(k2), 0.0, K_MAX)
+            ka_rep[j] = 0.0 if k2 == 0 else fixed_multiplier("Ka", "", k2 * per_k2).represented
+        except UsageError:
+            continue
+    with np.errstate(invalid="ignore"):
+        peak = 128 * ka_rep[:, None] + 127 * 127 * kb_rep[None, :]
+    return caps, ~(peak <= V_CAP)
 
 
 def _period(pulse_sum: float, exe_ms: float, pause_ms: float) -> float:
@@ -343,7 +385,7 @@ def _navigation(opts: BuildOptions, period_ms: float, pauses: dict[str, int],
     # dead reckoning integrates what each sent width really does (the servo model), in units
     # that make the fastest wheel speed fit a signed byte
     peak = max(float(np.max(np.abs(left.model_speed))), float(np.max(np.abs(right.model_speed))))
-    dr_unit = peak / 127
+    dr_unit = peak / DR_PEAK
     left_dr = [int(round(v / dr_unit)) for v in left.model_speed]
     right_dr = [int(round(v / dr_unit)) for v in right.model_speed]
     g = _gains(opts, period_ms, dr_unit)
@@ -368,8 +410,12 @@ def _navigation(opts: BuildOptions, period_ms: float, pauses: dict[str, int],
         "last_wp": len(waypoints) - 1, "waypoints": waypoints,
         "pulse_base": tables.PULSE_BASE,
         "left_table": left.data_bytes(), "right_table": right.data_bytes(),
-        "left_speed": [v & 0xFF for v in left_dr], "right_speed": [v & 0xFF for v in right_dr],
+        "left_speed": left_dr, "right_speed": right_dr,
         "dr_unit": dr_unit,
+        # a pass lasts 2 us longer per PULSOUT unit the two widths add up beyond 1500
+        # (3.0 ms, what `period_ms` assumes): 8 * 65536 * 2 us / period, for the heading
+        "width_zero": 2 * 750 - 2 * tables.PULSE_BASE,
+        "width_kp": int(round(8 * 65536 * timing.PULSE_UNIT_MS / period_ms)),
         "center_left": int(left.widths[vmax]), "center_right": int(right.widths[vmax]),
         "gains": [x for x in g.values() if x is not None],
         "kv": g["kv"], "ka": g["ka"], "kb": g["kb"], "kth": g["kth"], "kxy": g["kxy"],

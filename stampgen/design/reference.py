@@ -238,10 +238,13 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
              v_max: float | None = None, stop_radius: float = 0.0,
              waypoint_radius: float = 5.0, arrive_radius: float = 1.0,
              record_every: int | None = 1, quadrants: int = 4,
-             obstacles: Sequence[Any] = (), avoidance: Avoidance | None = None) -> Trajectories:
+             obstacles: Sequence[Any] = (), avoidance: Avoidance | None = None,
+             dist_cap: npt.ArrayLike | None = None) -> Trajectories:
     """Run the eq. (4) closed loop (eq. 5 near `obstacles`) for N (k1, k2, start) combinations.
 
     See the module docstring; `avoidance` (default `Avoidance()`) only matters with obstacles.
+    `dist_cap` (cm, one or one per run): the firmware's cap on d in v = k1 d cos(alpha)
+    (`DistCap`: beyond it k1 d would overflow 16 bits), so v = k1 min(d, cap) cos(alpha).
     """
     if not dt > 0 or not duration >= 0:
         raise ValueError("dt must be > 0 and duration >= 0")
@@ -256,6 +259,8 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
                                        s[:, 0])
     n = x0.shape[0]
     k1v, k2v = k1b.copy(), k2b.copy()
+    cap = None if dist_cap is None else np.broadcast_to(
+        np.asarray(dist_cap, dtype=np.float64).reshape(-1), (n,)).copy()
     x = x0.copy()
     y = np.broadcast_to(s[:, 1], (n,)).copy()
     th = np.broadcast_to(s[:, 2], (n,)).copy()
@@ -327,11 +332,13 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
                 stopped |= stop_now
                 moving = (~stopped).astype(np.float64)
                 any_stopped = True
-        # goal in the robot frame: alpha comes out wrapped to (-pi, pi] without a modulo
+        # goal in the robot frame: alpha in [-pi, pi), the firmware's signed byte, whose
+        # -128 brads is -180 degrees: a goal straight behind turns the robot clockwise
         ahead = dx * ct + dy * st
         left = dy * ct - dx * st
         if quadrants == 4:
             alpha = np.arctan2(left, ahead)
+            alpha = np.where(alpha >= math.pi, -math.pi, alpha)
         else:  # the paper's atan(dy/dx) mistake, for the analysis: alpha from a 2-quadrant atan
             _, alpha = polar_errors(x, y, th, xg, yg, quadrants=quadrants)
             ahead, left = d * np.cos(alpha), d * np.sin(alpha)
@@ -343,6 +350,8 @@ def simulate(k1: npt.ArrayLike, k2: npt.ArrayLike,
             d2 = np.where(avoiding, d_r * d_r, d2)
         # eq. (4) without more trigonometry: d cos(alpha) = ahead, d sin(alpha) = left
         v = k1v * ahead
+        if cap is not None:  # the firmware's `dy MAX DistCap`: v = k1 min(d, cap) cos(alpha)
+            v *= np.minimum(1.0, cap / np.maximum(np.sqrt(d2), 1e-300))
         w = k2v * alpha + k1v * (ahead * left) / np.maximum(d2, 1e-300)
         if v_max is not None:  # both wheels scaled by one factor (control.saturate, inlined)
             dw = w * (0.5 * wheelbase)

@@ -154,6 +154,14 @@ def avoidance_of(record: dict[str, Any] | None) -> Avoidance | None:
     return Avoidance(fr=float(rec["f_r_cm"]), d=float(rec["d_cm"]), hold=int(hold))
 
 
+def dist_cap_of(firmware: Firmware) -> float | None:
+    """The firmware's DistCap in cm from its build record (None: unknown)."""
+    cap = ((firmware.record or {}).get("limits") or {}).get("dist_cap_units")
+    if isinstance(cap, (int, float)) and firmware.pos_per_cm:
+        return float(cap) / firmware.pos_per_cm
+    return None
+
+
 def default_template(world: World) -> str:
     """Obstacle avoidance where there is something to avoid, plain path following otherwise."""
     sees = bool(world.obstacles) or (world.bounds is not None and world.bounds.walls)
@@ -269,6 +277,7 @@ def report(
             robot=robot,
             stop_radius_cm=firmware.stop_radius_cm,
             avoidance=avoidance_of(firmware.record),
+            dist_cap_cm=dist_cap_of(firmware),
         )
         _, x, y, _ = result.arrays()
         out["host_max_deviation_cm"] = round(path_deviation(x, y, host[1], host[2]), 3)
@@ -546,6 +555,8 @@ def sweep_command(
                     "world": world.name,
                     "pairs": int(result.reached.size),
                     "succeeded": int(result.success.sum()),
+                    "refused_by_build": int(result.refused.sum())
+                    if result.refused is not None else 0,
                     "period_ms": round(period_ms, 3),
                     "best": best,
                     "verified": checks,
@@ -558,6 +569,8 @@ def sweep_command(
         f"{world.name}: {result.reached.size} (k1, k2) pairs, {max_time:g} s each, control "
         f"period {period_ms:.2f} ms ({model}): {int(result.success.sum())} reach the target "
         "without a collision"
+        + (f" ({int(result.refused.sum())} pairs left out: build refuses their gains)"
+           if result.refused is not None and result.refused.any() else "")
     )
     if ranked:
         echo(f"fastest {len(best)} (host model):")

@@ -105,6 +105,51 @@ def distance_to_shape(px: float, py: float, shape: Shape) -> float:
     return -d if point_in_polygon(px, py, pts) else d
 
 
+def push_out(px: float, py: float, radius: float, shape: Shape) -> tuple[float, float, float]:
+    """A disk of `radius` at (px, py) moved the shortest way out of `shape`, and how deep it was.
+
+    Returns (x, y, penetration); penetration <= 0 (and the point unchanged) when the disk does
+    not overlap the shape. The solid-obstacle rule of the simulated robot: the body cannot
+    enter an obstacle; pushing against one leaves it touching the surface.
+    """
+    if isinstance(shape, Circle):
+        dx, dy = px - shape.cx, py - shape.cy
+        dist = math.hypot(dx, dy)
+        pen = shape.r + radius - dist
+        if pen <= 0.0:
+            return px, py, pen
+        if dist == 0.0:
+            dx, dy, dist = 1.0, 0.0, 1.0
+        k = (shape.r + radius + _MARGIN) / dist
+        return shape.cx + dx * k, shape.cy + dy * k, pen
+    if lower_bound_distance(px, py, shape) >= radius:
+        return px, py, -radius
+    best, qx, qy = math.inf, px, py
+    for ax, ay, bx, by in shape.edges:
+        ex, ey = bx - ax, by - ay
+        den = ex * ex + ey * ey
+        t = 0.0 if den == 0.0 else max(0.0, min(1.0, ((px - ax) * ex + (py - ay) * ey) / den))
+        cx, cy = ax + t * ex, ay + t * ey
+        d = math.hypot(px - cx, py - cy)
+        if d < best:
+            best, qx, qy = d, cx, cy
+    inside = point_in_polygon(px, py, shape.points)
+    pen = radius + best if inside else radius - best
+    if pen <= 0.0:
+        return px, py, pen
+    if best == 0.0:  # on the boundary: out along the edge's outward normal is not known; stay
+        return px, py, pen
+    ux, uy = (px - qx) / best, (py - qy) / best
+    if inside:
+        ux, uy = -ux, -uy
+    return qx + ux * (radius + _MARGIN), qy + uy * (radius + _MARGIN), pen
+
+
+#: how far beyond touching `push_out` leaves a body (cm): a recorded pose after a push has a
+#: clearance >= 0 despite float rounding, so a contact is counted once, by the robot
+_MARGIN = 1e-9
+
+
 def _segments_intersect(a: Point, b: Point, c: Point, d: Point) -> bool:
     """Closed segments ab and cd share a point (collinear overlaps included)."""
 

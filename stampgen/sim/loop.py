@@ -115,7 +115,7 @@ def run_image(
     bot.settle(end_us)
     wall = time.perf_counter() - t0
     t, x, y, _ = sample_arrays(bot.samples)
-    summary = summarize(world, t, x, y, params.body_radius_cm)
+    summary = summarize(world, t, x, y, params.body_radius_cm, bot.contacts, bot.deepest_cm)
     return SimResult(
         world=world,
         summary=summary,

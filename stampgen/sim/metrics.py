@@ -1,8 +1,10 @@
 """How well a run went: the summary `simulate` prints and `sweep` ranks by.
 
 The fields are the ones the issue names: `reached` (ended within the world's tolerance of the
-target), `time_s` (first time within that tolerance, None if never, counted from the first
-trace row: for the firmware that is its first servo pulse, after the start-up beep),
+target without any collision on the way: a robot that hit the can did not complete the
+mission, in `simulate` as in `sweep`), `time_s` (first time within that tolerance, None if
+never, counted from the first trace row: for the firmware that is its first servo pulse,
+after the start-up beep),
 `final_error_cm`, `min_clearance_cm` (closest approach of the robot's body to an obstacle or
 wall, None in an empty world) and `collisions` (how many times the body came into contact with
 an obstacle or left the bounds; each contact counts once however long it lasts).
@@ -69,8 +71,14 @@ def summarize(
     xs: NDArray[np.float64],
     ys: NDArray[np.float64],
     body_radius: float,
+    contacts: int = 0,
+    deepest_cm: float = 0.0,
 ) -> Summary:
-    """Summary of one trajectory sampled at times t (the samples must be in time order)."""
+    """Summary of one trajectory sampled at times t (the samples must be in time order).
+
+    `contacts`, `deepest_cm`: what the simulated robot counted against solid obstacles (the
+    trace never shows those: the body was pushed back out before each row was recorded).
+    """
     gx, gy = world.target
     dist = np.hypot(xs - gx, ys - gy)
     # waypoints: the target only counts once every earlier waypoint was passed within tolerance
@@ -88,14 +96,16 @@ def summarize(
     gap = body_clearance(world, xs, ys, body_radius)
     has_obstacles = bool(world.obstacles) or (world.bounds is not None and world.bounds.walls)
     touching = gap < 0.0
-    contacts = int(
+    contacts += int(
         np.count_nonzero(touching[1:] & ~touching[:-1]) + (touching[0] if touching.size else 0)
     )
     min_gap = float(gap.min()) if gap.size and has_obstacles else None
+    if deepest_cm > 0.0 and min_gap is not None:
+        min_gap = min(min_gap, -deepest_cm)
     length = float(np.sum(np.hypot(np.diff(xs), np.diff(ys)))) if xs.size > 1 else 0.0
     final_error = float(dist[-1]) if dist.size else math.inf
     return Summary(
-        reached=final_error <= world.tolerance_cm and first < len(xs),
+        reached=final_error <= world.tolerance_cm and first < len(xs) and contacts == 0,
         time_s=time_s,
         final_error_cm=final_error,
         min_clearance_cm=min_gap,

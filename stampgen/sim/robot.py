@@ -30,6 +30,10 @@ Model (numbers from ../shared/spec/robot.md §4; each is a field of `RobotParams
   the two counts). Otherwise it reads 1.
 * Whiskers: P5 (left) and P7 (right), wires of `whisker_length_cm` from `whisker_base_cm`,
   yawed ±`whisker_yaw_deg`; a wire touching an obstacle pulls its pin to 0.
+* Obstacles are solid: once per servo loop (each trace row) a body that overlaps an obstacle
+  or a wall is pushed back the shortest way out of it (`geometry.push_out`): the robot stops
+  against it, its wheels slipping, and can back or turn away. `contacts` counts the contacts
+  (each once however long it lasts), `deepest_cm` the deepest overlap before a push.
 * Piezo: every burst on P4 is recorded as (t_s, duration_s, f1, f2).
 * Noise (all off by default, all drawn from one seeded generator): per-wheel speed gain spread,
   per-read IR misses and false detections, a heading random walk, per-pulse speed jitter
@@ -53,6 +57,7 @@ from stampgen.sim.geometry import (
     Shape,
     cone_distance,
     lower_bound_distance,
+    push_out,
     segment_hits_shape,
 )
 from stampgen.sim.world import Pose, World
@@ -218,6 +223,10 @@ class BoeBot(Device):
         }
         self._ir_window_us = p.ir_window_us
         self._reach_cache: dict[float, tuple[_Reach, ...]] = {}
+        self._solid = self.world.sensed  # obstacles, and the bounds when they are walls
+        self._touching = False
+        self.contacts = 0
+        self.deepest_cm = 0.0
         # the IR apex's top speed per unit of wheel speed (see _surely_blind)
         self._ir_offset = p.ir_offset_cm  # read per IR burst: off the params dataclass
         self._ir_speed_factor = 1.0 + 2.0 * math.hypot(*p.ir_offset_cm) / self.robot.wheelbase_cm
@@ -407,7 +416,24 @@ class BoeBot(Device):
 
     # ---- motion ----------------------------------------------------------------------------------
 
+    def _collide(self) -> None:
+        """Push the body out of every obstacle and wall it overlaps (see the module docstring)."""
+        r = self.params.body_radius_cm
+        touching = False
+        for shape in self._solid:
+            x, y, pen = push_out(self.x, self.y, r, shape)
+            if pen > 0.0:
+                touching = True
+                self.x, self.y = x, y
+                if pen > self.deepest_cm:
+                    self.deepest_cm = pen
+        if touching and not self._touching:
+            self.contacts += 1
+        self._touching = touching
+
     def _record(self, t_us: float) -> None:
+        if self._solid:
+            self._collide()
         self.samples.append(
             Sample(
                 t_us / 1e6,

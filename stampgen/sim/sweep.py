@@ -7,7 +7,9 @@ the world's start pose to its target or waypoints, all pairs in one vectorised n
 IR headlights see the obstacles and walls and it swerves by eq. (5) as that firmware does. The
 result says, per pair, whether it ended within the world's tolerance, when it first got there,
 how far off it ended and, in a world with obstacles, how close the body came to them, sampled
-every few loops. Success = reached without touching anything or leaving the bounds.
+every few loops. Success = reached without touching anything or leaving the bounds, for a
+pair `stampgen build` accepts (`refused` marks the others; the model caps d at the firmware's
+DistCap in v = k1 d cos(alpha), as the firmware does).
 """
 
 from __future__ import annotations
@@ -75,11 +77,14 @@ class SweepResult:
     min_clearance_cm: NDArray[np.float64] | None
     duration_s: float
     period_s: float
+    #: pairs `stampgen build` refuses (a multiplier or the turning term does not fit 16 bits)
+    refused: NDArray[np.bool_] | None = None
 
     @property
     def success(self) -> NDArray[np.bool_]:
-        """Reached the target without a collision."""
-        return self.reached & ~self.collided
+        """Reached the target without a collision, with gains `build` accepts."""
+        ok = self.reached & ~self.collided
+        return ok if self.refused is None else ok & ~self.refused
 
     def ranked(self) -> list[tuple[float, float, float]]:
         """(k1, k2, time_s) of the successful pairs, fastest first (ties: smaller gains first)."""
@@ -116,6 +121,10 @@ def sweep(
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise UsageError(f"--max-time must be a positive number of seconds, got {duration_s:g}")
     k1g, k2g = np.meshgrid(k1s, k2s)  # (len(k2), len(k1))
+    from stampgen.design.plan import gain_grid
+
+    caps, refused = gain_grid(k1s, k2s, robot)
+    capg = np.broadcast_to(np.where(np.isnan(caps), np.inf, caps)[None, :], k1g.shape).ravel()
     common = model_args(world, duration_s, period_s, robot, stop_radius_cm)
     if avoidance is not None and world.sensed:
         common.update(obstacles=world.sensed, avoidance=avoidance)
@@ -130,7 +139,8 @@ def sweep(
     dists, arrivals, gaps = [], [], []
     for lo in range(0, n, chunk):
         part1, part2 = flat1[lo : lo + chunk], flat2[lo : lo + chunk]
-        tr = simulate(part1, part2, record_every=every if needs_paths else None, **common)
+        tr = simulate(part1, part2, record_every=every if needs_paths else None,
+                      dist_cap=capg[lo : lo + chunk], **common)
         gaps.append(
             _min_gap(world, tr.x, tr.y, body_radius_cm)
             if needs_paths
@@ -153,6 +163,7 @@ def sweep(
         min_clearance_cm=gap.reshape(shape) if sees_obstacles else None,
         duration_s=duration_s,
         period_s=period_s,
+        refused=refused,
     )
 
 
@@ -194,16 +205,23 @@ def host_trajectory(
     robot: Robot = DEFAULT_ROBOT,
     stop_radius_cm: float = 1.0,
     avoidance: Avoidance | None = None,
+    dist_cap_cm: float | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """(t, x, y) of the host float model for one gain pair: the yardstick drawn on plots.
 
     With `avoidance` (obstacle_avoidance firmware) the model's IR headlights see the world's
-    obstacles and walls and it steers by eq. (5) as that firmware does.
+    obstacles and walls and it steers by eq. (5) as that firmware does. `dist_cap_cm`: the
+    firmware's DistCap (None: the one `build` gives these gains).
     """
     args = model_args(world, duration_s, period_s, robot, stop_radius_cm)
     if avoidance is not None:
         args.update(obstacles=world.sensed, avoidance=avoidance)
-    tr = simulate(k1, k2, **args)
+    if dist_cap_cm is None:
+        from stampgen.design.plan import gain_grid
+
+        cap = float(gain_grid([k1], [k2], robot)[0][0])
+        dist_cap_cm = None if math.isnan(cap) else cap
+    tr = simulate(k1, k2, dist_cap=dist_cap_cm, **args)
     return tr.t, tr.x[:, 0], tr.y[:, 0]
 
 
