@@ -678,6 +678,40 @@ def sweep_cmd(k1_spec: str, k2_spec: str, world: str, max_time: float, period_ms
                            verify=verify, echo=click.echo, progress=_terminal_progress())
 
 
+@main.command("calibrate")
+@click.option("--robot", "robot_spec", metavar="SPEC",
+              help="Calibrate a simulated robot (random:SEED or FILE.toml; see simulate "
+                   "--help-robot) instead of a real one.")
+@_port_option
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              metavar="FILE.toml", help="The calibration file to write (build --calibration).")
+@click.option("--seed", type=int, default=None,
+              help="With --robot: seed of the simulated reading errors (default: the robot's).")
+@expected_errors
+def calibrate_cmd(robot_spec: str | None, port: str | None, output: str,
+                  seed: int | None) -> None:
+    """Measure a Boe-Bot step by step and write the calibration file build reads.
+
+    Flashes a small program that drives the servos on command, then asks for what you see
+    and measure: which widths leave each wheel still, wheel turns counted in 20 s at 18
+    widths per servo (wheels off the floor), where a 12 s straight run ends (ruler) and how
+    far a 10 s spin turns (degrees). It solves for each wheel's speed curve on the floor and
+    the wheel base. With --robot the same procedure runs on a simulated robot whose
+    "user" reads with realistic errors (ruler +-0.5 cm, angle +-3 degrees, turns to 1/8).
+
+    \b
+    Examples:
+      stampgen calibrate --port /dev/ttyUSB0 -o mybot.toml
+      stampgen calibrate --robot random:7 -o cal.toml
+      stampgen build --calibration cal.toml && stampgen simulate firmware/... --robot random:7
+    """
+    from stampgen.design.calibrate import calibrate_command
+
+    calibrate_command(robot_spec, port, output, seed, say=lambda s: click.echo(s, err=True),
+                      ask=lambda q: click.prompt(q, default="", show_default=False,
+                                                 err=True))
+
+
 def _terminal_progress() -> Callable[[int, str], Any] | None:
     """A click progress bar on stderr when it is a terminal (stdout stays clean for --json)."""
     if not sys.stderr.isatty():
@@ -703,6 +737,7 @@ _SUMMARIES = {
     "flash": "Download a program to a BASIC Stamp and start it.",
     "monitor": "DEBUG terminal (keystrokes go to DEBUGIN; Ctrl-] quits).",
     "virtual-stamp": "Serve a virtual BS2 on a pty or over RFC 2217.",
+    "calibrate": "Measure your robot; write the calibration file build reads.",
 }
 for _name, _summary in _SUMMARIES.items():
     main.commands[_name].short_help = _summary
