@@ -47,5 +47,5 @@ def test_installed_templates_are_found_without_the_source_tree(wheel: Path,
     assert proc.returncode == 0, proc.stderr
     first, count, line = proc.stdout.splitlines()
     assert Path(first) == site / "stampgen" / "templates"
-    assert int(count) == 5
+    assert int(count) == 6
     assert line == "' {$STAMP BS2}"

@@ -21,8 +21,8 @@ from stampgen.errors import StampgenError, UsageError
 from stampgen.pbasic import tokenize
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-TEMPLATES = ["ir_test", "obstacle_avoidance", "path_following", "servo_centering",
-             "straight_run"]
+TEMPLATES = ["calibration", "ir_test", "obstacle_avoidance", "path_following",
+             "servo_centering", "straight_run"]
 
 
 def test_templates_are_listed() -> None:
@@ -132,7 +132,8 @@ def test_utilities_use_the_textbook_loop() -> None:
         (BuildOptions(targets=((1.0, 1.0),) * 17), "at most 16 fit"),
         (BuildOptions(telemetry=300), "--telemetry = 300"),
         (BuildOptions(stop_radius_cm=0.1), "--stop-radius = 0.1"),
-        (BuildOptions(template="nope"), "unknown template 'nope' (choose from: ir_test,"),
+        (BuildOptions(template="nope"),
+         "unknown template 'nope' (choose from: calibration, ir_test,"),
         (BuildOptions(name="../x"), "--name '../x'"),
     ],
 )
@@ -346,7 +347,7 @@ BAD_FILES = {
         (["--waypoints", "syntax.json"], 1, "syntax.json:1:9: not valid JSON"),
         (["--waypoints", "binary.txt"], 1, "binary.txt: cannot read waypoint file"),
         # templates, names, options
-        (["--template", "nope"], 2, "unknown template 'nope' (choose from: ir_test, "
+        (["--template", "nope"], 2, "unknown template 'nope' (choose from: calibration, ir_test, "
                                     "obstacle_avoidance, path_following, servo_centering, "
                                     "straight_run)"),
         (["--template", "_header"], 2, "unknown template '_header'"),
