@@ -690,15 +690,25 @@ def _world_help() -> str:
               help="Move the simulated right servo's stop point (PULSOUT units).")
 @click.option("--tau-ms", type=float, default=None, metavar="MS",
               help="Wheel speed lag time constant (default 60 ms).")
+@click.option("--robot", "robot_spec", default="ideal", show_default=True, metavar="SPEC",
+              help="The simulated robot: ideal (the model the firmware was built for), "
+                   "random:SEED (one drawn from a population of real Boe-Bots) or FILE.toml.")
+@click.option("--robots", type=int, default=None, metavar="N",
+              help="Monte-Carlo: run on N drawn robots random:SEED.. (--seed); exit 1 unless "
+                   "all succeed.")
+@click.option("--min-success", type=float, default=None, metavar="F",
+              help="With --robots: exit 0 when at least this fraction succeeds.")
 @click.option("--help-world", is_flag=True, help="Show the world file format and the bundled "
               "worlds.")
+@click.option("--help-robot", is_flag=True, help="Show the robot population and file format.")
 @expected_errors
 def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str | None,
                  plot: str | None, as_json: bool, k1: float | None, k2: float | None,
                  template: str | None, fr: float, d: float, hold: int, telemetry: int,
                  stop_radius: float | None,
                  calibration: str | None, noise: bool, seed: int, trim_left: float,
-                 trim_right: float, tau_ms: float | None, help_world: bool) -> None:
+                 trim_right: float, tau_ms: float | None, help_world: bool, robot_spec: str,
+                 robots: int | None, min_success: float | None, help_robot: bool) -> None:
     """Drive a simulated Boe-Bot with the exact firmware image on the virtual BS2.
 
     The image runs on the virtual BASIC Stamp with its pins wired to a simulated robot (servos
@@ -717,21 +727,41 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
       stampgen simulate firmware/path_k1_1_k2_10.bs2 --world square --json
       stampgen simulate --k1 1 --k2 10 --world square_obstacle --trace run.csv
       stampgen simulate --k1 10 --k2 0 --noise --seed 3 --trim-left 5
+      stampgen simulate --k1 1 --k2 10 --robot random:7   one real (imperfect) robot
+      stampgen simulate --k1 1 --k2 10 --robots 50 --seed 1 --plot pop.png --json
       stampgen simulate --help-world                  the world file format
+      stampgen simulate --help-robot                  the robot population and file format
     """
     from stampgen.sim import commands
 
     if help_world:
         click.echo(commands.world_help())
         return
+    if help_robot:
+        from stampgen.sim.population import help_text
+
+        click.echo(help_text())
+        return
     robot = commands.robot_model(calibration)
     params = commands.robot_params(seed, noise, trim_left, trim_right, tau_ms)
+    truth = commands.robot_truth(robot_spec, noise, (trim_left, trim_right), tau_ms)
+    if robots is not None and (truth is not None or trace):
+        raise commands.UsageError("--robots draws its own robots: not with --robot or --trace")
+    if min_success is not None and robots is None:
+        raise commands.UsageError("--min-success goes with --robots N")
     fw = commands.resolve_firmware(firmware, k1, k2, world, template=template, fr=fr, d=d,
                                    hold=hold, telemetry=telemetry, stop_radius=stop_radius,
                                    robot=robot, calibration=calibration)
+    if robots is not None:
+        from stampgen.sim.montecarlo import population_command
+
+        sys.exit(population_command(
+            fw.image, fw.label, commands.mission_world(world), robots, seed, max_time=max_time,
+            plot=plot, as_json=as_json, min_success=min_success, echo=click.echo,
+            echo_err=lambda s: click.echo(s, err=True)))
     out = commands.simulate_command(fw, world, max_time=max_time, trace=trace, plot=plot,
                                     as_json=as_json, robot=robot, params=params, echo=click.echo,
-                                    echo_err=lambda s: click.echo(s, err=True))
+                                    echo_err=lambda s: click.echo(s, err=True), truth=truth)
     sys.exit(commands.mission_exit_code(out))
 
 
@@ -785,6 +815,40 @@ def sweep_cmd(k1_spec: str, k2_spec: str, world: str, max_time: float, period_ms
                            stop_radius=stop_radius, robot=robot, calibration=calibration,
                            top=top, as_json=as_json, csv_path=csv_path, plot=plot,
                            verify=verify, echo=click.echo, progress=_terminal_progress())
+
+
+@main.command("calibrate")
+@click.option("--robot", "robot_spec", metavar="SPEC",
+              help="Calibrate a simulated robot (random:SEED or FILE.toml; see simulate "
+                   "--help-robot) instead of a real one.")
+@_port_option
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              metavar="FILE.toml", help="The calibration file to write (build --calibration).")
+@click.option("--seed", type=int, default=None,
+              help="With --robot: seed of the simulated reading errors (default: the robot's).")
+@expected_errors
+def calibrate_cmd(robot_spec: str | None, port: str | None, output: str,
+                  seed: int | None) -> None:
+    """Measure a Boe-Bot step by step and write the calibration file build reads.
+
+    Flashes a small program that drives the servos on command, then asks for what you see
+    and measure: which widths leave each wheel still, wheel turns counted in 20 s at 18
+    widths per servo (wheels off the floor), where a 12 s straight run ends (ruler) and how
+    far a 10 s spin turns (degrees). It solves for each wheel's speed curve on the floor and
+    the wheel base. With --robot the same procedure runs on a simulated robot whose
+    "user" reads with realistic errors (ruler +-0.5 cm, angle +-3 degrees, turns to 1/8).
+
+    \b
+    Examples:
+      stampgen calibrate --port /dev/ttyUSB0 -o mybot.toml
+      stampgen calibrate --robot random:7 -o cal.toml
+      stampgen build --calibration cal.toml && stampgen simulate firmware/... --robot random:7
+    """
+    from stampgen.design.calibrate import calibrate_command
+
+    calibrate_command(robot_spec, port, output, seed, say=lambda s: click.echo(s, err=True),
+                      ask=lambda q: click.prompt(q, default="", show_default=False,
+                                                 err=True))
 
 
 def _terminal_progress() -> Callable[[int, str], Any] | None:
@@ -852,6 +916,7 @@ _SUMMARIES = {
     "monitor": "DEBUG terminal (keystrokes go to DEBUGIN; Ctrl-] quits).",
     "virtual-stamp": "Serve a virtual BS2 on a pty or over RFC 2217.",
     "config": "Show the settings in force (stampgen.toml) and their source.",
+    "calibrate": "Measure your robot; write the calibration file build reads.",
 }
 for _name, _summary in _SUMMARIES.items():
     main.commands[_name].short_help = _summary

@@ -30,9 +30,15 @@ Model (numbers from ../shared/spec/robot.md §4; each is a field of `RobotParams
   the two counts). Otherwise it reads 1.
 * Whiskers: P5 (left) and P7 (right), wires of `whisker_length_cm` from `whisker_base_cm`,
   yawed ±`whisker_yaw_deg`; a wire touching an obstacle pulls its pin to 0.
+* Obstacles are solid: once per servo loop (each trace row) a body that overlaps an obstacle
+  or a wall is pushed back the shortest way out of it (`geometry.push_out`): the robot stops
+  against it, its wheels slipping, and can back or turn away. `contacts` counts the contacts
+  (each once however long it lasts), `deepest_cm` the deepest overlap before a push.
 * Piezo: every burst on P4 is recorded as (t_s, duration_s, f1, f2).
 * Noise (all off by default, all drawn from one seeded generator): per-wheel speed gain spread,
-  per-read IR misses and false detections, a heading random walk.
+  per-read IR misses and false detections, a heading random walk, per-pulse speed jitter
+  (`jitter`, a fraction), and battery sag (`sag_per_s`: the fraction of speed lost per second
+  since the start). `stampgen.sim.population` draws these for a population of real robots.
 """
 
 from __future__ import annotations
@@ -51,6 +57,7 @@ from stampgen.sim.geometry import (
     Shape,
     cone_distance,
     lower_bound_distance,
+    push_out,
     segment_hits_shape,
 )
 from stampgen.sim.world import Pose, World
@@ -136,6 +143,8 @@ class RobotParams:
     ir_miss: float = 0.0
     ir_false: float = 0.0
     heading_walk_deg: float = 0.0
+    jitter: float = 0.0
+    sag_per_s: float = 0.0
 
 
 class Sample(NamedTuple):
@@ -193,6 +202,7 @@ class BoeBot(Device):
         if p.speed_spread > 0:
             self._gain = [max(0.0, self._rng.gauss(1.0, p.speed_spread)) for _ in range(2)]
         self._tau_us = p.tau_s * 1e6
+        self._imperfect = bool(p.jitter or p.sag_per_s)
         self._half_l = self.robot.wheelbase_cm / 2.0
         self._speed_tables = [
             self._speed_table("left", p.trim_left),
@@ -213,6 +223,10 @@ class BoeBot(Device):
         }
         self._ir_window_us = p.ir_window_us
         self._reach_cache: dict[float, tuple[_Reach, ...]] = {}
+        self._solid = self.world.sensed  # obstacles, and the bounds when they are walls
+        self._touching = False
+        self.contacts = 0
+        self.deepest_cm = 0.0
         # the IR apex's top speed per unit of wheel speed (see _surely_blind)
         self._ir_offset = p.ir_offset_cm  # read per IR burst: off the params dataclass
         self._ir_speed_factor = 1.0 + 2.0 * math.hypot(*p.ir_offset_cm) / self.robot.wheelbase_cm
@@ -246,7 +260,14 @@ class BoeBot(Device):
             speed = table[n]
         else:  # beyond the table (a runaway width): ask the curve itself
             speed = self._speed_table_value("left" if side == 0 else "right", width)
-        event = (t_us + width_us, side, speed * self._gain[side])
+        speed *= self._gain[side]
+        if self._imperfect:
+            p = self.params
+            if p.sag_per_s:
+                speed *= max(0.0, 1.0 - p.sag_per_s * t_us * 1e-6)
+            if p.jitter:
+                speed *= 1.0 + self._rng.gauss(0.0, p.jitter)
+        event = (t_us + width_us, side, speed)
         pend = self._pending
         if pend and pend[-1] > event:  # never on a BS2 (PULSOUT blocks), but keep the order
             bisect.insort(pend, event)
@@ -395,7 +416,24 @@ class BoeBot(Device):
 
     # ---- motion ----------------------------------------------------------------------------------
 
+    def _collide(self) -> None:
+        """Push the body out of every obstacle and wall it overlaps (see the module docstring)."""
+        r = self.params.body_radius_cm
+        touching = False
+        for shape in self._solid:
+            x, y, pen = push_out(self.x, self.y, r, shape)
+            if pen > 0.0:
+                touching = True
+                self.x, self.y = x, y
+                if pen > self.deepest_cm:
+                    self.deepest_cm = pen
+        if touching and not self._touching:
+            self.contacts += 1
+        self._touching = touching
+
     def _record(self, t_us: float) -> None:
+        if self._solid:
+            self._collide()
         self.samples.append(
             Sample(
                 t_us / 1e6,
