@@ -8,6 +8,10 @@ API (stable; other parts of stampgen build on it):
   `.eeprom_writes`.
 * `emulate(source_or_image, max_time=..., input=b"") -> EmulationResult` (`.debug` bytes, `.reason`,
   `.time_us`, `.statements`, `.machine`).
+* `VMError`: a run that cannot go on (an undecodable instruction reached) raises it from `run` /
+  `emulate` with `.address` (bit address), `.time_us`, `.statements` and `.debug` (the output
+  until then). The VM runs every program the tokenizer accepts: it has no limit of its own on
+  list lengths or expression sizes (the 2 KB image is the only one).
 * `Device` (stampgen.vm.devices): what simulated hardware implements; DEBUG bytes reach devices as
   `serial(t, 16, byte, 9600)` events as they are sent.
 * `disassemble(image)` (stampgen.vm.disasm): the decoded program with bit addresses.
@@ -58,6 +62,9 @@ chosen here and tested in tests/test_vm_unknowns.py:
 16. Timing (stampgen.vm.timing): an instruction's action happens after its fetch cost; an input
     read by an expression (`x = IN9` right after FREQOUT) is sampled at the end of that
     statement's fetch (180 µs for a LET of one pin).
+17. A number formatter word whose low nibble is 15 selects base 16 - 15 = 1, which no formatter
+    the tokenizer writes has (DEC 10, HEX 16, BIN 2; tokens.md §4.2): DEBUG/SEROUT and SERIN
+    refuse it as undecodable (VMError naming the bit address when execution reaches it).
 """
 
 from stampgen.vm.devices import Device

@@ -16,7 +16,7 @@ from stampgen.errors import StampgenError, UsageError
 from stampgen.files import write_atomic
 from stampgen.vm.devices import Device
 from stampgen.vm.emulate import load_program, run_stats
-from stampgen.vm.machine import Machine, StopReason
+from stampgen.vm.machine import Machine, StopReason, VMError
 
 _ESCAPES = {"r": "\r", "n": "\n", "t": "\t", "\\": "\\", "0": "\0"}
 
@@ -105,6 +105,12 @@ def emulate_command(program: str, max_time: float, input_text: str | None,
     start = time.perf_counter()
     try:
         reason = m.run(until_us=max_time * 1e6)
+    except VMError as exc:  # the DEBUG output until then is out already; say where it stopped
+        sys.stdout.buffer.flush()
+        if exc.debug and exc.debug[-1] != 10 and sys.stdout.isatty():
+            sys.stdout.buffer.write(b"\n")  # the error line must not overwrite the last one
+            sys.stdout.buffer.flush()
+        raise VMError(stopped_message(exc)) from None
     finally:
         sys.stdout.buffer.flush()
         if trace is not None:  # also when the VM stops with an error: the events up to it
@@ -122,6 +128,14 @@ def emulate_command(program: str, max_time: float, input_text: str | None,
     if reason is StopReason.CRASH:  # "the program will most likely crash" (M22 p.461)
         raise StampgenError(f"the program wrote over its own code with WRITE and crashed at "
                             f"{m.time_us / 1e6:.6f} s: {m.crash_message}")
+
+
+def stopped_message(exc: VMError) -> str:
+    """The one line for a run that stopped with a VMError: when, after how many statements, and
+    why (the reason names the bit address, as `stampgen disasm` lists it; its EEPROM byte too)."""
+    where = f" (EEPROM byte ${2047 - exc.address // 8:03X})" if 0 <= exc.address < 16384 else ""
+    return (f"the program stopped at {exc.time_us / 1e6:.6f} s after {exc.statements} "
+            f"statements: {exc.message}{where}")
 
 
 def disasm_command(program: str, items: bool = False) -> None:

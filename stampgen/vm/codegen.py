@@ -50,12 +50,27 @@ _MASKS = (1, 15, 255, 0xFFFF)
 _T_WORD = re.compile(r"\bt\b")
 _TIMED = re.compile(r"t(, _\w+)* \+?= ")  # a line that advances the clock by a run-time duration
 
+#: deepest expression tree written as one Python expression. A deeper one (a valid PBASIC
+#: expression has up to 70 items, a damaged or hand-made stream any number) has its subtrees
+#: computed into temporaries first: Python refuses 200 nested parentheses ("too many nested
+#: parentheses") and a node adds up to 3; `val` also recurses once per level.
+MAX_DEPTH = 32
+#: LOOKDOWN lists longer than this compile to flat `if`s instead of one if/elif chain, which
+#: Python's compiler nests once per `elif` (a 2 KB image can hold about 1,800 items)
+MAX_ELIF = 256
+
 # Expression nodes are tuples: ('c', value) constant, ('r', size, addr) variable read,
-# ('ri', size, base, index) indexed read, ('u', op, a), ('b', op, a, b), ('v', python_name).
+# ('ri', size, base, index, depth) indexed read, ('u', op, a, depth), ('b', op, a, b, depth),
+# ('v', python_name) a value already computed; depth is the node's height in the tree.
 
 
 def _is_const(n: tuple) -> bool:
     return n[0] == "c"
+
+
+def _height(n: tuple) -> int:
+    """Levels of operators and indexed reads in the node's tree (0 for a leaf)."""
+    return n[-1] if n[0] in ("u", "b", "ri") else 0
 
 
 def _below_16(n: tuple) -> bool:
@@ -164,15 +179,16 @@ class BlockCompiler:
             elif k == "read":
                 if it.indexed:
                     idx = stack.pop() if stack else ("c", 0)
-                    stack.append(("ri", it.size, it.addr, idx))
+                    self._push(stack, ("ri", it.size, it.addr, idx, _height(idx) + 1), lines)
                 else:
                     stack.append(("r", it.size, it.addr))
             elif k == "unary":
-                stack.append(("u", it.value, stack.pop() if stack else ("c", 0)))
+                a = stack.pop() if stack else ("c", 0)
+                self._push(stack, ("u", it.value, a, _height(a) + 1), lines)
             elif k == "binary":
                 b = stack.pop() if stack else ("c", 0)
                 a = stack.pop() if stack else ("c", 0)
-                stack.append(("b", it.value, a, b))
+                self._push(stack, ("b", it.value, a, b, max(_height(a), _height(b)) + 1), lines)
             else:  # write
                 idx = (stack.pop() if stack else ("c", 0)) if it.indexed else None
                 if stack:
@@ -182,15 +198,30 @@ class BlockCompiler:
                 else:
                     val = "0"
                 # later items must see the values pushed before this store
-                for i, node in enumerate(stack):
-                    if not _is_const(node) and node[0] != "v":
-                        name = self._fresh()
-                        lines.append(f"{name} = {self.val(node)}")
-                        stack[i] = ("v", name)
+                self._spill(stack, lines)
                 if idx is None:
                     lines.extend(write_code(it.size, it.addr, val))
                 else:
                     lines.append(f"WR(t, {it.size}, {it.addr} + {self.val(idx)}, {val})")
+
+    def _spill(self, stack: list, lines: list) -> None:
+        """Compute every non-constant value on the stack into a temporary, bottom first (the
+        order the BS2 evaluates them in), so that what runs next cannot change them."""
+        for i, node in enumerate(stack):
+            if not _is_const(node) and node[0] != "v":
+                name = self._fresh()
+                lines.append(f"{name} = {self.val(node)}")
+                stack[i] = ("v", name)
+
+    def _push(self, stack: list, node: tuple, lines: list) -> None:
+        """Push an operator node; one deeper than MAX_DEPTH is computed into a temporary first
+        (after the values below it, to keep the evaluation order)."""
+        if node[-1] > MAX_DEPTH:
+            self._spill(stack, lines)
+            name = self._fresh()
+            lines.append(f"{name} = {self.val(node)}")
+            node = ("v", name)
+        stack.append(node)
 
     def val(self, n: tuple) -> str:
         """Python expression for a node's 16-bit value."""
@@ -362,8 +393,19 @@ class BlockCompiler:
             # an if/elif chain: items compared in order, the first match stored, and nothing
             # allocated (no tuple, no iterator) when it runs
             lines.append(f"_x = {args[-1]}")
+            pycmp = _PYCMP.get(cmp, "==")
+            if len(vals) > MAX_ELIF:  # flat: the first match is kept, later items not compared
+                lines.append("_k = -1")
+                lines.append(f"if _x {pycmp} {vals[0]}: _k = 0")
+                lines.extend(f"if _k < 0 and _x {pycmp} {v}: _k = {k}"
+                             for k, v in enumerate(vals) if k)
+                lines.append("if _k >= 0:")
+                body = []
+                self.store(wr, "_k", body)
+                lines.extend("    " + b for b in body)
+                return None
             for k, v in enumerate(vals):
-                lines.append(f"{'elif' if k else 'if'} _x {_PYCMP.get(cmp, '==')} {v}:")
+                lines.append(f"{'elif' if k else 'if'} _x {pycmp} {v}:")
                 body = []
                 self.store(wr, str(k), body)
                 lines.extend("    " + b for b in body)
@@ -488,6 +530,24 @@ class BlockCompiler:
     def compile_block(self, stream: Stream, addr: int, slots: list[int]) -> Block:
         """Decode and compile the block at `addr` (DecodeError if its first instruction fails).
 
+        Should Python refuse the generated code (it never did for any image tried, but a limit of
+        its compiler must not become a traceback), the block is made again of one instruction,
+        and if even that fails the instruction is refused as a DecodeError naming its address.
+        """
+        try:
+            return self._compile_block(stream, addr, slots, MAX_BLOCK)
+        except (SyntaxError, RecursionError, MemoryError):
+            pass
+        try:
+            return self._compile_block(stream, addr, slots, 1)
+        except (SyntaxError, RecursionError, MemoryError) as exc:
+            raise DecodeError(addr, "the instruction is too large for the VM's compiler "
+                                    f"({type(exc).__name__}: {exc})") from None
+
+    def _compile_block(self, stream: Stream, addr: int, slots: list[int],
+                       limit: int) -> Block:
+        """`compile_block` with at most `limit` instructions in the block.
+
         The block is a trace: it follows GOTO and GOSUB targets, and a RETURN whose GOSUB is in
         the same trace, into one function; conditional jumps (IF, NEXT, BUTTON) become side
         exits and the trace goes on with the fall-through. A jump back to the block's own start
@@ -521,7 +581,7 @@ class BlockCompiler:
             body.append(f"{indent}return {target}, {tpart}")
 
         while True:
-            if pos in visited or done >= MAX_BLOCK:
+            if pos in visited or done >= limit:
                 exit_to(pos)
                 break
             try:

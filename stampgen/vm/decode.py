@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from stampgen.errors import StampgenError
+from stampgen.pbasic.bitstream import EEPROM_SIZE, MAX_PROGRAM_BITS
 from stampgen.pbasic.opcodes import (
     ADDRESS_BITS,
     FMT_BASE,
@@ -63,8 +64,11 @@ from stampgen.pbasic.opcodes import (
     WAIT_MARK,
 )
 
-EEPROM_SIZE = 2048
-STREAM_BITS = EEPROM_SIZE * 8
+#: the tokenizer's own limit on a program, the only bound on an instruction's items and lists:
+#: it has no limit on list lengths, and its one on expressions (MAX_EXPRESSION_BITS per
+#: expression, tokens.md §2.6) cannot be applied to the pushes, where expressions run together.
+#: Every item or list element takes at least one bit, so the stream's end stops every loop.
+STREAM_BITS = MAX_PROGRAM_BITS
 
 #: opcodes this VM executes (tokens.md §3, BS2 column)
 KNOWN_OPCODES = frozenset(
@@ -199,7 +203,7 @@ class Stream:
             raise StampgenError(
                 f"a BS2 EEPROM image is {EEPROM_SIZE} bytes, this one has {len(eeprom)}"
             )
-        self.bits = "".join(format(b, "08b") for b in reversed(bytes(eeprom)))
+        self.bits = format(int.from_bytes(bytes(eeprom), "little"), f"0{STREAM_BITS}b")
 
     def read(self, pos: int, n: int, start: int) -> int:
         """n bits at pos, MSB first; `start` names the instruction in errors."""
@@ -209,9 +213,17 @@ class Stream:
 
     def address(self, pos: int, start: int) -> int:
         """A 14-bit address field: 3 low bits, then 11 bits of addr >> 3 (tokens.md §1.3)."""
-        low = self.read(pos, 3, start)
-        high = self.read(pos + 3, 11, start)
-        return (high << 3) | low
+        v = self.read(pos, 14, start)
+        return ((v & 0x7FF) << 3) | (v >> 11)
+
+    def addresses(self, pos: int, n: int) -> list[int]:
+        """n consecutive address fields from pos (the GOSUB return table)."""
+        if pos + 14 * n > STREAM_BITS:
+            raise DecodeError(pos, "the stream runs past the end of the EEPROM "
+                                   f"(bit {pos + 14 * n})")
+        bits = self.bits
+        return [((v & 0x7FF) << 3) | (v >> 11)
+                for v in (int(bits[p:p + 14], 2) for p in range(pos, pos + 14 * n, 14))]
 
     def item(self, pos: int, start: int) -> tuple[Item, int]:
         """Decode one item at pos; returns it and the position after it."""
@@ -239,10 +251,10 @@ class Stream:
 
     def expr(self, pos: int, start: int) -> tuple[tuple[Item, ...], int]:
         """An inline expression `item {1 item} 0` (tokens.md §4, E0)."""
-        return self.sequence(pos, start, lambda p: self.item(p, start), "an inline expression")
+        return self.sequence(pos, start, lambda p: self.item(p, start))
 
-    def sequence(self, pos: int, start: int, element: Callable[[int], tuple[Any, int]],
-                 what: str = "a list") -> tuple[tuple, int]:
+    def sequence(self, pos: int, start: int,
+                 element: Callable[[int], tuple[Any, int]]) -> tuple[tuple, int]:
         """Elements each followed by a bit: 1 if another follows, 0 after the last (the shape
         of inline expressions and of the lists `L{...}`)."""
         out = []
@@ -253,8 +265,6 @@ class Stream:
             pos += 1
             if not more:
                 return tuple(out), pos
-            if len(out) > 256:
-                raise DecodeError(start, f"{what} never ends")
 
     def write_ref(self, pos: int, start: int) -> tuple[tuple[Item, ...], int]:
         """A `Wr(v)` field: an inline expression whose last item writes a variable."""
@@ -381,8 +391,6 @@ def decode_at(stream: Stream, addr: int) -> Instr:
             break
         it, pos = stream.item(pos, addr)
         pushes.append(it)
-        if len(pushes) > 64:
-            raise DecodeError(addr, "more than 64 expression items before an instruction")
     op = stream.read(pos, 6, addr)
     pos += 6
     if op not in KNOWN_OPCODES:
@@ -433,6 +441,15 @@ def _store_ref(addr: int, wr: tuple[Item, ...]) -> None:
         raise DecodeError(addr, "a variable to store into has extra items")
 
 
+def _check_base(addr: int, fmt: int) -> None:
+    """Refuse a number formatter whose low nibble is 15: base 16 - 15 = 1, which no formatter
+    the tokenizer writes has and whose firmware behaviour is unknown (stampgen.vm, choice 17);
+    in base 1 the digit loop would never end."""
+    if fmt & 15 == 15:
+        raise DecodeError(addr, f"number formatter ${fmt:04X} selects base 1 (no BS2 formatter "
+                                "does: DEC is base 10, HEX 16, BIN 2)")
+
+
 def _check_stack(addr: int, pushes: tuple[Item, ...], op: int, fields: tuple) -> None:
     """Refuse an instruction whose items do not fit its stack layout (a corrupt stream).
 
@@ -462,10 +479,15 @@ def _check_stack(addr: int, pushes: tuple[Item, ...], op: int, fields: tuple) ->
     elif op in (OP_SEROUT_NOFLOW, OP_SEROUT_FLOW):
         for e in fields[0]:
             _values(addr, e, (1, 2, 3), "an output item")
+            vals = _static_values(e)
+            if len(vals) == 2 and vals[0] is not None and vals[0] & FMT_BASE:
+                _check_base(addr, vals[0])
     elif op in (OP_SERIN_NOFLOW, OP_SERIN_FLOW):
         for e, wr in fields[0]:
             if e is not None:
                 vals = _static_values(e)
+                if is_number_input(e):
+                    _check_base(addr, vals[-2])
                 if len(vals) < 2 or (vals[-2] == WAIT_MARK and len(vals) != (vals[-1] or 0) + 2):
                     raise DecodeError(addr, "an input item has the wrong number of values")
                 if vals[-2] is None:

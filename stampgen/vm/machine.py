@@ -104,7 +104,18 @@ def _with_parity(b: int) -> int:
 
 
 class VMError(StampgenError):
-    """The program cannot go on (an undecodable instruction was reached)."""
+    """The program cannot go on (an undecodable instruction was reached).
+
+    Raised by `Machine.run` with where and when it stopped, so that nothing the program did
+    before is lost: `address` (the bit address it could not run), `time_us`, `statements`, and
+    `debug`, every byte sent to the programming port until then. A VMError from `Machine(...)`
+    itself (an undecodable header) has address 0 and no output.
+    """
+
+    address: int = 0
+    time_us: int = 0
+    statements: int = 0
+    debug: bytes = b""
 
 
 class StopReason(str, enum.Enum):
@@ -209,6 +220,10 @@ class Machine:
         #: why the program crashed (StopReason.CRASH): the decode error at the bad address
         self.crash_message: str | None = None
         self._code_modified = False
+        self._loaded = bytes(eeprom)  # the image as loaded, whose code a WRITE may overwrite
+        #: lowest byte of the program as loaded (reachable code), to tell a WRITE into code;
+        #: found at the first WRITE that changes a byte (most programs never write)
+        self._program_low: int | None = None
         self._fns: list = [None] * N_PCS
         self._code_low = EEPROM_SIZE
         self._env = self._make_env()
@@ -314,6 +329,10 @@ class Machine:
                 pc, t = f(t)
         except _Halt:
             pass
+        except VMError as exc:  # where it stopped, and the output until then
+            exc.address, exc.time_us, exc.statements = pc, t, self._executed[0]
+            exc.debug = bytes(self._debug)
+            raise
         finally:
             self._pc, self._t = pc, t
         if pc == END_PC:
@@ -389,13 +408,10 @@ class Machine:
         entry = _code_cache(self._image_key)
         slots = entry.get("slots")
         if slots is None:
-            slots = entry["slots"] = [self._stream.address(14 * k, 14 * k) for k in range(256)]
+            slots = entry["slots"] = self._stream.addresses(0, 256)
         self._slots[:] = slots
         self._fns[:N_ADDRESSES] = [None] * N_ADDRESSES  # in place: run() holds the list
         self._code_low = min(EEPROM_SIZE, 2047 - (start - 1) // 8)
-        if not hasattr(self, "_program_low"):
-            # lowest byte of the program as loaded (reachable code), to tell a WRITE into code
-            self._program_low = _program_low_of(self._image_key, start)
         if not hasattr(self, "_pc"):
             self._pc = start
 
@@ -783,6 +799,8 @@ class Machine:
         bits); True when it changed compiled code, which is then dropped for recompilation."""
         self.eeprom[loc] = value
         self._stream_dirty = True  # blocks compiled from now on see the new byte
+        if self._program_low is None:
+            self._program_low = _program_low_of(self._loaded, self._start)
         if loc >= self._program_low:
             self._code_modified = True
         if loc >= self._code_low:

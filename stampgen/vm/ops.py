@@ -103,9 +103,12 @@ def format_number(fmt: int, value: int) -> bytes:
     fmt = 0x100 | fixed<<9 | signed<<10 | indicated<<11 | (16-digits)<<4 | (16-base).
     Without a digit count no leading zeros are sent; with one, exactly that many digits (padded with
     0s, excess leading digits dropped: DEC4 56422 -> 6422). Signed forms put '-' before the '$'/'%'
-    prefix; a non-negative value gets no sign and no space.
+    prefix; a non-negative value gets no sign and no space. Base 1 (low nibble 15) is a
+    ValueError: its digit loop would never end.
     """
     base = 16 - (fmt & 15) or 16
+    if base == 1:  # the decoder refuses such formatters (stampgen.vm, choice 17)
+        raise ValueError(f"formatter ${fmt:04X} selects base 1")
     digits = 16 - ((fmt >> 4) & 15)
     value &= MASK
     out = ""
