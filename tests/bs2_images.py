@@ -81,8 +81,8 @@ def label_value(addr: int) -> int:
 @dataclass
 class Ref:
     """An address field to fill in once every instruction's position is known: `target` is an
-    instruction index, or ('bit', address) for a fixed address, or ('end', index) for the bit
-    after instruction `index` (a GOSUB's return slot, a NX field)."""
+    instruction index, ('bit', address) a fixed address, ('end', index) the bit after
+    instruction `index` (a GOSUB's return slot) or ('next',) the bit after the field (NX)."""
 
     target: object
 
@@ -123,18 +123,20 @@ def assemble(instructions: list[Instruction], gosubs: int = 0,
     if pos > STREAM_BITS:
         raise ValueError(f"the program has {pos} bits, more than the EEPROM's {STREAM_BITS}")
 
-    def resolve(ref: Ref) -> int:
+    def resolve(pos: int, ref: Ref) -> int:
         t = ref.target
-        if isinstance(t, tuple):
-            return t[1] if t[0] == "bit" else ends[t[1]]
-        return starts[t]
+        if not isinstance(t, tuple):
+            return starts[t]
+        if t[0] == "next":
+            return pos + 14
+        return t[1] if t[0] == "bit" else ends[t[1]]
 
     bits = [address(start)]
     for gid in range(1, gosubs + 1):
         k = (slot_of or {}).get(gid)
         bits.append(address(ends[k] if k is not None else start))
     for p in parts:
-        bits.append(address(resolve(p[1])) if isinstance(p, tuple) else p)
+        bits.append(address(resolve(*p)) if isinstance(p, tuple) else p)
     text = "".join(bits)
     text += "0" * (-len(text) % 8)
     image = bytearray(EEPROM_SIZE)
@@ -151,6 +153,10 @@ class Generator:
 
     def __init__(self, rng: random.Random) -> None:
         self.rng = rng
+        #: set once the image holds something the tokenizer never writes that may stop the VM
+        #: with a VMError: a jump to a random bit address, a base-1 formatter, a GOSUB ID
+        #: without a return slot
+        self.wild = False
 
     # values
     def const_value(self) -> int:
@@ -235,9 +241,11 @@ class Generator:
     # serial items
     def formatter(self) -> int:
         rng = self.rng
-        return (oc.FMT_BASE | rng.choice((0, oc.FMT_FIXED)) | rng.choice((0, oc.FMT_SIGNED))
-                | rng.choice((0, oc.FMT_INDICATED)) | rng.randrange(16) << 4
-                | rng.choice((6, 0, 14, rng.randrange(16))))
+        fmt = (oc.FMT_BASE | rng.choice((0, oc.FMT_FIXED)) | rng.choice((0, oc.FMT_SIGNED))
+               | rng.choice((0, oc.FMT_INDICATED)) | rng.randrange(16) << 4
+               | rng.choice((6, 0, 14, rng.randrange(16))))
+        self.wild |= fmt & 15 == 15
+        return fmt
 
     def output_item(self) -> str:
         rng = self.rng
@@ -284,6 +292,7 @@ class Generator:
 
         def lbl(starts: list[int]) -> list[str]:
             if rng.random() < 0.1:
+                self.wild = True
                 return [const(label_value(rng.randrange(STREAM_BITS)))]
             return [const(label_value(rng.choice(starts)))]
 
@@ -307,8 +316,9 @@ class Generator:
         return self.rng.choice((16, 16, self.rng.randrange(16)))
 
 
-def random_image(rng: random.Random, n: int | None = None) -> bytes:
-    """A random well-formed image of about `n` instructions (random when None)."""
+def random_image(rng: random.Random, n: int | None = None) -> tuple[bytes, bool]:
+    """A random well-formed image of `n` instructions and an END (n random when None), and
+    whether it is wild (see Generator.wild). ValueError if it does not fit in the EEPROM."""
     g = Generator(rng)
     if n is None:
         n = rng.randint(1, 7)
@@ -318,6 +328,7 @@ def random_image(rng: random.Random, n: int | None = None) -> bytes:
 
     def target() -> Ref:
         if rng.random() < 0.05:
+            g.wild = True
             return Ref(("bit", rng.randrange(STREAM_BITS)))
         return Ref(rng.randrange(n + 1))
 
@@ -355,13 +366,14 @@ def random_image(rng: random.Random, n: int | None = None) -> bytes:
             gid = len(slot_of) + 1
             slot_of[gid] = k
             if rng.random() < 0.05:
-                gid = rng.randrange(256)  # a return slot the header does not have
+                gid = rng.randrange(256)  # mostly a return slot the header does not have
+                g.wild |= gid > gosubs
             p.append(format(gid, "08b"))
             p.append(target())
         elif op in (oc.OP_SLEEP, oc.OP_NAP, oc.OP_WRITE):
-            p.append(Ref(("end", k)) if rng.random() < 0.9 else target())
+            p.append(Ref(("next",)))  # NX
         elif op == oc.OP_READ:
-            p.append(target())  # NX: ignored by the VM
+            p.append(Ref(("next",)))  # NX
             p.append(g.wr())
         elif op == oc.OP_NEXT:
             p.append(g.e0_values(2))
@@ -391,7 +403,8 @@ def random_image(rng: random.Random, n: int | None = None) -> bytes:
             p.append(g.wr())
             p.append(target())
     program.append(Instruction([opcode(oc.OP_END)]))  # what the tokenizer appends
-    return assemble(program, gosubs, slot_of)
+    image = assemble(program, gosubs, slot_of)
+    return image, g.wild
 
 
 def oc_known() -> frozenset[int]:
