@@ -19,6 +19,7 @@ from stampgen.cli import main
 from stampgen.pbasic import PBasicError, tokenize
 from stampgen.pbasic import opcodes as oc
 from stampgen.vm import Machine, StopReason, VMError, codegen, emulate, machine
+from stampgen.vm.devices import EventLog
 from stampgen.vm.ops import format_number
 
 HEAD = "' {$STAMP BS2}\n' {$PBASIC 2.5}\nx VAR Word\n"
@@ -264,3 +265,24 @@ def test_emulate_prints_the_output_then_where_it_stopped(tmp_path: Path) -> None
     address = 14 + bits(debug(*text("hello\r")))
     assert f"after 1 statements: cannot decode the program at bit address {address}:" in err[0]
     assert f"(EEPROM byte ${2047 - address // 8:03X})" in err[0]
+
+
+# ---- no wall-time work for pins nothing drives ------------------------------------------------
+
+
+def test_count_pulsin_rctime_skip_sampling_when_no_device_drives_a_pin(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # `stampgen emulate` always attaches its DEBUG printer, a device that drives no pin; COUNT
+    # 0, 65535 sampled it every 4 µs: 16 million calls, a dozen wall seconds, to read 0
+    calls = []
+    real = Machine._sample
+    monkeypatch.setattr(Machine, "_sample", lambda self, t, pin: calls.append(t) or real(
+        self, t, pin))
+    src = HEAD + "COUNT 0, 65535, x\nDEBUG DEC x\nPULSIN 1, 1, x\nDEBUG DEC x\n" \
+        "RCTIME 2, 0, x\nDEBUG DEC x, DEC INS\n"
+    with wall_limit(20):
+        result = emulate(src, max_time=100, devices=[EventLog()])
+    # an undriven input reads 0: no cycles, no pulse (0 after the 131 ms limit), and RCTIME
+    # in state 0 times the 0 for 131,070 µs, which is 65535 units, over the limit: 0
+    assert result.debug == b"0000" and result.reason is StopReason.END
+    assert calls == []

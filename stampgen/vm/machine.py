@@ -520,7 +520,7 @@ class Machine:
         """INS: output pins read their own latch, inputs read the devices."""
         dirs, outs = self._words[2], self._words[1]
         value = outs & dirs
-        if self._devices:
+        if self._on_sample:  # else every input reads 0
             for p in range(16):
                 if not dirs >> p & 1 and self._sample(t, p):
                     value |= 1 << p
@@ -593,7 +593,7 @@ class Machine:
 
     def _wait_level(self, t: int, pin: int, level: int, limit_us: int, step: int = 2) -> int | None:
         """First time ≥ t (in `step` µs) at which the pin reads `level`, or None within limit_us."""
-        if not self._devices:
+        if not self._on_sample:  # no device drives any pin: all read 0
             return t if level == 0 else None
         end = t + limit_us
         while t <= end:
@@ -625,7 +625,7 @@ class Machine:
         p = pin & 15
         self._set_pin(t, p, 0, None)
         s = state & 1
-        level = self._sample(t, p) if self._devices else 0
+        level = self._sample(t, p) if self._on_sample else 0
         if level != s:
             return t + 2, 1
         t1 = self._wait_level(t, p, 1 - s, 131_070)
@@ -638,7 +638,7 @@ class Machine:
         p = pin & 15
         self._set_pin(t, p, 0, None)
         end = t + ms * 1000
-        if not self._devices:
+        if not self._on_sample:
             return end, 0
         cycles = 0
         first = last = self._sample(t, p)
