@@ -263,7 +263,7 @@ def test_emulate_prints_the_output_then_where_it_stopped(tmp_path: Path) -> None
     err = res.stderr.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("stampgen: error: the program stopped at 0.00")
     address = 14 + bits(debug(*text("hello\r")))
-    assert f"after 1 statements: cannot decode the program at bit address {address}:" in err[0]
+    assert f"after 1 statement: cannot decode the program at bit address {address}:" in err[0]
     assert f"(EEPROM byte ${2047 - address // 8:03X})" in err[0]
 
 

@@ -134,8 +134,9 @@ def stopped_message(exc: VMError) -> str:
     """The one line for a run that stopped with a VMError: when, after how many statements, and
     why (the reason names the bit address, as `stampgen disasm` lists it; its EEPROM byte too)."""
     where = f" (EEPROM byte ${2047 - exc.address // 8:03X})" if 0 <= exc.address < 16384 else ""
-    return (f"the program stopped at {exc.time_us / 1e6:.6f} s after {exc.statements} "
-            f"statements: {exc.message}{where}")
+    n = exc.statements
+    return (f"the program stopped at {exc.time_us / 1e6:.6f} s after {n} "
+            f"statement{'' if n == 1 else 's'}: {exc.message}{where}")
 
 
 def disasm_command(program: str, items: bool = False) -> None:
