@@ -28,7 +28,7 @@ from bs2_images import random_image
 
 from stampgen.errors import StampgenError
 from stampgen.pbasic import PBasicError, tokenize
-from stampgen.vm import Machine, StopReason, VMError, emulate
+from stampgen.vm import Machine, StopReason, VMError, codegen, emulate, machine
 from stampgen.vm.disasm import disassemble
 
 IMAGES = int(os.environ.get("STAMPGEN_FUZZ_IMAGES", "5000"))
@@ -240,3 +240,34 @@ def test_random_pbasic_that_compiles_runs_without_a_vm_error() -> None:
         assert result.reason in tuple(StopReason), src
         ran[result.reason.value] += 1
     assert sum(ran.values()) - ran["refused by the tokenizer"] > PROGRAMS // 2, ran
+
+
+def _outcome(image: bytes) -> tuple:
+    machine._CODE_CACHE.clear()  # compile again, with the current MAX_DEPTH
+    m = Machine(image)
+    m.feed_input(INPUT)
+    m.close_input()
+    try:
+        reason: object = m.run(until_us=20_000)
+    except VMError as exc:
+        reason = exc.message
+    return reason, m.debug_output, m.ram, m.time_us, m.statements, bytes(m.eeprom)
+
+
+def test_temporaries_for_deep_expressions_change_no_result(monkeypatch: pytest.MonkeyPatch) -> None:
+    # every operator node through a temporary (MAX_DEPTH 1) against the default: the same
+    # output, RAM, clock, statement count and EEPROM on random images
+    rng = random.Random(31)
+    images = []
+    while len(images) < 200:
+        try:
+            images.append(random_image(rng)[0])
+        except ValueError:
+            continue
+    normal = [_outcome(image) for image in images]
+    monkeypatch.setattr(codegen, "MAX_DEPTH", 1)
+    try:
+        spilled = [_outcome(image) for image in images]
+    finally:
+        machine._CODE_CACHE.clear()
+    assert spilled == normal
