@@ -108,7 +108,9 @@ def emulate(
     """Run a program on a fresh virtual BS2 until END/STOP, `max_time` virtual seconds, or until
     it waits for more input than `input` holds.
 
-    `input` is everything DEBUGIN / SERIN 16 will receive (no more comes afterwards).
+    `input` is everything DEBUGIN / SERIN 16 will receive (no more comes afterwards). A program
+    that reaches an undecodable instruction raises VMError, whose `.debug` holds the output
+    until then and `.address` / `.time_us` / `.statements` say where and when it stopped.
     """
     m = Machine(image_of(source_or_image))
     for d in devices or ():
