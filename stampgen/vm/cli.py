@@ -215,7 +215,12 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
     except BaseException as exc:  # a VM error ends the trace too; Ctrl-C: FILE.partial
         if trace is not None:
             trace.close(finished=isinstance(exc, VMError))
-        raise
+        if not isinstance(exc, VMError):
+            raise
+        # the DEBUG output until then is out already; say where it stopped
+        if render is None and exc.debug and exc.debug[-1] != 10 and _is_tty(sys.stdout):
+            out.write(b"\n")  # the error line must not overwrite the last one
+        raise VMError(stopped_message(exc)) from None
     finally:
         if terminal is not None:
             terminal.stop()
@@ -253,6 +258,15 @@ def _renderer(mode: str) -> Callable[[bytes | None], bytes]:
         return text.encode("utf-8")
 
     return render
+
+
+def stopped_message(exc: VMError) -> str:
+    """The one line for a run that stopped with a VMError: when, after how many statements, and
+    why (the reason names the bit address, as `stampgen disasm` lists it; its EEPROM byte too)."""
+    where = f" (EEPROM byte ${2047 - exc.address // 8:03X})" if 0 <= exc.address < 16384 else ""
+    n = exc.statements
+    return (f"the program stopped at {exc.time_us / 1e6:.6f} s after {n} "
+            f"statement{'' if n == 1 else 's'}: {exc.message}{where}")
 
 
 def disasm_command(program: str, items: bool = False) -> None:
