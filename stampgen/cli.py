@@ -255,9 +255,9 @@ def flash_cmd(**options: Any) -> None:
     \b
     Examples:
       stampgen flash firmware/path_k1_1_k2_10.bs2 --monitor
-      stampgen flash prog.pkt --port /dev/ttyUSB0
-      stampgen flash prog.bs2 --port bs2sim://        # a virtual Stamp in this process
-      STAMPGEN_PORT=COM4 stampgen flash prog.bs2
+      stampgen flash examples/hello.bs2 --port /dev/ttyUSB0
+      stampgen flash examples/hello.bs2 --port bs2sim://    # a virtual Stamp in this process
+      STAMPGEN_PORT=COM4 stampgen flash examples/hello.bs2
     """
     from stampgen.bridge import commands
 
@@ -280,6 +280,7 @@ def identify_cmd(**options: Any) -> None:
     \b
     Examples:
       stampgen identify --port /dev/ttyUSB0
+      stampgen virtual-stamp --rfc2217 4000      # in another terminal
       stampgen identify --port rfc2217://127.0.0.1:4000 --trace
     """
     from stampgen.bridge import commands
@@ -297,7 +298,12 @@ def ports_cmd(show_all: bool, as_json: bool) -> None:
 
     \b
     A '*' marks a Parallax board or an FTDI adapter (VID 0403); when exactly one is present,
-    --port may be omitted everywhere.  Example:  stampgen ports
+    --port may be omitted everywhere.
+
+    \b
+    Examples:
+      stampgen ports
+      stampgen ports --all --json
     """
     from stampgen.bridge import commands
 
@@ -338,6 +344,7 @@ def monitor_cmd(**options: Any) -> None:
     Examples:
       stampgen monitor --port /dev/ttyUSB0
       echo 42 | stampgen monitor --port /dev/pts/3 --duration 5
+      stampgen build --telemetry 10              # firmware that reports its pose
       stampgen monitor --csv run.csv --record firmware/path_k1_1_k2_10_tlm_10.json
     """
     from stampgen.bridge import commands
@@ -390,9 +397,9 @@ def virtual_stamp_cmd(**options: Any) -> None:
     \b
     Examples:
       stampgen virtual-stamp --pty                      # prints e.g. /dev/pts/7
-      stampgen flash prog.bs2 --port /dev/pts/7 --monitor
-      stampgen virtual-stamp --rfc2217 4000 --fault nak2@3
-      stampgen flash prog.bs2 --port rfc2217://127.0.0.1:4000
+      stampgen flash examples/hello.bs2 --port /dev/pts/7 --monitor
+      stampgen virtual-stamp --rfc2217 4000             # --fault nak2@3 to test a NAK
+      stampgen flash examples/hello.bs2 --port rfc2217://127.0.0.1:4000
     """
     from stampgen.bridge import commands
 
@@ -445,10 +452,10 @@ def emulate_cmd(program: str, max_time: float | None, input_text: str | None,
 
     \b
     Examples:
-      stampgen emulate firmware/main.bs2 --max-time 2
-      stampgen emulate prog.bs2 --input '42\\r' --stats
-      stampgen emulate image.bin --trace pins.csv
-      stampgen emulate prog.bs2 --raw | xxd          # the exact DEBUG bytes
+      stampgen emulate firmware/path_k1_1_k2_10.bs2 --max-time 2
+      stampgen emulate examples/hello.bs2 --input '42\\r' --stats
+      stampgen emulate firmware/path_k1_1_k2_10.bs2 --max-time 2 --trace pins.csv
+      stampgen emulate examples/hello.bs2 --input '7\\r' --raw | xxd   # the exact DEBUG bytes
     """
     from stampgen.vm import cli as vm_cli
 
@@ -470,8 +477,8 @@ def disasm_cmd(program: str, items: bool) -> None:
 
     \b
     Examples:
-      stampgen disasm firmware/main.bs2
-      stampgen disasm image.bin --items
+      stampgen disasm firmware/path_k1_1_k2_10.bs2
+      stampgen tokenize examples/hello.bs2 -o hello.bin && stampgen disasm hello.bin --items
     """
     from stampgen.vm import cli as vm_cli
 
@@ -512,9 +519,9 @@ def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str |
 
     \b
     Examples:
-      stampgen tokenize firmware/follow.bs2 --map
-      stampgen tokenize prog.bs2 -o prog.bin --packets prog.tok
-      stampgen tokenize *.bs2 --output-dir build/
+      stampgen tokenize firmware/path_k1_1_k2_10.bs2 --map
+      stampgen tokenize examples/hello.bs2 -o hello.bin --packets hello.tok
+      stampgen tokenize firmware/*.bs2 --output-dir build/
     """
     from stampgen.pbasic.tool import run_tokenize
 
@@ -613,7 +620,7 @@ def build_cmd(k1: float, k2: float, fr: float, d: float, hold: int,
       stampgen build --k1 1 --k2 10          drive to (100, 50) cm: firmware/path_k1_1_k2_10.bs2
       stampgen build --k1 10 --k2 0 --target 80 -40 --name spiral   -> firmware/spiral.bs2
       stampgen build --template obstacle_avoidance --fr 100 --d 5 --telemetry 10
-      stampgen build --waypoints square.txt --calibration mybot.toml -o out/
+      stampgen build --waypoints examples/square.txt --calibration examples/mybot.toml -o out/
       stampgen build --template straight_run --distance 51 --json
       stampgen build --telemetry 10 --timing model       T_exe from the statement model only
     """
@@ -842,7 +849,8 @@ def calibrate_cmd(robot_spec: str | None, port: str | None, output: str,
     Examples:
       stampgen calibrate --port /dev/ttyUSB0 -o mybot.toml
       stampgen calibrate --robot random:7 -o cal.toml
-      stampgen build --calibration cal.toml && stampgen simulate firmware/... --robot random:7
+      stampgen build --calibration cal.toml --name cal7
+      stampgen simulate firmware/cal7.bs2 --robot random:7
     """
     from stampgen.design.calibrate import calibrate_command
 
@@ -884,7 +892,7 @@ def test_cmd(scenarios: tuple[str, ...], junit: str | None, jobs: int | None,
     \b
     Examples:
       stampgen test examples/hello.toml
-      stampgen test tests/*.toml --junit report.xml
+      stampgen test examples/hello*.toml --junit report.xml   # hello_broken fails: exit 1
       stampgen test --help-scenario              the scenario file format
     """
     from stampgen import scenario
