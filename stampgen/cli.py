@@ -339,7 +339,7 @@ def monitor_cmd(**options: Any) -> None:
                    "noack[@N], garbage[=COUNT], close[@N].")
 @click.option("--eeprom", type=click.Path(dir_okay=False), metavar="FILE",
               help="Keep the EEPROM in FILE (loaded at start, saved after every download).")
-@click.option("--image", "image_path", type=click.Path(dir_okay=False, exists=True),
+@click.option("--image", "image_path", type=click.Path(dir_okay=False),
               metavar="FILE", help="Start with this program in EEPROM (any input flash accepts).")
 @click.option("--link", metavar="PATH", help="With --pty: also make PATH a symlink to the pty.")
 @click.option("--boot-window", type=click.FloatRange(0.01, 60), metavar="S",
@@ -370,13 +370,13 @@ def virtual_stamp_cmd(**options: Any) -> None:
 
 
 @main.command("emulate")
-@click.argument("program", type=click.Path(exists=True, dir_okay=False),
+@click.argument("program", type=click.Path(dir_okay=False),
                 metavar="SRC.bs2|IMAGE.bin")
 @click.option("--max-time", type=click.FloatRange(min=0), default=None, metavar="SECONDS",
               help="Stop after this much virtual time (default 10; on a terminal, none).")
 @click.option("--input", "input_text", metavar="TEXT",
               help=r"What DEBUGIN/SERIN 16 receives; escapes \r \n \t \\ \xHH are understood.")
-@click.option("--input-file", type=click.Path(exists=True, dir_okay=False), metavar="FILE",
+@click.option("--input-file", type=click.Path(dir_okay=False), metavar="FILE",
               help="Take the DEBUGIN input bytes from FILE instead.")
 @click.option("--trace", "trace_path", type=click.Path(dir_okay=False), metavar="FILE.csv",
               help="Write every pin event with its virtual time to FILE.csv (columns t_us, "
@@ -422,7 +422,7 @@ def emulate_cmd(program: str, max_time: float | None, input_text: str | None,
 
 
 @main.command("disasm")
-@click.argument("program", type=click.Path(exists=True, dir_okay=False), metavar="IMAGE|SRC")
+@click.argument("program", type=click.Path(dir_okay=False), metavar="IMAGE|SRC")
 @click.option("--items", is_flag=True,
               help="Also show each instruction's raw postfix items and its size in bits.")
 @expected_errors
@@ -619,7 +619,7 @@ def _world_help() -> str:
 
 
 @main.command("simulate")
-@click.argument("firmware", required=False, type=click.Path(exists=True, dir_okay=False),
+@click.argument("firmware", required=False, type=click.Path(dir_okay=False),
                 metavar="[FIRMWARE.bs2|IMAGE]")
 @click.option("--world", "world", default="square", show_default=True, metavar="WORLD",
               help=_world_help())

@@ -6,7 +6,29 @@ import os
 import tempfile
 from pathlib import Path
 
-from stampgen.errors import StampgenError
+from stampgen.errors import StampgenError, UsageError
+
+
+def read_input(path: str | os.PathLike[str]) -> bytes:
+    """An input file's bytes, failing the same way for every command and option.
+
+    A missing file (or a folder) is a bad argument: `FILE: no such file`, exit 2, like click's
+    own usage errors; a file that exists but cannot be read (EACCES, EIO) is exit 1.
+    """
+    p = Path(path)
+    try:
+        return p.read_bytes()
+    except FileNotFoundError:
+        raise missing_file(p) from None
+    except IsADirectoryError:
+        raise UsageError(f"{p}: is a folder, not a file") from None
+    except OSError as exc:
+        raise StampgenError(f"{p}: cannot read ({exc.strerror or exc})") from None
+
+
+def missing_file(path: str | os.PathLike[str]) -> UsageError:
+    """The one error for an input file that is not there (exit 2)."""
+    return UsageError(f"{Path(path)}: no such file")
 
 
 def write_atomic(path: str | os.PathLike[str], data: bytes | str) -> Path:

@@ -66,6 +66,5 @@ def test_python_dash_m_stampgen_is_the_same_command_line() -> None:
     assert proc.stdout.startswith("Usage: stampgen ")  # not "python -m stampgen" or "__main__.py"
     proc = subprocess.run([sys.executable, "-m", "stampgen", "tokenize", "no/such/file.bs2"],
                           capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 1
-    assert proc.stderr.strip() == ("stampgen: error: no/such/file.bs2: cannot read "
-                                   "(No such file or directory)")
+    assert proc.returncode == 2  # a missing input file is a bad argument, for every command
+    assert proc.stderr.strip() == "stampgen: error: no/such/file.bs2: no such file"

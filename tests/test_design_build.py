@@ -183,7 +183,7 @@ def test_waypoint_files(tmp_path: Path) -> None:
     badjs.write_text("[[1, 2], [3]]")
     with pytest.raises(StampgenError, match=r"item 2: expected \[x, y\]"):
         plan.load_waypoints(badjs)
-    with pytest.raises(StampgenError, match="waypoint file not found"):
+    with pytest.raises(StampgenError, match="no such file"):
         plan.load_waypoints(tmp_path / "none.txt")
     empty = tmp_path / "empty.txt"
     empty.write_text("# nothing\n")
@@ -330,7 +330,7 @@ BAD_FILES = {
         (["--target", "1"], 2, "Option '--target' requires 2 arguments"),
         (["--target", "1", "2", "--waypoints", "w.txt"], 2, "give one or the other"),
         # calibration files: missing, malformed values, bad syntax, not a file
-        (["--calibration", "missing.toml"], 1, "missing.toml: calibration file not found"),
+        (["--calibration", "missing.toml"], 2, "missing.toml: no such file"),
         (["--calibration", "badcal.toml"], 1,
          "badcal.toml: robot.wheelbase_cm: must be a number in [5, 30], got 'x'"),
         (["--calibration", "nancal.toml"], 1, "nancal.toml: robot.wheelbase_cm: must be a number"),
@@ -338,7 +338,7 @@ BAD_FILES = {
         (["--calibration", "bad.json"], 1, "bad.json:1:11: not valid JSON"),
         (["--calibration", "."], 2, "Invalid value for '--calibration': File '.' is a directory"),
         # waypoint files: missing, malformed lines, empty, out of range, bad JSON, not text
-        (["--waypoints", "missing.txt"], 1, "missing.txt: waypoint file not found"),
+        (["--waypoints", "missing.txt"], 2, "missing.txt: no such file"),
         (["--waypoints", "badwp.txt"], 1, "badwp.txt:2: expected 'x y' in cm, got '50 abc'"),
         (["--waypoints", "three.txt"], 1, "three.txt:1: expected 'x y' in cm, got '1 2 3'"),
         (["--waypoints", "empty.txt"], 1, "empty.txt: no waypoints in the file"),

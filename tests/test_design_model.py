@@ -12,6 +12,7 @@ import pytest
 from stampgen.design import control
 from stampgen.design.reference import Avoidance, IrHeadlights, ir_sees, simulate
 from stampgen.design.robot import DEFAULT_ROBOT, CalibrationError, load_calibration
+from stampgen.errors import UsageError
 
 CM_PER_REV = math.pi * 6.7  # 21.049 cm per wheel turn with the default 6.7 cm wheel
 
@@ -105,7 +106,7 @@ def test_calibration_errors_name_file_key_and_range(tmp_path: Path, name: str, t
 
 
 def test_missing_calibration_file(tmp_path: Path) -> None:
-    with pytest.raises(CalibrationError, match="not found"):
+    with pytest.raises(UsageError, match="nope.toml: no such file$"):
         load_calibration(tmp_path / "nope.toml")
 
 

@@ -51,7 +51,7 @@ def test_a_custom_template_without_its_header_or_loop_is_one_clear_error(tmp_pat
     code, _, err = run("build", "--template", str(bad), "-o", str(tmp_path))
     assert code == 2 and "needs a 'Main:' label right before its servo loop" in err
     code, _, err = run("build", "--template", str(tmp_path / "none.bs2.j2"))
-    assert code == 2 and "no such template file" in err
+    assert code == 2 and err.strip().endswith("none.bs2.j2: no such file")
     assert not list(tmp_path.glob("*.bs2"))  # nothing written
 
 

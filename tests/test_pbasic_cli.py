@@ -69,7 +69,8 @@ def test_option_errors(tmp_path: Path) -> None:
     result = CliRunner().invoke(main, ["tokenize", str(a), str(b), "-o", str(tmp_path / "x.bin")])
     assert result.exit_code == 2 and "--output-dir" in result.output
     result = CliRunner().invoke(main, ["tokenize", str(tmp_path / "missing.bs2")])
-    assert result.exit_code == 1 and "cannot read" in result.output
+    assert result.exit_code == 2 and result.output.strip() == (
+        f"stampgen: error: {tmp_path / 'missing.bs2'}: no such file")
     assert "Traceback" not in result.output
 
 
@@ -105,8 +106,8 @@ def test_map_shows_where_the_variables_live(tmp_path: Path) -> None:
 def test_unreadable_source_does_not_stop_the_others(tmp_path: Path) -> None:
     good = _write(tmp_path, "hi.bs2", HI)
     result = CliRunner().invoke(main, ["tokenize", str(tmp_path / "gone.bs2"), str(good)])
-    assert result.exit_code == 1
-    assert "gone.bs2: cannot read" in result.output
+    assert result.exit_code == 2  # a missing file is a bad argument; the others are still built
+    assert "gone.bs2: no such file" in result.output
     assert (tmp_path / "hi.bin").read_bytes()[0x7F0:] == HI_PACKET[1:17]
 
 

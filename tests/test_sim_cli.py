@@ -88,7 +88,7 @@ def test_simulate_builds_firmware_with_k1_k2() -> None:
         (["simulate"], 2, "give FIRMWARE, or both --k1 and --k2"),
         (["simulate", FORWARD, "--k1", "1"], 2, "not both"),
         (["simulate", "--k1", "1"], 2, "both --k1 and --k2"),
-        (["simulate", FORWARD, "--world", "mars"], 1, "mars: no such world file"),
+        (["simulate", FORWARD, "--world", "mars"], 2, "mars: no such file, and not a bundled"),
         (["simulate", FORWARD, "--max-time", "0"], 2, "--max-time must be a positive"),
         (["simulate", FORWARD, "--tau-ms", "-5"], 2, "--tau-ms must be in [0, 1000]"),
         (["simulate", FORWARD, "--trim-left", "nan"], 2, "--trim-left must be in [-50, 50]"),

@@ -16,6 +16,7 @@ from stampgen.bridge import ports as ports_mod
 from stampgen.bridge import protocol
 from stampgen.bridge.session import ProgressBar, Timeouts
 from stampgen.errors import StampgenError, UsageError
+from stampgen.files import read_input
 
 
 def _note(text: str) -> None:
@@ -206,9 +207,7 @@ def _position_unit(record: str) -> float | None:
     from stampgen.sim.telemetry import position_unit
 
     try:
-        data = json.loads(Path(record).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise StampgenError(f"{record}: cannot read the build record ({exc.strerror})") from None
+        data = json.loads(read_input(record).decode("utf-8"))
     except ValueError as exc:
         raise StampgenError(f"{record}: not a build record (bad JSON: {exc})") from None
     if not isinstance(data, dict) or position_unit(data) is None:

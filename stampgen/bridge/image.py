@@ -21,6 +21,7 @@ from pathlib import Path
 
 from stampgen.bridge import errors
 from stampgen.bridge.protocol import BS2, PACKET_SIZE, Model, model_by_module
+from stampgen.files import read_input
 
 SOURCE_SUFFIXES = {".bs2", ".bse", ".bsx", ".bsp", ".bpe", ".bs2.txt"}
 EEPROM_SIZE = 2048
@@ -104,12 +105,7 @@ class FlashImage:
 def load(path: str | Path, stamp: Model | None = None) -> FlashImage:
     """Read `path` as source, packets file, EEPROM image or corpus JSON (see module doc)."""
     p = Path(path)
-    try:
-        data = p.read_bytes()
-    except FileNotFoundError:
-        raise errors.BridgeError(f"{p}: no such file", exit_code=2) from None
-    except OSError as exc:
-        raise errors.BridgeError(f"{p}: cannot read ({exc.strerror or exc})", exit_code=2) from None
+    data = read_input(p)
     name = p.name.lower()
     if any(name.endswith(s) for s in SOURCE_SUFFIXES):
         image = _from_source(p, data)

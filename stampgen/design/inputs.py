@@ -11,16 +11,16 @@ from pathlib import Path
 from typing import Any
 
 from stampgen.errors import StampgenError
+from stampgen.files import read_input
 
 
 def read_text(path: Path, what: str, error: type[StampgenError] = StampgenError) -> str:
     """The file's text, or `error` naming the file and `what` it was meant to be."""
+    data = read_input(path)  # missing: exit 2, unreadable: exit 1, as for every input file
     try:
-        return path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise error(f"{path}: {what} not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise error(f"{path}: cannot read {what} ({exc})") from None
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: cannot read {what} (not UTF-8 text, byte {exc.start})") from None
 
 
 def load_json(path: Path, text: str, error: type[StampgenError] = StampgenError) -> Any:

@@ -20,6 +20,7 @@ from typing import Any
 import jinja2
 
 from stampgen.errors import StampgenError, UsageError
+from stampgen.files import missing_file
 
 SUFFIX = ".bs2.j2"
 _SUMMARY = re.compile(r"^\{#-?\s*stampgen:\s*(\w+)\s*\|\s*(.*?)\s*-?#\}\s*$")
@@ -93,7 +94,7 @@ def template_info(name: str) -> TemplateInfo:
     if is_template_file(name):
         path = Path(name)
         if not path.is_file():
-            raise UsageError(f"--template {name}: no such template file")
+            raise missing_file(name)
         return _read_info(name, path, UsageError)
     templates = list_templates()
     for info in templates:

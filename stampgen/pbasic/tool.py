@@ -10,7 +10,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from stampgen.errors import StampgenError, UsageError
-from stampgen.files import write_atomic
+from stampgen.files import read_input, write_atomic
 from stampgen.pbasic import PBasicError, Program, tokenize
 from stampgen.pbasic.program import (
     FLAG_DATA,
@@ -24,10 +24,7 @@ USER_RAM_BYTES = 26
 
 def read_source(path: Path) -> str:
     """Source text with one character per byte, as Parallax's tokenizer sees the file."""
-    try:
-        return path.read_bytes().decode("latin-1")
-    except OSError as exc:
-        raise StampgenError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    return read_input(path).decode("latin-1")
 
 
 def format_error(path: str, source: str, err: PBasicError) -> str:
@@ -139,22 +136,25 @@ def run_tokenize(
     echo: Callable[[str], None],
     echo_err: Callable[[str], None],
 ) -> int:
-    """Tokenize each source; return the exit code (1 if any failed to compile)."""
+    """Tokenize each source; return the exit code: 1 if any failed to compile or could not be
+    read or written, 2 if one is missing (a bad argument, as for every command)."""
     if not sources:
         raise UsageError("give at least one SRC.bs2")
     if output and output_dir:
         raise UsageError("use either -o/--output or --output-dir, not both")
     if len(sources) > 1 and (output or packets):
         raise UsageError("-o/--output and --packets take one SRC; use --output-dir for several")
-    failed = 0
+    code = 0
     for name in sources:
         try:
             ok = _tokenize_one(name, output, output_dir, packets, show_map, echo, echo_err)
         except StampgenError as exc:  # unreadable source, unwritable output: go on with the rest
             echo_err(f"stampgen: error: {exc.message}")
-            ok = False
-        failed += not ok
-    return 1 if failed else 0
+            code = max(code, exc.exit_code)
+            continue
+        if not ok:
+            code = max(code, 1)
+    return code
 
 
 def _tokenize_one(name: str, output: str | None, output_dir: str | None, packets: str | None,

@@ -161,9 +161,10 @@ def load_world(spec: str | Path) -> World:
         candidate = folder / f"{name}{ext}"
         if candidate.is_file():
             return parse_world(candidate.read_bytes(), f"{name}{ext}", json_format=ext == ".json")
-    raise WorldError(
-        f"{spec}: no such world file, and not a bundled world "
-        f"(bundled: {', '.join(bundled_worlds())})"
+    raise WorldError(  # a missing input file: exit 2, as for every command
+        f"{spec}: no such file, and not a bundled world "
+        f"(bundled: {', '.join(bundled_worlds())})",
+        exit_code=2,
     )
 
 

@@ -12,11 +12,10 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import BinaryIO
 
 from stampgen.errors import StampgenError, UsageError
-from stampgen.files import write_atomic
+from stampgen.files import read_input, write_atomic
 from stampgen.vm.devices import Device
 from stampgen.vm.emulate import load_program, run_stats
 from stampgen.vm.machine import Machine, StopReason
@@ -218,10 +217,7 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
     if input_text is not None:
         data = unescape(input_text)
     elif input_file is not None:
-        try:
-            data = Path(input_file).read_bytes()
-        except OSError as exc:
-            raise StampgenError(f"{input_file}: cannot read ({exc.strerror or exc})") from None
+        data = read_input(input_file)
     image = load_program(program)
     m = Machine(image)
     out = sys.stdout.buffer

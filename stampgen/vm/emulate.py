@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from stampgen.errors import StampgenError
+from stampgen.files import read_input
 from stampgen.vm.decode import EEPROM_SIZE
 from stampgen.vm.devices import Device
 from stampgen.vm.machine import Machine, StopReason
@@ -48,10 +49,7 @@ def load_program(path: str | Path) -> bytes:
     field, anything else is tokenized as PBASIC.
     """
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise StampgenError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    data = read_input(path)
     if len(data) == EEPROM_SIZE and path.suffix.lower() != ".bs2":
         return data
     if data.lstrip().startswith(b"{"):
