@@ -626,7 +626,7 @@ def _world_help() -> str:
 @click.option("--max-time", type=float, default=60.0, show_default=True, metavar="S",
               help="Virtual seconds to run at most.")
 @click.option("--trace", type=click.Path(dir_okay=False), metavar="FILE.csv",
-              help="Write t, x, y, theta, both pulse widths and the IR readings per servo loop "
+              help="Write t, x, y, theta, both pulse widths and the IR readings per pass "
                    "(and the firmware's telemetry estimate, if it sends one).")
 @click.option("--plot", type=click.Path(dir_okay=False), metavar="FILE.png",
               help="Draw the world, the run and the host float model's path (needs the "
@@ -640,7 +640,8 @@ def _world_help() -> str:
                    "with obstacles, else path_following.")
 @_avoidance_options("With --k1/--k2: ")
 @click.option("--telemetry", type=click.IntRange(0, 255), default=0, show_default=True,
-              metavar="N", help="With --k1/--k2: a telemetry line every N loops.")
+              metavar="N", help="With --k1/--k2: a telemetry line every N control cycles "
+                                "(~46 ms each; 0 = off).")
 @click.option("--stop-radius", type=float, default=None, metavar="CM",
               help="With --k1/--k2: the firmware's stop radius. Default: build's.")
 @click.option("--calibration", type=click.Path(dir_okay=False), metavar="FILE",
@@ -674,6 +675,11 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
     from the world's start pose (that is what --k1/--k2 does).
 
     \b
+    Times (all virtual time, in s): time_s when the robot reached the target; virtual_s how
+    long the program ran; duration_s how long the robot's trace is (after END the robot
+    coasts to rest). loop_period_ms is one pass of the servo loop (see docs/tour.md).
+
+    \b
     Examples:
       stampgen simulate --k1 1 --k2 10 --world square --plot fig6.png
       stampgen simulate firmware/path_k1_1_k2_10.bs2 --world square --json
@@ -705,7 +711,8 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
 @click.option("--max-time", type=float, default=60.0, show_default=True, metavar="S",
               help="Robot seconds per pair.")
 @click.option("--period-ms", type=float, default=None, metavar="MS",
-              help="Control period of the host model. Default: the firmware's, from a build.")
+              help="Control cycle of the host model (how often it applies the law, passes A + "
+                   "B of the firmware). Default: the firmware's, from a build.")
 @click.option("--stop-radius", type=float, default=None, metavar="CM",
               help="The firmware's stop radius. Default: build's.")
 @click.option("--calibration", type=click.Path(dir_okay=False), metavar="FILE",
@@ -726,7 +733,7 @@ def sweep_cmd(k1_spec: str, k2_spec: str, world: str, max_time: float, period_ms
     """Run the host float model over a whole (k1, k2) grid at once.
 
     Every pair drives the paper's closed loop (eq. 4, with the firmware's wheel-speed
-    saturation and control period) from the world's start to its target, all pairs together
+    saturation and control cycle) from the world's start to its target, all pairs together
     in one numpy run; in a world with obstacles it sees them with IR headlights and swerves by
     eq. (5), as the obstacle_avoidance firmware does. Success = within the world's tolerance of
     the target at the end without touching an obstacle or leaving the platform. --verify N

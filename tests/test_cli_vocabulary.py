@@ -70,3 +70,47 @@ def test_read_input_tells_missing_from_unreadable(tmp_path: Path,
         read_input(tmp_path / "f")
     assert info.value.exit_code == 1
     assert info.value.message == f"{tmp_path / 'f'}: cannot read (Permission denied)"
+
+
+# ---- one word for one thing (docs/tour.md's "Words used in stampgen's output") ---------------
+
+def _all_help() -> dict[str, str]:
+    return {name: run(name, "--help")[1] for name in main.commands}
+
+
+def test_help_texts_use_the_tours_words() -> None:
+    helps = _all_help()
+    for name, text in helps.items():
+        flat = " ".join(text.split())
+        # the firmware's telemetry counter ticks once per pass A + B: a control cycle, not a loop
+        assert "every N loops" not in flat, name
+        assert "control period" not in flat.lower(), name  # the tour's word is "control cycle"
+    for name in ("build", "simulate"):
+        flat = " ".join(helps[name].split())
+        assert "every N control cycles (~46 ms each; 0 = off)" in flat, name
+        assert "this many control cycles (~46 ms each)" in flat, name
+
+
+def test_build_summary_names_the_pass_and_the_control_cycle(tmp_path: Path) -> None:
+    code, out, err = run("build", "--timing", "model", "-o", str(tmp_path))
+    assert code == 0, err
+    record = __import__("json").loads((tmp_path / "path_k1_1_k2_10_timing_model.json").read_text())
+    t = record["timing"]
+    assert (f"  loop period {t['period_ms']:.2f} ms per pass ({t['pulses_per_s']:.2f} passes/s), "
+            f"control cycle {t['control_period_ms']:.2f} ms (passes A + B), "
+            f"T_exe {t['t_exe_ms']:.2f} ms") in out.splitlines()
+    # the two passes of a control cycle are each one loop period long (eq. 3 per pass)
+    assert abs(t["control_period_ms"] - sum(p["period_ms"] for p in t["passes"].values())) < 0.01
+
+
+def test_simulate_and_sweep_say_virtual_time_and_control_cycle() -> None:
+    code, out, err = run("simulate", "--k1", "1", "--k2", "10", "--world", "square")
+    assert code == 0, err
+    first, *_, last = out.splitlines()
+    assert " at 8.00 s of virtual time, final error" in first  # figure 6's run
+    assert "; the program ran 11.27 s of virtual time (ended: end)" in last
+    code, out, err = run("sweep", "--k1", "1", "--k2", "10", "--json")
+    doc = __import__("json").loads(out)
+    assert doc["control_cycle_ms"] == doc["period_ms"] > 40  # the old key kept for scripts
+    code, out, err = run("sweep", "--k1", "1", "--k2", "10")
+    assert f"control cycle {doc['control_cycle_ms']:.2f} ms" in out

@@ -96,7 +96,7 @@ def test_simulate_builds_firmware_with_k1_k2() -> None:
         (["simulate", "--k1", "1", "--k2", "10", "--hold", "0"], 2, "--hold = 0: must be 1..15"),
         (["sweep", "--k1", "1:2", "--k2", "1"], 2, "--k1 '1:2': expected A:B:N"),
         (["sweep", "--k1", "1", "--k2", "1", "--period-ms", "0.1"], 2, "--period-ms must be"),
-        (["sweep", "--k1", "1", "--k2", "1", "--world", "nope"], 1, "not a bundled world"),
+        (["sweep", "--k1", "1", "--k2", "1", "--world", "nope"], 2, "not a bundled world"),
     ],
 )
 def test_bad_input(args: list[str], code: int, needle: str) -> None:

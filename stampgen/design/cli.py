@@ -61,8 +61,10 @@ def build_command(*, k1: float, k2: float, fr: float, d: float, hold: int = 4,
     echo(f"wrote {bs2_path} and {json_path}")
     echo(f"  EEPROM {usage['eeprom_bytes']} of {usage['eeprom_limit']} bytes, RAM "
          f"{usage['ram_bytes']} of {usage['ram_limit']} bytes ({usage['source']})")
-    echo(f"  loop period {t['period_ms']:.2f} ms ({t['pulses_per_s']:.2f} loops/s), "
-         f"T_exe {t['t_exe_ms']:.2f} ms")
+    cycle = t.get("control_period_ms")  # navigation only: a utility has no passes A and B
+    cycle_text = f", control cycle {cycle:.2f} ms (passes A + B)" if cycle else ""
+    echo(f"  loop period {t['period_ms']:.2f} ms per pass ({t['pulses_per_s']:.2f} passes/s)"
+         f"{cycle_text}, T_exe {t['t_exe_ms']:.2f} ms")
     for g in result.record.get("gains", []):
         operation = f"{g['op']} {g['constant']}" + (f" >> {g['shift']}" if g["shift"] else "")
         echo(f"  {g['name']:4s} {operation:<14s} = {g['represented']:.6g} "

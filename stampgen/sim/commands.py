@@ -263,8 +263,8 @@ def summary_text(out: dict[str, Any], world: World) -> str:
     lines = []
     if out["reached"]:
         lines.append(
-            f"{world.name}: reached the target ({gx:g}, {gy:g}) in {out['time_s']:.2f} s, "
-            f"final error {out['final_error_cm']:.1f} cm"
+            f"{world.name}: reached the target ({gx:g}, {gy:g}) at {out['time_s']:.2f} s of "
+            f"virtual time, final error {out['final_error_cm']:.1f} cm"
         )
     else:
         lines.append(
@@ -290,8 +290,8 @@ def summary_text(out: dict[str, Any], world: World) -> str:
         )
     period = f", loop period {out['loop_period_ms']:.2f} ms" if out["loop_period_ms"] else ""
     lines.append(
-        f"path {out['path_length_cm']:.1f} cm; {out['virtual_s']:.2f} s of virtual time "
-        f"(ended: {out['ended']}){period}; {out['wall_s']:.3f} s wall"
+        f"path {out['path_length_cm']:.1f} cm; the program ran {out['virtual_s']:.2f} s of "
+        f"virtual time (ended: {out['ended']}){period}; {out['wall_s']:.3f} s wall"
     )
     return "\n".join(lines)
 
@@ -405,7 +405,7 @@ def plot_run(
     marks = [(s.x, s.y) for s in result.samples if s.ir_left == 0 or s.ir_right == 0]
     gains = f"k1={firmware.k1:g}, k2={firmware.k2:g}" if firmware.k1 is not None else firmware.label
     s = result.summary
-    outcome = f"reached the target in {s.time_s:.2f} s" if s.reached and s.time_s else "missed"
+    outcome = f"reached the target at {s.time_s:.2f} s" if s.reached and s.time_s else "missed"
     touches = {0: "no collision", 1: "1 collision"}.get(s.collisions, f"{s.collisions} collisions")
     note = f"{outcome}, final error {s.final_error_cm:.1f} cm, {touches}"
     if host is not None and len(host[1]):
@@ -485,7 +485,7 @@ def sweep_command(
         from stampgen.sim.plot import plot_sweep
 
         title = (
-            f"{world.name}: host model, {max_time:g} s per pair, control period {period_ms:.1f} ms"
+            f"{world.name}: host model, {max_time:g} s per pair, control cycle {period_ms:.1f} ms"
         )
         plot_sweep(plot, result, title=title)
     checks = []
@@ -513,7 +513,8 @@ def sweep_command(
                     "world": world.name,
                     "pairs": int(result.reached.size),
                     "succeeded": int(result.success.sum()),
-                    "period_ms": round(period_ms, 3),
+                    "period_ms": round(period_ms, 3),  # kept for old scripts
+                    "control_cycle_ms": round(period_ms, 3),
                     "best": best,
                     "verified": checks,
                 }
@@ -523,7 +524,7 @@ def sweep_command(
     model = "host model" + (", swerving by eq. (5)" if avoidance else "")
     echo(
         f"{world.name}: {result.reached.size} (k1, k2) pairs, {max_time:g} s each, control "
-        f"period {period_ms:.2f} ms ({model}): {int(result.success.sum())} reach the target "
+        f"cycle {period_ms:.2f} ms ({model}): {int(result.success.sum())} reach the target "
         "without a collision"
     )
     if ranked:
