@@ -13,7 +13,7 @@ from typing import Any, TypeVar
 import click
 
 from stampgen import __version__
-from stampgen.errors import StampgenError
+from stampgen.errors import StampgenError, UsageError
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -332,8 +332,11 @@ def monitor_cmd(**options: Any) -> None:
               help="Serve over RFC 2217 (carries DTR and BREAK); 127.0.0.1 unless HOST is given; "
                    "port 0 picks a free one. The URL is printed on stdout.")
 @click.option("--instant", is_flag=True, help="No wire timing (default: real 9600-baud pacing).")
-@click.option("--model", type=click.Choice(_MODELS, case_sensitive=False), default="BS2",
-              show_default=True, help="Which module to be.")
+@click.option("--stamp", "model", type=click.Choice(_MODELS, case_sensitive=False),
+              default="BS2", show_default=True,
+              help="Which module to be (as flash and monitor name it).")
+@click.option("--model", "model_alias", type=click.Choice(_MODELS, case_sensitive=False),
+              hidden=True, help="The old name of --stamp.")
 @click.option("--fault", "faults", multiple=True, metavar="SPEC",
               help="Fault injection, repeatable: noecho, noreply, model=NAME, nak1[@N], nak2[@N], "
                    "noack[@N], garbage[=COUNT], close[@N].")
@@ -363,6 +366,14 @@ def virtual_stamp_cmd(**options: Any) -> None:
     """
     from stampgen.bridge import commands
 
+    alias = options.pop("model_alias")
+    if alias is not None:  # --model, the old spelling: the same option
+        typed = click.get_current_context().get_parameter_source("model")
+        if typed == click.core.ParameterSource.COMMANDLINE and alias.lower() != \
+                options["model"].lower():
+            raise UsageError(f"--stamp {options['model']} and --model {alias} disagree "
+                             "(--model is the old name of --stamp)")
+        options["model"] = alias
     commands.virtual_stamp(**options)
 
 
@@ -370,8 +381,7 @@ def virtual_stamp_cmd(**options: Any) -> None:
 
 
 @main.command("emulate")
-@click.argument("program", type=click.Path(dir_okay=False),
-                metavar="SRC.bs2|IMAGE.bin")
+@click.argument("program", type=click.Path(dir_okay=False), metavar="PROGRAM")
 @click.option("--max-time", type=click.FloatRange(min=0), default=None, metavar="SECONDS",
               help="Stop after this much virtual time (default 10; on a terminal, none).")
 @click.option("--input", "input_text", metavar="TEXT",
@@ -422,7 +432,7 @@ def emulate_cmd(program: str, max_time: float | None, input_text: str | None,
 
 
 @main.command("disasm")
-@click.argument("program", type=click.Path(dir_okay=False), metavar="IMAGE|SRC")
+@click.argument("program", type=click.Path(dir_okay=False), metavar="PROGRAM")
 @click.option("--items", is_flag=True,
               help="Also show each instruction's raw postfix items and its size in bits.")
 @expected_errors
@@ -620,7 +630,7 @@ def _world_help() -> str:
 
 @main.command("simulate")
 @click.argument("firmware", required=False, type=click.Path(dir_okay=False),
-                metavar="[FIRMWARE.bs2|IMAGE]")
+                metavar="[PROGRAM]")
 @click.option("--world", "world", default="square", show_default=True, metavar="WORLD",
               help=_world_help())
 @click.option("--max-time", type=float, default=60.0, show_default=True, metavar="S",
@@ -633,7 +643,7 @@ def _world_help() -> str:
                    "'plot' extra).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
 @click.option("--k1", type=float, default=None, metavar="GAIN",
-              help="Build firmware with these gains first (instead of FIRMWARE).")
+              help="Build firmware with these gains first (instead of PROGRAM).")
 @click.option("--k2", type=float, default=None, metavar="GAIN", help="With --k1.")
 @click.option("--template", default=None, metavar="NAME",
               help="With --k1/--k2: template to build. Default: obstacle_avoidance in a world "
@@ -673,6 +683,9 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
     when, how far off it ended, how close it came to obstacles and how often it touched one.
     The firmware's target is in its start frame, so build it for the world's target as seen
     from the world's start pose (that is what --k1/--k2 does).
+
+    PROGRAM is PBASIC source (tokenized first; a build record NAME.json beside it gives the
+    gains for the host model's path), a 2048-byte EEPROM image or a corpus JSON file.
 
     \b
     Times (all virtual time, in s): time_s when the robot reached the target; virtual_s how

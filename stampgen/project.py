@@ -9,7 +9,7 @@ Project file format (TOML; every key is optional):
 
     # settings shared by every command that has the option
     port = "/dev/ttyUSB0"            # flash, identify, monitor
-    stamp = "BS2"                    # flash, monitor, virtual-stamp (--model)
+    stamp = "BS2"                    # flash, monitor, virtual-stamp (--stamp)
     calibration = "mybot.toml"       # build, simulate, sweep
     world = "square_obstacle"        # simulate, sweep
     k1 = 1                           # build

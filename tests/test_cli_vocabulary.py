@@ -114,3 +114,30 @@ def test_simulate_and_sweep_say_virtual_time_and_control_cycle() -> None:
     assert doc["control_cycle_ms"] == doc["period_ms"] > 40  # the old key kept for scripts
     code, out, err = run("sweep", "--k1", "1", "--k2", "10")
     assert f"control cycle {doc['control_cycle_ms']:.2f} ms" in out
+
+
+# ---- --stamp wherever a module is chosen; PROGRAM wherever a program is given ---------------
+
+def test_virtual_stamp_takes_stamp_and_the_old_model_quietly(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from stampgen.bridge import commands
+
+    seen: list[str] = []
+    monkeypatch.setattr(commands, "virtual_stamp", lambda **o: seen.append(o["model"]))
+    assert run("virtual-stamp", "--pty", "--stamp", "BS2sx")[0] == 0
+    assert run("virtual-stamp", "--pty", "--model", "BS2px")[0] == 0
+    assert run("virtual-stamp", "--pty")[0] == 0
+    assert seen == ["BS2sx", "BS2px", "BS2"]
+    code, _, err = run("virtual-stamp", "--pty", "--stamp", "BS2", "--model", "BS2sx")
+    assert code == 2 and "--stamp BS2 and --model BS2sx disagree" in err
+    text = run("virtual-stamp", "--help")[1]
+    assert "--stamp [bs2|" in text and "--model" not in text
+
+
+@pytest.mark.parametrize("command", ["flash", "emulate", "disasm", "simulate"])
+def test_a_program_argument_is_called_program_and_explained(command: str) -> None:
+    text = run(command, "--help")[1]
+    usage = text.splitlines()[0]
+    assert usage.endswith(("[OPTIONS] PROGRAM", "[OPTIONS] [PROGRAM]")), usage
+    assert "PROGRAM is PBASIC source" in text
+    assert "EEPROM image" in " ".join(text.split())

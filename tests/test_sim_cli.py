@@ -85,7 +85,7 @@ def test_simulate_builds_firmware_with_k1_k2() -> None:
 @pytest.mark.parametrize(
     ("args", "code", "needle"),
     [
-        (["simulate"], 2, "give FIRMWARE, or both --k1 and --k2"),
+        (["simulate"], 2, "give PROGRAM, or both --k1 and --k2"),
         (["simulate", FORWARD, "--k1", "1"], 2, "not both"),
         (["simulate", "--k1", "1"], 2, "both --k1 and --k2"),
         (["simulate", FORWARD, "--world", "mars"], 2, "mars: no such file, and not a bundled"),

@@ -186,13 +186,13 @@ def resolve_firmware(
     world_spec: str,
     **build_options: Any,
 ) -> Firmware:
-    """FIRMWARE, or a build from --k1/--k2 for the world; exactly one of the two."""
+    """PROGRAM, or a build from --k1/--k2 for the world; exactly one of the two."""
     if firmware is not None:
         if k1 is not None or k2 is not None:
-            raise UsageError("give FIRMWARE or --k1/--k2 (to build one), not both")
+            raise UsageError("give PROGRAM or --k1/--k2 (to build one), not both")
         return load_firmware(firmware)
     if k1 is None or k2 is None:
-        raise UsageError("give FIRMWARE, or both --k1 and --k2 to build firmware for the world")
+        raise UsageError("give PROGRAM, or both --k1 and --k2 to build firmware for the world")
     return build_firmware(k1, k2, load_world(world_spec), **build_options)
 
 
