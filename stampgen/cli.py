@@ -26,13 +26,31 @@ def expected_errors(fn: F) -> F:
         try:
             return fn(*args, **kwargs)
         except StampgenError as exc:
-            click.echo(f"stampgen: error: {exc.message}", err=True)
+            click.echo(f"stampgen: error: {exc.message}{_port_origin(exc)}", err=True)
             sys.exit(exc.exit_code)
         except KeyboardInterrupt:
             click.echo("stampgen: interrupted", err=True)
             sys.exit(130)
 
     return wrapper  # type: ignore[return-value]
+
+
+def _port_origin(exc: StampgenError) -> str:
+    """Where the port that failed to open came from, when the user did not type it."""
+    from stampgen.bridge import errors as bridge_errors
+
+    if not isinstance(exc, (bridge_errors.PortNotFound, bridge_errors.PortBusy,
+                            bridge_errors.PortPermission)):
+        return ""
+    ctx = click.get_current_context(silent=True)
+    if ctx is None or "port" not in ctx.params:
+        return ""
+    source = ctx.get_parameter_source("port")
+    if source == click.core.ParameterSource.ENVIRONMENT:
+        return f"; it came from STAMPGEN_PORT={ctx.params['port']} (--port overrides it)"
+    if source == click.core.ParameterSource.DEFAULT_MAP:
+        return f"; it came from stampgen.toml's port = {ctx.params['port']!r} (--port overrides it)"
+    return ""
 
 
 class _OneLineUsageError(click.UsageError):

@@ -141,3 +141,104 @@ def test_a_program_argument_is_called_program_and_explained(command: str) -> Non
     assert usage.endswith(("[OPTIONS] PROGRAM", "[OPTIONS] [PROGRAM]")), usage
     assert "PROGRAM is PBASIC source" in text
     assert "EEPROM image" in " ".join(text.split())
+
+
+# ---- options that were silently ignored or blamed on the wrong thing ------------------------
+
+HELLO = "' {$STAMP BS2}\nDEBUG \"hi\"\n"
+
+
+def test_flash_stamp_for_a_source_that_names_its_own(tmp_path: Path) -> None:
+    src = tmp_path / "hello.bs2"
+    src.write_text(HELLO)
+    code, _, err = run("flash", str(src), "--stamp", "BS2sx", "--port", "bs2sim://")
+    assert code == 2 and err == (
+        f"stampgen: error: --stamp BS2sx: {src} names its own module, {{$STAMP BS2}}; --stamp is "
+        "for images and packets files (drop it, or change the directive)\n")
+    code, _, err = run("flash", str(src), "--stamp", "bs2", "--port", "bs2sim://", "--no-progress")
+    assert code == 0, err
+    assert f"stampgen: note: --stamp BS2 is not needed: {src}'s {{$STAMP BS2}} names" in err
+    # a project file's stamp serves images too: it says nothing about a source
+    (tmp_path / "stampgen.toml").write_text('stamp = "BS2sx"\n')
+    code, _, err = run("flash", str(src), "--port", "bs2sim://", "--no-progress",
+                       env={"STAMPGEN_PROJECT": str(tmp_path / "stampgen.toml")})
+    assert code == 0 and "--stamp" not in err, err
+
+
+def test_a_port_that_fails_names_where_it_came_from(tmp_path: Path) -> None:
+    src = tmp_path / "hello.bs2"
+    src.write_text(HELLO)
+    nope = str(tmp_path / "ttyNOPE")
+    code, _, typed = run("flash", str(src), "--port", nope)
+    assert code == 10 and "STAMPGEN_PORT" not in typed
+    code, _, err = run("flash", str(src), env={"STAMPGEN_PORT": nope})
+    assert code == 10
+    blame = f"; it came from STAMPGEN_PORT={nope} (--port overrides it)\n"
+    assert err == typed.rstrip("\n") + blame
+    code, _, err = run("identify", env={"STAMPGEN_PORT": nope})
+    assert code == 10 and err.endswith(blame)
+
+
+@pytest.mark.parametrize(("text", "shown", "at"), [
+    (r"\xZZ", r"\xZZ", 1), (r"42\q", r"\q", 3), ("ab\\", "\\", 3), (r"\x4", r"\x4", 1)])
+def test_emulate_input_bad_escape_is_refused_with_its_place(tmp_path: Path, text: str,
+                                                            shown: str, at: int) -> None:
+    src = tmp_path / "hello.bs2"
+    src.write_text(HELLO)
+    code, out, err = run("emulate", str(src), "--input", text)
+    assert (code, out) == (2, "")
+    assert err.startswith(f"stampgen: error: --input: bad escape '{shown}' at character {at} ")
+
+
+def test_emulate_input_escapes_still_work() -> None:
+    from stampgen.vm.cli import unescape
+
+    # \\ is one backslash, so the x that follows is a plain letter, not the start of \xZZ
+    assert unescape(r"a\\xZZ\r\x41\0") == b"a\\xZZ\rA\0"
+
+
+def test_emulate_max_time_0_is_refused_as_simulate_refuses_it(tmp_path: Path) -> None:
+    src = tmp_path / "hello.bs2"
+    src.write_text(HELLO)
+    emu = run("emulate", str(src), "--max-time", "0")
+    sim = run("simulate", str(src), "--max-time", "0")
+    assert emu[0] == sim[0] == 2
+    assert emu[2] == sim[2] == ("stampgen: error: --max-time must be a positive number of "
+                                "seconds, got 0\n")
+
+
+@pytest.mark.parametrize("args", [
+    ["simulate", "--k1", "1", "--k2", "10"], ["sweep", "--k1", "1", "--k2", "10"]])
+def test_plot_format_by_extension(args: list[str], tmp_path: Path) -> None:
+    code, _, err = run(*args, "--plot", str(tmp_path / "out.jpg"))
+    assert code == 2 and err == (
+        f"stampgen: error: --plot {tmp_path / 'out.jpg'}: .jpg is not a format stampgen writes; "
+        "end the name in .png, .svg, .pdf\n")
+    assert not (tmp_path / "out.jpg").exists()
+    magic = {"png": b"\x89PNG\r\n\x1a\n", "svg": b"<?xml", "pdf": b"%PDF-"}
+    for ext, head in magic.items():
+        code, _, err = run(*args, "--plot", str(tmp_path / f"out.{ext.upper()}"))
+        assert code == 0, err
+        assert (tmp_path / f"out.{ext.upper()}").read_bytes().startswith(head), ext
+
+
+@pytest.mark.parametrize(("k1", "k2", "message"), [
+    ("0:10:3", "10", "--k1 '0:10:3': k1 = 0 is outside what build accepts, (0, 100] (1/s)"),
+    ("1:101:2", "10", "--k1 '1:101:2': k1 = 101 is outside what build accepts, (0, 100] (1/s)"),
+    ("1", "0:200:3", "--k2 '0:200:3': k2 = 200 is outside what build accepts, [0, 100] (1/s)"),
+])
+def test_sweep_ranges_outside_what_build_accepts(k1: str, k2: str, message: str) -> None:
+    assert run("sweep", "--k1", k1, "--k2", k2) == (2, "", f"stampgen: error: {message}\n")
+    # the same bound build itself enforces
+    bad = k1.split(":")[0] if k1.startswith("0") else None
+    if bad is not None:
+        assert run("build", "--k1", bad)[0] == 2
+
+
+def test_a_world_target_out_of_range_blames_the_world(tmp_path: Path) -> None:
+    world = tmp_path / "far.toml"
+    world.write_text("[start]\nx = 0\ny = 0\n[target]\nx = 900\ny = 0\n")
+    code, _, err = run("simulate", "--k1", "1", "--k2", "10", "--world", str(world))
+    assert code == 1 and "--target" not in err
+    assert err == ("stampgen: error: world far: the target (900, 0) is (900, 0) cm from the "
+                   "start pose; the firmware holds goals within -500..500 cm of its start\n")

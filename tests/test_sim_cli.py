@@ -124,7 +124,7 @@ def test_sweep_text_json_csv(tmp_path: Path) -> None:
     code, out, err = run(
         "sweep",
         "--k1",
-        "0:2:3",
+        "0.001:2:3",
         "--k2",
         "5:10:2",
         "--world",
@@ -137,14 +137,15 @@ def test_sweep_text_json_csv(tmp_path: Path) -> None:
         str(out_csv),
     )
     assert code == 0, err
-    # k1 = 0 never moves (v = k1 d cos α): 4 of the 6 pairs succeed
+    # k1 = 0.001 barely moves (v = k1 d cos α, 0.1 cm/s at 112 cm; build refuses k1 = 0): 4 of
+    # the 6 pairs succeed
     assert "6 (k1, k2) pairs" in out and "4 reach the target" in out
     rows = list(csv.DictReader(io.StringIO(out_csv.read_text())))
-    assert len(rows) == 6 and {r["reached"] for r in rows if r["k1"] == "0.0"} == {"0"}
+    assert len(rows) == 6 and {r["reached"] for r in rows if r["k1"] == "0.001"} == {"0"}
     code, out, _ = run(
         "sweep",
         "--k1",
-        "0:2:3",
+        "0.001:2:3",
         "--k2",
         "5:10:2",
         "--max-time",

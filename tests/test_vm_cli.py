@@ -60,7 +60,8 @@ def test_emulate_input_file_and_exclusive_options(tmp_path: Path) -> None:
     assert code == 2 and "not both" in err
     for value in ("nan", "inf"):  # a runaway program would never stop
         code, out, err = invoke("emulate", str(src), "--max-time", value)
-        assert code == 2 and out == b"" and "--max-time: give a finite number" in err
+        assert code == 2 and out == b""
+        assert f"--max-time must be a positive number of seconds, got {value}" in err
 
 
 def test_emulate_bad_inputs_give_one_line_errors(tmp_path: Path) -> None:

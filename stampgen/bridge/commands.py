@@ -37,6 +37,21 @@ def _device(port: str | None, directive: str | None = None) -> str:
     return device
 
 
+def _typed(param: str) -> bool:
+    """Whether the option was typed (a project file's default serves many programs)."""
+    ctx = click.get_current_context(silent=True)
+    return ctx is None or ctx.get_parameter_source(param) == click.core.ParameterSource.COMMANDLINE
+
+
+def _check_stamp_directive(stamp: str, named: str, origin: str) -> None:
+    """--stamp for a source: its {$STAMP} directive decides, so a different one is refused."""
+    if stamp.lower() != named.lower():
+        raise UsageError(f"--stamp {stamp}: {origin} names its own module, {{$STAMP {named}}}; "
+                         "--stamp is for images and packets files (drop it, or change the "
+                         "directive)")
+    _note(f"note: --stamp {stamp} is not needed: {origin}'s {{$STAMP {named}}} names the module")
+
+
 def _port_directive(source: str) -> str | None:
     """The source's own `{$PORT COMn}` (the Parallax editor's), used when nothing else names one."""
     from stampgen.pbasic.directives import read_directives
@@ -73,6 +88,8 @@ def flash(
     from stampgen.bridge.transport import SerialLink
 
     loaded = _load(program, stamp)  # a bad file fails before the port is touched
+    if stamp and loaded.kind == "source" and _typed("stamp"):
+        _check_stamp_directive(stamp, loaded.model.name, loaded.origin)
     problem = image.undecodable(loaded)
     if problem:  # still the user's image to flash (a real BS2 may know better than our VM)
         _note(f"warning: {loaded.origin}: the virtual BS2 cannot decode this image "

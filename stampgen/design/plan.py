@@ -113,7 +113,8 @@ def validate(opts: BuildOptions) -> None:
     _check_range("--stop-radius", opts.stop_radius_cm, 0.5, 50.0)
     _check_range("--distance", opts.distance_cm, 1.0, 1000.0)
     if not 0 <= opts.telemetry <= 255:
-        raise UsageError(f"--telemetry = {opts.telemetry}: must be 0 (off) or 1..255 loops")
+        raise UsageError(f"--telemetry = {opts.telemetry}: must be 0 (off) or 1..255 control "
+                         "cycles")
     if not opts.targets:
         raise UsageError("--target/--waypoints: at least one goal is needed")
     # a bad --target is a usage error (exit 2); bad contents of a waypoint file are not (exit 1,

@@ -161,6 +161,7 @@ def build_firmware(
     from stampgen.pbasic import tokenize
 
     goals = tuple(world.to_robot_frame(p) for p in world.waypoints)
+    check_world_goals(world, goals)
     opts = BuildOptions(
         template=template or default_template(world),
         k1=k1,
@@ -177,6 +178,35 @@ def build_firmware(
     result = build(opts)
     image = tokenize(result.source).eeprom
     return firmware_from_record(bytes(image), f"{result.name}.bs2 (built)", result.record)
+
+
+def check_world_goals(world: World, goals: tuple[tuple[float, float], ...]) -> None:
+    """The world's goals must fit the firmware's fixed point; say so about the world, not about
+    a --target nobody typed."""
+    from stampgen.design.plan import COORD_LIMIT_CM
+    from stampgen.sim.world import WorldError
+
+    for i, ((x, y), (wx, wy)) in enumerate(zip(goals, world.waypoints, strict=True)):
+        if max(abs(x), abs(y)) > COORD_LIMIT_CM:
+            what = "target" if i == len(goals) - 1 else f"waypoint {i + 1}"
+            raise WorldError(
+                f"world {world.name}: the {what} ({wx:g}, {wy:g}) is ({x:.4g}, {y:.4g}) cm from "
+                f"the start pose; the firmware holds goals within -{COORD_LIMIT_CM:g}.."
+                f"{COORD_LIMIT_CM:g} cm of its start")
+
+
+def check_gain_ranges(k1s: np.ndarray, k2s: np.ndarray, k1_spec: str, k2_spec: str) -> None:
+    """Sweep ranges within what `build` accepts (k1 in (0, K_MAX], k2 in [0, K_MAX])."""
+    from stampgen.design.plan import K_MAX
+
+    for option, spec, values, lo_open in (("--k1", k1_spec, k1s, True),
+                                          ("--k2", k2_spec, k2s, False)):
+        low, high = float(values.min()), float(values.max())
+        if high > K_MAX or (low <= 0 if lo_open else low < 0):
+            allowed = f"{'(' if lo_open else '['}0, {K_MAX:g}]"
+            bad = high if high > K_MAX else low
+            raise UsageError(f"{option} {spec!r}: {option[2:]} = {bad:g} is outside what "
+                             f"build accepts, {allowed} (1/s)")
 
 
 def resolve_firmware(
@@ -363,8 +393,9 @@ def simulate_command(
     if warning and echo_err:
         echo_err(f"stampgen: {warning}")
     if plot:
-        from stampgen.sim.plot import pyplot
+        from stampgen.sim.plot import plot_format, pyplot
 
+        plot_format(plot)  # a bad name fails before the run, not after it
         pyplot()  # fail before the run, not after it, when matplotlib is missing
     result = simulate_firmware(firmware, world, max_time=max_time, robot=robot, params=params)
     out, host = report(firmware, world, result, robot)
@@ -451,6 +482,7 @@ def sweep_command(
     """
     world = load_world(world_spec)
     k1s, k2s = parse_range(k1_spec, "--k1"), parse_range(k2_spec, "--k2")
+    check_gain_ranges(k1s, k2s, k1_spec, k2_spec)
     if stop_radius is None:
         from stampgen.design.plan import BuildOptions
 
@@ -458,8 +490,9 @@ def sweep_command(
     if period_ms is not None and not (math.isfinite(period_ms) and 1.0 <= period_ms <= 1000.0):
         raise UsageError(f"--period-ms must be in [1, 1000], got {period_ms:g}")
     if plot:
-        from stampgen.sim.plot import pyplot
+        from stampgen.sim.plot import plot_format, pyplot
 
+        plot_format(plot)  # a bad name fails before the run, not after it
         pyplot()
     reference = reference_firmware(world, robot, calibration, stop_radius)
     if period_ms is None:

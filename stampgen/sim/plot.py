@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from stampgen.errors import StampgenError
+from stampgen.errors import StampgenError, UsageError
 from stampgen.files import write_atomic
 from stampgen.sim.geometry import Circle
 from stampgen.sim.sweep import SweepResult
@@ -35,6 +35,20 @@ def pyplot() -> Any:
             "plotting needs matplotlib, which is not installed: pip install 'stampgen[plot]'"
         ) from None
     return plt
+
+
+#: what --plot can write, chosen by the file's extension
+PLOT_FORMATS = ("png", "svg", "pdf")
+
+
+def plot_format(path: str | Path) -> str:
+    """The image format a plot path asks for by its extension, or a UsageError listing them."""
+    ext = Path(path).suffix.lower().lstrip(".")
+    if ext not in PLOT_FORMATS:
+        shown = f".{ext}" if ext else "no extension"
+        raise UsageError(f"--plot {path}: {shown} is not a format stampgen writes; end the name "
+                         f"in {', '.join('.' + f for f in PLOT_FORMATS)}")
+    return ext
 
 
 @dataclass(frozen=True)
@@ -217,7 +231,13 @@ def _extent(k1: NDArray[np.float64], k2: NDArray[np.float64]) -> tuple[float, fl
     return (*edges(k1), *edges(k2))
 
 
+#: no creation date in the file, so the same run gives the same bytes
+_FIXED_METADATA: dict[str, dict[str, Any]] = {
+    "png": {}, "svg": {"Date": None}, "pdf": {"CreationDate": None}}
+
+
 def _save(fig: Any, path: str | Path) -> Path:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", bbox_inches="tight", pad_inches=0.1)
+    fig.savefig(buf, format=plot_format(path), bbox_inches="tight", pad_inches=0.1,
+                metadata=_FIXED_METADATA[plot_format(path)])
     return write_atomic(path, buf.getvalue())

@@ -28,12 +28,16 @@ def unescape(text: str) -> bytes:
 
     def repl(m: re.Match[str]) -> str:
         s = m.group(1)
+        if s is None:  # a typo like \xZZ must not be sent as the four characters it is
+            shown = text[m.start():m.start() + 4]
+            raise UsageError(f"--input: bad escape '{shown}' at character {m.start() + 1} "
+                             r"(use \r \n \t \\ \0 or \xHH with two hex digits)")
         if s.startswith("x"):
             return chr(int(s[1:], 16))
         return _ESCAPES[s]
 
     try:
-        return re.sub(r"\\(x[0-9A-Fa-f]{2}|[rnt\\0])", repl, text).encode("latin-1")
+        return re.sub(r"\\(x[0-9A-Fa-f]{2}|[rnt\\0])?", repl, text).encode("latin-1")
     except UnicodeEncodeError:
         raise UsageError("--input: only characters 0..255 can be sent to the Stamp") from None
 
@@ -209,8 +213,8 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
     interactive = _is_tty(sys.stdout) and _is_tty(sys.stdin)
     if max_time is None:
         max_time = math.inf if interactive else 10.0
-    elif not math.isfinite(max_time):
-        raise UsageError(f"--max-time: give a finite number of seconds, not {max_time}")
+    elif not (math.isfinite(max_time) and max_time > 0):  # as simulate refuses it
+        raise UsageError(f"--max-time must be a positive number of seconds, got {max_time:g}")
     if speed is None and interactive and not fast:
         speed = 1.0
     data = b""
