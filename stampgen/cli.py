@@ -417,10 +417,12 @@ def virtual_stamp_cmd(**options: Any) -> None:
                    "default).")
 @click.option("--raw", is_flag=True,
               help="Write the DEBUG bytes unchanged (no control-code handling).")
+@click.option("--json", "as_json", is_flag=True,
+              help="After the run, print one JSON object (keys below) instead of streaming DEBUG.")
 @expected_errors
 def emulate_cmd(program: str, max_time: float | None, input_text: str | None,
                 input_file: str | None, trace_path: str | None, stats: bool, fast: bool,
-                speed: float | None, raw: bool) -> None:
+                speed: float | None, raw: bool, as_json: bool) -> None:
     """Run a program on the virtual BS2; DEBUG output goes to stdout as it is produced.
 
     PROGRAM is PBASIC source (tokenized first), a 2048-byte EEPROM image, or a corpus JSON file.
@@ -437,6 +439,12 @@ def emulate_cmd(program: str, max_time: float | None, input_text: str | None,
     Other control bytes are shown as placeholders; 128-255 as Windows-1252 characters.
 
     \b
+    --json prints one object per run: program; reason (end, stop, time, input, crash);
+    virtual_s (virtual time at the stop); statements; wall_s; statements_per_s; crash (the
+    message, or null); debug (the DEBUG output as a pipe shows it, or with --raw the bytes
+    as Latin-1 characters); debug_bytes (how many bytes DEBUG sent).
+
+    \b
     Examples:
       stampgen emulate firmware/main.bs2 --max-time 2
       stampgen emulate prog.bs2 --input '42\\r' --stats
@@ -446,7 +454,7 @@ def emulate_cmd(program: str, max_time: float | None, input_text: str | None,
     from stampgen.vm import cli as vm_cli
 
     vm_cli.emulate_command(program, max_time, input_text, input_file, trace_path, stats,
-                           raw=raw, fast=fast, speed=speed)
+                           raw=raw, fast=fast, speed=speed, as_json=as_json)
 
 
 @main.command("disasm")
@@ -488,9 +496,11 @@ def disasm_cmd(program: str, items: bool) -> None:
               help="Print a memory map: the EEPROM (program, data, free) by 16-byte block, "
                    "and the RAM: words, bytes, nibs and bits used, and which register holds "
                    "them.")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print one JSON object per SRC, one a line (keys below), instead of text.")
 @expected_errors
 def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str | None,
-                 packets: str | None, show_map: bool) -> None:
+                 packets: str | None, show_map: bool, as_json: bool) -> None:
     """Compile PBASIC for the BS2 into its EEPROM image, exactly as Parallax's tokenizer 1.30.
 
     A program that does not compile prints Parallax's error number and text with the line and a
@@ -504,6 +514,13 @@ def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str |
     and the exit code is 1 (also when only one of several files fails).
 
     \b
+    --json prints, for each SRC, one line: {"source", "ok", "module" (BS2, ...), "pbasic"
+    (2.0 or 2.5), "eeprom_bytes" (used of 2048), "packets", "ram_bits" (used of 208),
+    "debug" (uses DEBUG), "outputs" (files written), "error"}; "error" is null, or
+    {"line", "column", "code", "message"} for a program that does not compile, or
+    {"message"} for a file that cannot be read or written.
+
+    \b
     Examples:
       stampgen tokenize firmware/follow.bs2 --map
       stampgen tokenize prog.bs2 -o prog.bin --packets prog.tok
@@ -512,7 +529,8 @@ def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str |
     from stampgen.pbasic.tool import run_tokenize
 
     code = run_tokenize(sources, output, output_dir, packets, show_map,
-                        echo=click.echo, echo_err=lambda s: click.echo(s, err=True))
+                        echo=click.echo, echo_err=lambda s: click.echo(s, err=True),
+                        as_json=as_json)
     if code:
         sys.exit(code)
 

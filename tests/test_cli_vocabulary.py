@@ -242,3 +242,58 @@ def test_a_world_target_out_of_range_blames_the_world(tmp_path: Path) -> None:
     assert code == 1 and "--target" not in err
     assert err == ("stampgen: error: world far: the target (900, 0) is (900, 0) cm from the "
                    "start pose; the firmware holds goals within -500..500 cm of its start\n")
+
+
+# ---- --json on tokenize and emulate: what the text says, for a script ------------------------
+
+ECHO = "' {$STAMP BS2}\n' {$PBASIC 2.5}\nx VAR Byte\nDEBUGIN DEC x\nDEBUG DEC x * 2, CR\nEND\n"
+
+
+def test_tokenize_json_one_object_per_source(tmp_path: Path) -> None:
+    import json
+
+    from stampgen.pbasic import tokenize
+
+    good = tmp_path / "echo.bs2"
+    good.write_text(ECHO)
+    bad = tmp_path / "bad.bs2"
+    bad.write_text("' {$STAMP BS2}\n' {$PBASIC 2.5}\nx = 5 +\n")
+    code, text, _ = run("tokenize", str(good))
+    code, out, err = run("tokenize", str(good), str(bad), str(tmp_path / "gone.bs2"), "--json")
+    assert code == 2  # the missing file outranks the compile error (1)
+    rows = [json.loads(line) for line in out.splitlines()]
+    assert [r["source"] for r in rows] == [str(good), str(bad), str(tmp_path / "gone.bs2")]
+    program = tokenize(ECHO)
+    first = rows[0]
+    assert first["ok"] is True and first["error"] is None
+    assert (first["module"], first["pbasic"], first["debug"]) == ("BS2", 2.5, True)
+    assert first["packets"] == len(program.packets)
+    assert f"{first['eeprom_bytes']} of 2048 EEPROM bytes used" in text  # same as the text
+    assert first["ram_bits"] == 8  # x VAR Byte
+    assert first["outputs"] == [str(tmp_path / "echo.bin")]
+    assert rows[1]["ok"] is False and rows[1]["error"]["line"] == 3
+    assert (rows[1]["error"]["code"], rows[1]["error"]["message"]) == (174, "Label is missing ':'")
+    assert rows[2]["error"] == {"message": f"{tmp_path / 'gone.bs2'}: no such file"}
+    assert "error 174" in err  # the human report still goes to stderr
+    assert run("tokenize", str(good), "--json", "--map")[0] == 2
+
+
+def test_emulate_json_holds_the_debug_output_and_the_stats(tmp_path: Path) -> None:
+    import json
+
+    src = tmp_path / "echo.bs2"
+    src.write_text(ECHO)
+    code, text, err = run("emulate", str(src), "--input", r"21\r", "--stats")
+    assert code == 0 and text == "42\n"
+    stats = json.loads(err.splitlines()[-1])
+    code, out, _ = run("emulate", str(src), "--input", r"21\r", "--json")
+    assert code == 0
+    (line,) = out.splitlines()  # one object, and no DEBUG streamed around it
+    doc = json.loads(line)
+    assert doc["debug"] == "42\n" and doc["debug_bytes"] == 3  # "42" and CR
+    assert doc["reason"] == "end" and doc["crash"] is None and doc["program"] == str(src)
+    assert doc["virtual_s"] == stats["virtual_s"] and doc["statements"] == stats["statements"]
+    doc = json.loads(run("emulate", str(src), "--input", r"21\r", "--json", "--raw")[1])
+    assert doc["debug"] == "42\r"
+    doc = json.loads(run("emulate", str(src), "--json")[1])  # no input: it waits
+    assert doc["reason"] == "input" and doc["debug"] == ""

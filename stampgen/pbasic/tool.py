@@ -6,8 +6,10 @@ without click.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from stampgen.errors import StampgenError, UsageError
 from stampgen.files import read_input, write_atomic
@@ -135,6 +137,7 @@ def run_tokenize(
     show_map: bool,
     echo: Callable[[str], None],
     echo_err: Callable[[str], None],
+    as_json: bool = False,
 ) -> int:
     """Tokenize each source; return the exit code: 1 if any failed to compile or could not be
     read or written, 2 if one is missing (a bad argument, as for every command)."""
@@ -144,26 +147,35 @@ def run_tokenize(
         raise UsageError("use either -o/--output or --output-dir, not both")
     if len(sources) > 1 and (output or packets):
         raise UsageError("-o/--output and --packets take one SRC; use --output-dir for several")
+    if as_json and show_map:
+        raise UsageError("--map is a text report: give --map or --json, not both")
     code = 0
     for name in sources:
+        row: dict[str, Any] = {"source": name, "ok": False, "module": None, "pbasic": None,
+                               "eeprom_bytes": None, "packets": None, "ram_bits": None,
+                               "debug": None, "outputs": [], "error": None}
         try:
-            ok = _tokenize_one(name, output, output_dir, packets, show_map, echo, echo_err)
+            ok = _tokenize_one(name, output, output_dir, packets, show_map, echo, echo_err,
+                               row if as_json else None)
         except StampgenError as exc:  # unreadable source, unwritable output: go on with the rest
             echo_err(f"stampgen: error: {exc.message}")
             code = max(code, exc.exit_code)
-            continue
+            row["error"] = {"message": exc.message}
+            ok = True  # counted already
         if not ok:
             code = max(code, 1)
+        if as_json:
+            echo(json.dumps(row))
     return code
 
 
 def _tokenize_one(name: str, output: str | None, output_dir: str | None, packets: str | None,
                   show_map: bool, echo: Callable[[str], None],
-                  echo_err: Callable[[str], None]) -> bool:
+                  echo_err: Callable[[str], None], row: dict[str, Any] | None = None) -> bool:
     """Tokenize one source and write its image (and packets); False if it does not compile.
 
     A program that does not compile writes nothing. StampgenError if a file cannot be read or
-    written.
+    written. With `row` (--json) the outcome is filled in there instead of echoed as text.
     """
     path = Path(name)
     source = read_source(path)
@@ -171,6 +183,9 @@ def _tokenize_one(name: str, output: str | None, output_dir: str | None, packets
         program = tokenize(source)
     except PBasicError as err:
         echo_err(format_error(name, source, err))
+        if row is not None:
+            row["error"] = {"line": err.line, "column": err.column, "code": err.code,
+                            "message": err.message}
         return False
     if output:
         image_path = Path(output)
@@ -189,6 +204,13 @@ def _tokenize_one(name: str, output: str | None, output_dir: str | None, packets
         wrote.append(str(tok))
     used = sum(1 for f in program.flags if f & 3)
     count = len(program.packets)
+    if row is not None:
+        bits, nibs, bytes_, words = program.var_counts
+        row.update(ok=True, module=MODULE_NAMES.get(program.module, "BS2"),
+                   pbasic=program.language / 100, eeprom_bytes=used, packets=count,
+                   ram_bits=bits + 4 * nibs + 8 * bytes_ + 16 * words,
+                   debug=bool(program.debug), outputs=wrote)
+        return True
     echo(f"{name}: {used} of 2048 EEPROM bytes used, {_plural(count, 'packet')} -> "
          + ", ".join(wrote))
     if show_map:

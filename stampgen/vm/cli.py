@@ -196,12 +196,15 @@ def run_paced(m: Machine, limit_us: float, speed: float | None,
 
 def emulate_command(program: str, max_time: float | None, input_text: str | None,
                     input_file: str | None, trace_path: str | None, stats: bool,
-                    raw: bool = False, fast: bool = False, speed: float | None = None) -> None:
+                    raw: bool = False, fast: bool = False, speed: float | None = None,
+                    as_json: bool = False) -> None:
     """Run PROGRAM; DEBUG to stdout; notes, stats and errors to stderr.
 
     On a terminal (stdin and stdout): real time unless --fast, the keyboard is DEBUGIN (when
     no --input is given), no time limit unless --max-time, Ctrl-] stops.  DEBUG goes through
     the monitor's screen model: ANSI on a terminal, lines on a pipe, bytes with --raw.
+    With `as_json` the run is a script's: flat out, no keyboard, and one JSON object on stdout
+    afterwards holds the DEBUG output with the run's outcome (`run_summary`).
     """
     if input_text is not None and input_file is not None:
         raise UsageError("give --input or --input-file, not both")
@@ -210,7 +213,7 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
     if speed is not None and not (math.isfinite(speed) and speed > 0):
         raise UsageError(f"--speed: give a finite number of virtual seconds per second > 0, "
                          f"not {speed}")
-    interactive = _is_tty(sys.stdout) and _is_tty(sys.stdin)
+    interactive = not as_json and _is_tty(sys.stdout) and _is_tty(sys.stdin)
     if max_time is None:
         max_time = math.inf if interactive else 10.0
     elif not (math.isfinite(max_time) and max_time > 0):  # as simulate refuses it
@@ -224,8 +227,9 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
         data = read_input(input_file)
     image = load_program(program)
     m = Machine(image)
-    out = sys.stdout.buffer
-    render = None if raw else _renderer("ansi" if _is_tty(sys.stdout) else "text")
+    out: BinaryIO = io.BytesIO() if as_json else sys.stdout.buffer
+    screen = "ansi" if _is_tty(sys.stdout) and not as_json else "text"
+    render = None if raw else _renderer(screen)
     m.attach(StdoutDebug(out, render))
     trace = m.attach(TraceRecorder()) if trace_path else None
     m.feed_input(data)
@@ -244,7 +248,7 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
     finally:
         if terminal is not None:
             terminal.stop()
-        if render is not None:
+        if render is not None and not as_json:
             out.write(render(None))  # on a terminal: the prompt on a fresh line
         sys.stdout.buffer.flush()
         if trace is not None:  # also when the VM stops with an error: the events up to it
@@ -262,9 +266,26 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
               "--input-file)", file=sys.stderr)
     if stats:
         print(json.dumps(run_stats(m, wall, reason)), file=sys.stderr)
+    if as_json:
+        assert isinstance(out, io.BytesIO)
+        print(json.dumps(run_summary(program, m, wall, reason, out.getvalue(), raw)))
+        sys.stdout.flush()
     if reason is StopReason.CRASH:  # "the program will most likely crash" (M22 p.461)
         raise StampgenError(f"the program wrote over its own code with WRITE and crashed at "
                             f"{m.time_us / 1e6:.6f} s: {m.crash_message}")
+
+
+def run_summary(program: str, m: Machine, wall_s: float, reason: StopReason, debug: bytes,
+                raw: bool) -> dict[str, object]:
+    """`emulate --json`'s object: the program, why and when it stopped, and its DEBUG output.
+
+    `debug` is the text a pipe shows (CR as a line end, other control codes dropped), or with
+    --raw the exact bytes as Latin-1 characters; the rest is `--stats`'s (`run_stats`).
+    """
+    return {"program": program, **run_stats(m, wall_s, reason),
+            "crash": m.crash_message if reason is StopReason.CRASH else None,
+            "debug": debug.decode("latin-1" if raw else "utf-8"),
+            "debug_bytes": len(m.debug_output)}
 
 
 def _renderer(mode: str) -> Callable[[bytes | None], bytes]:
