@@ -18,7 +18,7 @@ from stampgen.design.robot import DEFAULT_ROBOT, Robot, load_calibration
 from stampgen.errors import UsageError
 from stampgen.files import write_atomic
 from stampgen.sim.loop import SimResult, run_image
-from stampgen.sim.metrics import path_deviation
+from stampgen.sim.metrics import collision_points, path_deviation
 from stampgen.sim.robot import RobotParams
 from stampgen.sim.sweep import SweepResult, host_trajectory, parse_range, sweep
 from stampgen.sim.telemetry import rows_to_csv
@@ -423,8 +423,8 @@ def plot_run(
 ) -> None:
     from stampgen.sim.plot import Track, plot_tracks
 
-    _, x, y, _ = result.arrays()
-    tracks = [Track("emulated firmware (virtual BS2)", x, y, "-", "tab:blue")]
+    t, x, y, _ = result.arrays()
+    tracks = [Track("emulated firmware (virtual BS2)", x, y, "-", "tab:blue", t=t)]
     if host is not None:
         tracks.append(Track("host float model", host[1], host[2], "--", "tab:orange"))
     if firmware.pos_per_cm:
@@ -449,6 +449,7 @@ def plot_run(
         body_radius=params.body_radius_cm,
         marks=marks,
         note=note,
+        collisions=collision_points(world, x, y, params.body_radius_cm),
     )
 
 
@@ -514,13 +515,6 @@ def sweep_command(
     ranked = result.ranked()
     if csv_path:
         write_atomic(csv_path, sweep_csv(result))
-    if plot:
-        from stampgen.sim.plot import plot_sweep
-
-        title = (
-            f"{world.name}: host model, {max_time:g} s per pair, control cycle {period_ms:.1f} ms"
-        )
-        plot_sweep(plot, result, title=title)
     checks = []
     if verify:
         with bar(min(verify, len(ranked)), "verify") as runs:
@@ -538,6 +532,14 @@ def sweep_command(
                     )
                 )
                 runs.update(1)
+    if plot:  # after --verify, whose runs it marks
+        from stampgen.sim.plot import plot_sweep
+
+        title = (
+            f"{world.name}: host model, {max_time:g} s per pair, control cycle {period_ms:.1f} ms"
+        )
+        marked = [(c["k1"], c["k2"], bool(c["reached"])) for c in checks]
+        plot_sweep(plot, result, title=title, verified=marked)
     best = [{"k1": a, "k2": b, "time_s": round(t, 3)} for a, b, t in ranked[:top]]
     if as_json:
         echo(

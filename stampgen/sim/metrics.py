@@ -105,6 +105,17 @@ def summarize(
     )
 
 
+def collision_points(
+    world: World, xs: NDArray[np.float64], ys: NDArray[np.float64], body_radius: float
+) -> list[tuple[float, float]]:
+    """Where each contact began (the samples `summarize` counts as its collisions)."""
+    touching = body_clearance(world, xs, ys, body_radius) < 0.0
+    if not touching.size:
+        return []
+    starts = np.nonzero(touching & ~np.concatenate(([False], touching[:-1])))[0]
+    return [(float(xs[i]), float(ys[i])) for i in starts]
+
+
 def path_deviation(
     xa: NDArray[np.float64],
     ya: NDArray[np.float64],

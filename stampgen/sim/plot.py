@@ -60,6 +60,26 @@ class Track:
     y: NDArray[np.float64]
     style: str = "-"
     color: str = "tab:blue"
+    t: NDArray[np.float64] | None = None  #: time of each point (s), for ticks along the path
+
+
+def second_ticks(t: NDArray[np.float64], x: NDArray[np.float64],
+                 y: NDArray[np.float64]) -> list[tuple[int, float, float]]:
+    """(second, x, y) where the path is at each whole second of its time (interpolated)."""
+    if len(t) < 2:
+        return []
+    out = []
+    for s in range(int(math.ceil(float(t[0]))), int(math.floor(float(t[-1]))) + 1):
+        out.append((s, float(np.interp(s, t, x)), float(np.interp(s, t, y))))
+    return out
+
+
+def label_step(seconds: int) -> int:
+    """Label every second tick for a short run, fewer for long ones (about 8 labels at most)."""
+    for step in (1, 2, 5, 10, 20, 30, 60):
+        if seconds / step <= 8:
+            return step
+    return 120
 
 
 def draw_world(ax: Any, world: World, body_radius: float) -> None:
@@ -147,8 +167,14 @@ def plot_tracks(
     body_radius: float = 7.0,
     marks: Sequence[tuple[float, float]] = (),
     note: str = "",
+    collisions: Sequence[tuple[float, float]] = (),
 ) -> Path:
-    """World + paths (+ optional marks, e.g. where the IR saw something) as a PNG."""
+    """World + paths (+ optional marks, e.g. where the IR saw something) as a PNG, SVG or PDF.
+
+    A track with times gets a tick at every second (labelled sparsely); `collisions` are
+    where the body began to touch something. The legend goes below the axes, so it never
+    hides the target or a path.
+    """
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 6.0), dpi=110)
     try:
@@ -157,16 +183,39 @@ def plot_tracks(
             ax.plot(tr.x, tr.y, tr.style, color=tr.color, label=tr.label, linewidth=1.6, zorder=4)
             if len(tr.x):
                 ax.plot([tr.x[-1]], [tr.y[-1]], "o", color=tr.color, markersize=4, zorder=5)
+            ticks = second_ticks(tr.t, tr.x, tr.y) if tr.t is not None else []
+            if ticks:
+                step = label_step(ticks[-1][0])
+                _, tx, ty = zip(*ticks, strict=True)
+                ax.plot(tx, ty, "o", markerfacecolor="white", markeredgecolor=tr.color,
+                        markersize=3.5, markeredgewidth=1.0, linestyle="none", zorder=5,
+                        label=f"{tr.label}: one dot a second")
+                # no label on top of the last one (the robot slows down near the goal)
+                room = 0.06 * max(float(np.ptp(tr.x)), float(np.ptp(tr.y)), 1.0)
+                last: tuple[float, float] | None = None
+                for s, sx, sy in ticks:
+                    if s % step or s == 0:
+                        continue
+                    if last is not None and math.hypot(sx - last[0], sy - last[1]) < room:
+                        continue
+                    ax.annotate(f"{s} s", (sx, sy), textcoords="offset points",
+                                xytext=(4, -9), fontsize=6, color=tr.color, zorder=6)
+                    last = (sx, sy)
         if marks:
             mx, my = zip(*marks, strict=True)
             ax.plot(mx, my, ".", color="#d22", markersize=3, label="IR sees an obstacle", zorder=5)
+        if collisions:
+            cx, cy = zip(*collisions, strict=True)
+            ax.plot(cx, cy, "X", color="#d00", markeredgecolor="black", markersize=9,
+                    linestyle="none", zorder=7, label="collision (body touches)")
         ax.set_aspect("equal")
         ax.set_xlabel("x (cm)")
         ax.set_ylabel("y (cm)")
         ax.set_title(title, fontsize=10, pad=18 if note else 6)
         if note:  # the outcome, as a subtitle
             ax.text(0.5, 1.01, note, transform=ax.transAxes, fontsize=8, ha="center", va="bottom")
-        ax.legend(loc="upper left", fontsize=7, framealpha=0.9)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, fontsize=7,
+                  framealpha=0.9)
         ax.grid(True, alpha=0.3)
         if world.bounds is not None:
             b = world.bounds
@@ -177,8 +226,13 @@ def plot_tracks(
         plt.close(fig)
 
 
-def plot_sweep(path: str | Path, result: SweepResult, *, title: str) -> Path:
-    """Two maps over the (k1, k2) grid: success, and time to target where successful."""
+def plot_sweep(path: str | Path, result: SweepResult, *, title: str,
+               verified: Sequence[tuple[float, float, bool]] = ()) -> Path:
+    """Two maps over the (k1, k2) grid: success, and time to target where successful.
+
+    `verified` are the (k1, k2, reached) pairs re-run on the virtual BS2 (`sweep --verify`),
+    marked on both maps.
+    """
     plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10.0, 4.2), dpi=110)
     try:
@@ -194,6 +248,12 @@ def plot_sweep(path: str | Path, result: SweepResult, *, title: str) -> Path:
             interpolation="nearest",
         )
         ax1.set_title(f"success: {int(result.success.sum())} of {result.success.size}", fontsize=10)
+        from matplotlib.patches import Patch
+
+        cmap = plt.get_cmap("RdYlGn")
+        handles = [Patch(facecolor=cmap(1.0), edgecolor="#555", label="reaches the target"),
+                   Patch(facecolor=cmap(0.0), edgecolor="#555",
+                         label="misses, collides or leaves the platform")]
         t = np.where(result.success, result.time_s, np.nan)
         # a few very slow pairs (k1 near 0) would stretch the scale over everything else:
         # colour the fastest 95 % and show the slower ones at the scale's end
@@ -211,9 +271,29 @@ def plot_sweep(path: str | Path, result: SweepResult, *, title: str) -> Path:
         slower = ok.size and top is not None and float(ok.max()) > top
         fig.colorbar(im, ax=ax2, label="time to target (s)", extend="max" if slower else "neither")
         ax2.set_title("time to target (successful pairs)", fontsize=10)
-        for ax in (ax1, ax2):
-            ax.set_xlabel("k1")
-            ax.set_ylabel("k2")
+        for ax in (ax1, ax2):  # units: the gains of eq. (4) are rates
+            ax.set_xlabel("k1 (1/s)")
+            ax.set_ylabel("k2 (1/s)")
+        if verified:
+            for ax in (ax1, ax2):
+                for k1, k2, reached in verified:
+                    ax.plot([k1], [k2], "o" if reached else "X", markersize=8,
+                            markerfacecolor="white" if reached else "#d00",
+                            markeredgecolor="black", markeredgewidth=1.2, linestyle="none",
+                            zorder=5)
+            from matplotlib.lines import Line2D
+
+            kinds = {reached for _, _, reached in verified}
+            if True in kinds:
+                handles.append(Line2D([], [], marker="o", linestyle="none",
+                                      markerfacecolor="white", markeredgecolor="black",
+                                      label="--verify: reached on the virtual BS2"))
+            if False in kinds:
+                handles.append(Line2D([], [], marker="X", linestyle="none",
+                                      markerfacecolor="#d00", markeredgecolor="black",
+                                      label="--verify: missed on the virtual BS2"))
+        ax1.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2,
+                   fontsize=7, framealpha=0.9)
         fig.suptitle(title, fontsize=10)
         fig.tight_layout()
         return _save(fig, path)
