@@ -53,6 +53,43 @@ def _port_origin(exc: StampgenError) -> str:
     return ""
 
 
+def _echo_errors(text: str) -> None:
+    """Errors on stderr, whatever the verbosity."""
+    click.echo(text, err=True)
+
+
+def _echo_err(text: str) -> None:
+    """A note or warning on stderr; -q/--quiet drops the notes, never a warning or an error."""
+    from stampgen.verbosity import is_chatter, quiet
+
+    if not (quiet() and is_chatter(text)):
+        click.echo(text, err=True)
+
+
+def _verbosity_options(command: click.Command) -> None:
+    """-v/--verbose and -q/--quiet on `command` (every command gets them, see the end)."""
+    from stampgen import verbosity
+
+    def set_level(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+        if not value:
+            return
+        level = verbosity.VERBOSE if param.name == "verbose" else verbosity.QUIET
+        other = ctx.meta.get("stampgen.verbosity")
+        if other is not None and other != level:
+            raise click.UsageError("give -v/--verbose or -q/--quiet, not both", ctx)
+        ctx.meta["stampgen.verbosity"] = level
+        verbosity.set_level(level)
+
+    command.params += [
+        click.Option(["-v", "--verbose"], is_flag=True, expose_value=False, is_eager=True,
+                     callback=set_level, help="Say more on stderr where there is more to say "
+                     "(flash: every packet; build: the full paths; emulate: the run's numbers)."),
+        click.Option(["-q", "--quiet"], is_flag=True, expose_value=False, is_eager=True,
+                     callback=set_level, help="Only results and errors: no notes, progress or "
+                     "summary lines on stderr (warnings stay)."),
+    ]
+
+
 class _OneLineUsageError(click.UsageError):
     def show(self, file: Any = None) -> None:
         name = self.ctx.command_path if self.ctx is not None else "stampgen"
@@ -77,7 +114,8 @@ class StampgenGroup(click.Group):
     command_class = OneLineErrors
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
-        if not args and self.no_args_is_help:  # plain `stampgen`: the help, not an error
+        # plain `stampgen`: the help, not an error (but shell completion parses no args too)
+        if not args and self.no_args_is_help and not ctx.resilient_parsing:
             click.echo(ctx.get_help())
             ctx.exit(0)
         try:
@@ -118,8 +156,9 @@ def main(ctx: click.Context) -> None:
     Run `stampgen COMMAND --help` for each command's options. Defaults shared by a class or a
     robot go into a stampgen.toml project file (`stampgen config --help`).
     """
-    from stampgen import project
+    from stampgen import project, verbosity
 
+    verbosity.set_level(verbosity.NORMAL)  # until the command's -v/-q says otherwise
     try:
         ctx.default_map = project.project_defaults(main.commands)
     except StampgenError as exc:
@@ -529,7 +568,7 @@ def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str |
     from stampgen.pbasic.tool import run_tokenize
 
     code = run_tokenize(sources, output, output_dir, packets, show_map,
-                        echo=click.echo, echo_err=lambda s: click.echo(s, err=True),
+                        echo=click.echo, echo_err=_echo_errors,
                         as_json=as_json)
     if code:
         sys.exit(code)
@@ -638,7 +677,7 @@ def build_cmd(k1: float, k2: float, fr: float, d: float, hold: int,
                              template=template, calibration=calibration, telemetry=telemetry,
                              stop_radius=stop_radius, distance=distance, name=name,
                              output=output, as_json=as_json, timing=timing, echo=click.echo,
-                             echo_err=lambda s: click.echo(s, err=True),
+                             echo_err=_echo_err,
                              given=_given_options())
 
 
@@ -748,7 +787,7 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
                                    robot=robot, calibration=calibration)
     commands.simulate_command(fw, world, max_time=max_time, trace=trace, plot=plot,
                               as_json=as_json, robot=robot, params=params, echo=click.echo,
-                              echo_err=lambda s: click.echo(s, err=True))
+                              echo_err=_echo_err)
 
 
 @main.command("sweep")
@@ -806,7 +845,9 @@ def sweep_cmd(k1_spec: str, k2_spec: str, world: str, max_time: float, period_ms
 
 def _terminal_progress() -> Callable[[int, str], Any] | None:
     """A click progress bar on stderr when it is a terminal (stdout stays clean for --json)."""
-    if not sys.stderr.isatty():
+    from stampgen.verbosity import quiet
+
+    if quiet() or not sys.stderr.isatty():
         return None
 
     def bar(total: int, label: str) -> Any:
@@ -833,3 +874,11 @@ _SUMMARIES = {
 }
 for _name, _summary in _SUMMARIES.items():
     main.commands[_name].short_help = _summary
+for _command in main.commands.values():
+    _verbosity_options(_command)
+
+main.epilog = """\b
+Shell completion (bash; zsh and fish likewise, with zsh_source / fish_source):
+  eval "$(_STAMPGEN_COMPLETE=bash_source stampgen)"      in ~/.bashrc
+  _STAMPGEN_COMPLETE=zsh_source stampgen > ~/.stampgen-complete.zsh   then source it in ~/.zshrc
+Every command takes -v/--verbose (more detail) and -q/--quiet (only results and errors)."""

@@ -297,3 +297,62 @@ def test_emulate_json_holds_the_debug_output_and_the_stats(tmp_path: Path) -> No
     assert doc["debug"] == "42\r"
     doc = json.loads(run("emulate", str(src), "--json")[1])  # no input: it waits
     assert doc["reason"] == "input" and doc["debug"] == ""
+
+
+# ---- -v/--verbose and -q/--quiet on every command; shell completion --------------------------
+
+def test_every_command_takes_verbose_and_quiet() -> None:
+    for name, text in _all_help().items():
+        assert "-v, --verbose" in text and "-q, --quiet" in text, name
+    code, _, err = run("tokenize", "-v", "-q", "x.bs2")
+    assert code == 2 and "give -v/--verbose or -q/--quiet, not both" in err
+
+
+def test_quiet_drops_notes_and_summaries_never_errors_or_warnings(tmp_path: Path) -> None:
+    src = tmp_path / "wait.bs2"
+    src.write_text("' {$STAMP BS2}\nDO\nPAUSE 1000\nLOOP\n")
+    code, out, err = run("emulate", str(src), "--max-time", "1")
+    assert code == 0 and "stampgen: note: stopped at the virtual time limit (1 s)" in err
+    assert run("emulate", str(src), "--max-time", "1", "-q") == (0, "", "")
+    assert run("emulate", str(src), "--max-time", "1")[2] == err  # the level is per command
+    code, _, err = run("emulate", "-q", str(tmp_path / "gone.bs2"))
+    assert (code, err) == (2, f"stampgen: error: {tmp_path / 'gone.bs2'}: no such file\n")
+    code, _, err = run("build", "-q", "--fr", "50", "--timing", "model", "-o", str(tmp_path))
+    assert code == 0
+    assert err == "stampgen: warning: --fr: not used by the path_following template (ignored)\n"
+    hello = tmp_path / "hello.bs2"
+    hello.write_text(HELLO)
+    code, _, err = run("flash", str(hello), "--port", "bs2sim://", "-q")
+    assert (code, err) == (0, "")
+
+
+def test_verbose_adds_the_packets_and_the_full_paths(tmp_path: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)  # -o rel below is relative
+    hello = tmp_path / "hello.bs2"
+    hello.write_text("' {$STAMP BS2}\n" + "DEBUG \"0123456789\"\n" * 4)
+    code, _, err = run("flash", str(hello), "--port", "bs2sim://", "-v")
+    assert code == 0, err
+    lines = [ln for ln in err.splitlines() if " echoed and acknowledged (" in ln]
+    total = int(err.split("flashed ")[1].split()[0])  # the summary's packet count
+    assert total > 1 and lines == [
+        f"stampgen: packet {i}/{total} echoed and acknowledged ({18 * i}/{18 * total} bytes)"
+        for i in range(1, total + 1)]
+    code, _, err = run("build", "-v", "--timing", "model", "-o", "rel", "--name", "v")
+    assert code == 0
+    assert f"stampgen: its build record is {Path('rel/v.json').resolve()}" in err
+    src = tmp_path / "e.bs2"
+    src.write_text(HELLO)
+    code, out, err = run("emulate", str(src), "-v")
+    assert out == "hi" and '"reason": "end"' in err  # the --stats line
+
+
+def test_shell_completion_works_and_is_documented() -> None:
+    env = {"_STAMPGEN_COMPLETE": "bash_complete", "COMP_WORDS": "stampgen sim",
+           "COMP_CWORD": "1"}
+    code, out, err = run(env=env)
+    assert code == 0 and out.strip() == "plain,simulate", err  # was: the help, as an Exit(0)
+    env.update(COMP_WORDS="stampgen emulate --max", COMP_CWORD="2")
+    assert run(env=env)[1].strip() == "plain,--max-time"
+    text = " ".join(run("--help")[1].split())
+    assert 'eval "$(_STAMPGEN_COMPLETE=bash_source stampgen)"' in text

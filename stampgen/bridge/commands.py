@@ -17,10 +17,11 @@ from stampgen.bridge import protocol
 from stampgen.bridge.session import ProgressBar, Timeouts
 from stampgen.errors import StampgenError, UsageError
 from stampgen.files import read_input
+from stampgen.verbosity import detail, quiet, say, verbose
 
 
 def _note(text: str) -> None:
-    click.echo(f"stampgen: {text}", err=True)
+    say(f"stampgen: {text}")  # -q drops notes, never warnings
 
 
 def _trace(enabled: bool):  # type: ignore[no-untyped-def]
@@ -101,19 +102,26 @@ def flash(
         )
     device = _device(port, _port_directive(program) if loaded.kind == "source" else None)
     timeouts = Timeouts(id_s=id_timeout, packet_s=packet_timeout, attempts=retries)
-    bar = ProgressBar(enabled=not no_progress)
+    bar = ProgressBar(enabled=not (no_progress or quiet()))
+
+    def progress(packets: int, total_packets: int, sent: int, total_bytes: int) -> None:
+        bar(packets, total_packets, sent, total_bytes)
+        if verbose():  # -v: one line per packet, after the bar's line
+            bar.done()
+            detail(f"stampgen: packet {packets}/{total_packets} echoed and acknowledged "
+                   f"({sent}/{total_bytes} bytes)")
+
     with SerialLink(device, trace=_trace(trace)) as link:
         try:
             result = session.flash_on(
-                link, loaded, slot=slot, timeouts=timeouts, progress=bar, note=_note
+                link, loaded, slot=slot, timeouts=timeouts, progress=progress, note=_note
             )
         finally:
             bar.done()
-        click.echo(
+        say(
             f"flashed {len(loaded.packets)} packets ({loaded.size} bytes) of {loaded.origin} "
             f"to the {result.identity.describe()} on {device} in {result.seconds:.2f} s "
-            f"(download {result.download_seconds:.2f} s); every packet acknowledged",
-            err=True,
+            f"(download {result.download_seconds:.2f} s); every packet acknowledged"
         )
         if not result.signed_off:
             _note("the sign-off byte 0x00 was not echoed; the program may not have started")
@@ -175,7 +183,7 @@ def list_ports(show_all: bool, as_json: bool = False) -> None:
     for port in found:
         click.echo(ports_mod.describe(port))
     if any(p.likely for p in found):
-        click.echo("(* = likely Stamp adapter: Parallax board or FTDI)", err=True)
+        say("(* = likely Stamp adapter: Parallax board or FTDI)")
 
 
 def monitor(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
+from pathlib import Path
 
 from stampgen.design import robot as robot_mod
 from stampgen.design.plan import BuildOptions, build, load_waypoints, write_build
@@ -69,3 +70,7 @@ def build_command(*, k1: float, k2: float, fr: float, d: float, hold: int = 4,
         operation = f"{g['op']} {g['constant']}" + (f" >> {g['shift']}" if g["shift"] else "")
         echo(f"  {g['name']:4s} {operation:<14s} = {g['represented']:.6g} "
              f"(wanted {g['value']:.6g}, error {100 * g['rel_error']:.3f} %)")
+    from stampgen.verbosity import detail
+
+    detail(f"stampgen: the firmware is {Path(bs2_path).resolve()}")  # -v: where, exactly
+    detail(f"stampgen: its build record is {Path(json_path).resolve()}")

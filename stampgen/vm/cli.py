@@ -16,6 +16,7 @@ from typing import BinaryIO
 
 from stampgen.errors import StampgenError, UsageError
 from stampgen.files import read_input, write_atomic
+from stampgen.verbosity import say, verbose
 from stampgen.vm.devices import Device
 from stampgen.vm.emulate import load_program, run_stats
 from stampgen.vm.machine import Machine, StopReason
@@ -239,8 +240,7 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
         m.close_input()
     else:
         terminal.start()
-        print("stampgen: note: DEBUGIN from the keyboard; Ctrl-] or Ctrl-C stops",
-              file=sys.stderr)
+        say("stampgen: note: DEBUGIN from the keyboard; Ctrl-] or Ctrl-C stops")
     start = time.perf_counter()
     quit_key = False
     try:
@@ -255,16 +255,15 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
             write_atomic(trace_path, trace.csv_text())
     wall = time.perf_counter() - start
     if quit_key:
-        print(f"stampgen: note: stopped with Ctrl-] at {m.time_us / 1e6:.6f} s",
-              file=sys.stderr)
+        say(f"stampgen: note: stopped with Ctrl-] at {m.time_us / 1e6:.6f} s")
     elif reason is StopReason.TIME:
-        print(f"stampgen: note: stopped at the virtual time limit ({max_time:g} s); "
-              "the program had not ended (use --max-time to run longer)", file=sys.stderr)
+        say(f"stampgen: note: stopped at the virtual time limit ({max_time:g} s); "
+            "the program had not ended (use --max-time to run longer)")
     elif reason is StopReason.INPUT:
-        print(f"stampgen: note: the program waits for more DEBUGIN/SERIN input (or a SEROUT "
-              f"flow-control go) at {m.time_us / 1e6:.6f} s (give input with --input or "
-              "--input-file)", file=sys.stderr)
-    if stats:
+        say(f"stampgen: note: the program waits for more DEBUGIN/SERIN input (or a SEROUT "
+            f"flow-control go) at {m.time_us / 1e6:.6f} s (give input with --input or "
+            "--input-file)")
+    if stats or verbose():  # -v: the run's numbers, as --stats gives them
         print(json.dumps(run_stats(m, wall, reason)), file=sys.stderr)
     if as_json:
         assert isinstance(out, io.BytesIO)
