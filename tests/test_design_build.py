@@ -319,7 +319,7 @@ BAD_FILES = {
         (["--k1", "abc"], 2, "Invalid value for '--k1': 'abc' is not a valid float"),
         (["--fr", "nan"], 2, "--fr = nan: must be a finite number in (0, 500]"),
         (["--d", "-1"], 2, "--d = -1: must be a finite number in [0, 500]"),
-        (["--hold", "0"], 2, "--hold = 0: must be 1..15 cycles"),
+        (["--hold", "0"], 2, "--hold = 0: must be 1..15 control cycles"),
         (["--telemetry", "300"], 2, "300 is not in the range 0<=x<=255"),
         (["--stop-radius", "inf"], 2, "--stop-radius = inf: must be a finite number in [0.5, 50]"),
         # targets outside what 16-bit fixed point holds
@@ -468,7 +468,7 @@ def test_timing_measured_on_the_virtual_bs2_agrees_with_the_model() -> None:
 
 
 def test_avoidance_hold_is_validated_and_rendered() -> None:
-    with pytest.raises(UsageError, match=r"--hold = 0: must be 1..15 cycles"):
+    with pytest.raises(UsageError, match=r"--hold = 0: must be 1..15 control cycles"):
         build(BuildOptions(template="obstacle_avoidance", hold_cycles=0))
     b = build(BuildOptions(template="obstacle_avoidance", hold_cycles=9, timing="model"))
     assert "HoldCycles   CON 9" in b.source and "--hold 9" in b.source

@@ -296,13 +296,13 @@ def virtual_stamp(
         window = BOOT_WINDOW_PTY_S if use_pty else BOOT_WINDOW_S
     stamp = protocol_bs2sim.make_stamp(options, boot_window_s=window)  # powered once loaded
     if address is None:
-        servers.serve_pty(stamp, announce=_announce, say=servers.stderr_say, link=link)
+        servers.serve_pty(stamp, announce=_announce, say=say, link=link)
     else:
         # The RFC 2217 server talks to the Stamp through a bs2sim:// port object (DTR, BREAK).
         name = f"rfc2217-server-{os.getpid()}"
         protocol_bs2sim._SHARED[name] = stamp
         servers.serve_rfc2217(
-            f"bs2sim://{name}", address, announce=_announce, say=servers.stderr_say
+            f"bs2sim://{name}", address, announce=_announce, say=say
         )
 
 

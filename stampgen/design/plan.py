@@ -132,7 +132,7 @@ def validate(opts: BuildOptions) -> None:
                     f"{where}: {axis} = {v:g} cm is outside what 16-bit fixed point holds "
                     f"at 1/{POS_PER_CM} cm (allowed -{COORD_LIMIT_CM:g}..{COORD_LIMIT_CM:g} cm)")
     if not 1 <= opts.hold_cycles <= 15:
-        raise UsageError(f"--hold = {opts.hold_cycles}: must be 1..15 cycles")
+        raise UsageError(f"--hold = {opts.hold_cycles}: must be 1..15 control cycles")
     if opts.timing not in ("model", "vm"):
         raise UsageError(f"--timing {opts.timing!r}: choose 'model' or 'vm'")
     if opts.name is not None and not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", opts.name):
