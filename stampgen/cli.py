@@ -714,8 +714,8 @@ def _world_help() -> str:
               help="Write t, x, y, theta, both pulse widths and the IR readings per pass "
                    "(and the firmware's telemetry estimate, if it sends one).")
 @click.option("--plot", type=click.Path(dir_okay=False), metavar="FILE.png",
-              help="Draw the world, the run and the host float model's path (needs the "
-                   "'plot' extra).")
+              help="Draw the world, the run and the host float model's path: .png, .svg or "
+                   ".pdf by the name's end (needs the 'plot' extra).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
 @click.option("--k1", type=float, default=None, metavar="GAIN",
               help="Build firmware with these gains first (instead of PROGRAM).")
@@ -811,7 +811,8 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), metavar="FILE.csv",
               help="Write one row per pair: k1, k2, reached, collided, time, errors.")
 @click.option("--plot", type=click.Path(dir_okay=False), metavar="FILE.png",
-              help="Map success and time to target over the grid (needs the 'plot' extra).")
+              help="Map success and time to target over the grid: .png, .svg or .pdf by the "
+                   "name's end (needs the 'plot' extra).")
 @click.option("--verify", type=click.IntRange(0, 50), default=0, show_default=True, metavar="N",
               help="Build the best N pairs' firmware and re-run them on the virtual BS2.")
 @expected_errors
