@@ -231,7 +231,7 @@ def project_path() -> Path | None:
             return None
         path = Path(chosen)
         if not path.is_file():
-            raise UsageError(f"${ENV_PROJECT}={chosen}: no such project file")
+            raise UsageError(f"{chosen}: no such file (${ENV_PROJECT} names it)")
         return path.resolve()
     return find_project()
 

@@ -356,3 +356,18 @@ def test_shell_completion_works_and_is_documented() -> None:
     assert run(env=env)[1].strip() == "plain,--max-time"
     text = " ".join(run("--help")[1].split())
     assert 'eval "$(_STAMPGEN_COMPLETE=bash_source stampgen)"' in text
+
+
+def test_a_missing_project_file_is_the_same_error(tmp_path: Path) -> None:
+    gone = tmp_path / "gone.toml"
+    code, _, err = run("config", env={"STAMPGEN_PROJECT": str(gone)})
+    assert code == 2
+    assert err == f"stampgen: error: {gone}: no such file ($STAMPGEN_PROJECT names it)\n"
+
+
+def test_monitor_record_without_csv_is_not_silently_ignored(tmp_path: Path) -> None:
+    code, _, err = run("build", "--timing", "model", "-o", str(tmp_path), "--name", "r")
+    record = str(tmp_path / "r.json")
+    code, _, err = run("monitor", "--port", "bs2sim://", "--record", record, "--duration", "0.1")
+    assert code == 0
+    assert f"stampgen: warning: --record {record} is only read with --csv FILE (ignored)" in err

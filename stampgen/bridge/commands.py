@@ -201,6 +201,8 @@ def monitor(
     from stampgen.bridge.transport import SerialLink
 
     baud = protocol.model_by_name(stamp).baud  # DEBUG runs at the download speed (protocol.md 7)
+    if record and csv_path is None:
+        _note(f"warning: --record {record} is only read with --csv FILE (ignored)")
     pos_per_cm = _position_unit(record) if record else None  # bad record: fail before the port
     device = _device(port)
     with contextlib.ExitStack() as stack:
