@@ -13,7 +13,7 @@ from typing import Any, TypeVar
 import click
 
 from stampgen import __version__
-from stampgen.errors import StampgenError
+from stampgen.errors import StampgenError, UsageError
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -26,7 +26,7 @@ def expected_errors(fn: F) -> F:
         try:
             return fn(*args, **kwargs)
         except StampgenError as exc:
-            click.echo(f"stampgen: error: {exc.message}", err=True)
+            click.echo(f"stampgen: error: {exc.message}{_port_origin(exc)}", err=True)
             sys.exit(exc.exit_code)
         except KeyboardInterrupt:
             click.echo("stampgen: interrupted", err=True)
@@ -37,6 +37,61 @@ def expected_errors(fn: F) -> F:
             output_failed(exc)  # anything else is raised again: files are StampgenErrors
 
     return wrapper  # type: ignore[return-value]
+
+
+def _port_origin(exc: StampgenError) -> str:
+    """Where the port that failed to open came from, when the user did not type it."""
+    from stampgen.bridge import errors as bridge_errors
+
+    if not isinstance(exc, (bridge_errors.PortNotFound, bridge_errors.PortBusy,
+                            bridge_errors.PortPermission)):
+        return ""
+    ctx = click.get_current_context(silent=True)
+    if ctx is None or "port" not in ctx.params:
+        return ""
+    source = ctx.get_parameter_source("port")
+    if source == click.core.ParameterSource.ENVIRONMENT:
+        return f"; it came from STAMPGEN_PORT={ctx.params['port']} (--port overrides it)"
+    if source == click.core.ParameterSource.DEFAULT_MAP:
+        return f"; it came from stampgen.toml's port = {ctx.params['port']!r} (--port overrides it)"
+    return ""
+
+
+def _echo_errors(text: str) -> None:
+    """Errors on stderr, whatever the verbosity."""
+    click.echo(text, err=True)
+
+
+def _echo_err(text: str) -> None:
+    """A note or warning on stderr; -q/--quiet drops the notes, never a warning or an error."""
+    from stampgen.verbosity import is_chatter, quiet
+
+    if not (quiet() and is_chatter(text)):
+        click.echo(text, err=True)
+
+
+def _verbosity_options(command: click.Command) -> None:
+    """-v/--verbose and -q/--quiet on `command` (every command gets them, see the end)."""
+    from stampgen import verbosity
+
+    def set_level(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+        if not value:
+            return
+        level = verbosity.VERBOSE if param.name == "verbose" else verbosity.QUIET
+        other = ctx.meta.get("stampgen.verbosity")
+        if other is not None and other != level:
+            raise click.UsageError("give -v/--verbose or -q/--quiet, not both", ctx)
+        ctx.meta["stampgen.verbosity"] = level
+        verbosity.set_level(level)
+
+    command.params += [
+        click.Option(["-v", "--verbose"], is_flag=True, expose_value=False, is_eager=True,
+                     callback=set_level, help="Say more on stderr where there is more to say "
+                     "(flash: every packet; build: the full paths; emulate: the run's numbers)."),
+        click.Option(["-q", "--quiet"], is_flag=True, expose_value=False, is_eager=True,
+                     callback=set_level, help="Only results and errors: no notes, progress or "
+                     "summary lines on stderr (warnings stay)."),
+    ]
 
 
 class _OneLineUsageError(click.UsageError):
@@ -79,7 +134,8 @@ class StampgenGroup(click.Group):
             raise
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
-        if not args and self.no_args_is_help:  # plain `stampgen`: the help, not an error
+        # plain `stampgen`: the help, not an error (but shell completion parses no args too)
+        if not args and self.no_args_is_help and not ctx.resilient_parsing:
             click.echo(ctx.get_help())
             ctx.exit(0)
         try:
@@ -120,8 +176,9 @@ def main(ctx: click.Context) -> None:
     Run `stampgen COMMAND --help` for each command's options. Defaults shared by a class or a
     robot go into a stampgen.toml project file (`stampgen config --help`).
     """
-    from stampgen import project
+    from stampgen import project, verbosity
 
+    verbosity.set_level(verbosity.NORMAL)  # until the command's -v/-q says otherwise
     try:
         ctx.default_map = project.project_defaults(main.commands)
     except StampgenError as exc:
@@ -359,14 +416,17 @@ def monitor_cmd(**options: Any) -> None:
               help="Serve over RFC 2217 (carries DTR and BREAK); 127.0.0.1 unless HOST is given "
                    "([::1]:PORT for IPv6); port 0 picks a free one. The URL is printed on stdout.")
 @click.option("--instant", is_flag=True, help="No wire timing (default: real 9600-baud pacing).")
-@click.option("--model", type=click.Choice(_MODELS, case_sensitive=False), default="BS2",
-              show_default=True, help="Which module to be.")
+@click.option("--stamp", "model", type=click.Choice(_MODELS, case_sensitive=False),
+              default="BS2", show_default=True,
+              help="Which module to be (as flash and monitor name it).")
+@click.option("--model", "model_alias", type=click.Choice(_MODELS, case_sensitive=False),
+              hidden=True, help="The old name of --stamp.")
 @click.option("--fault", "faults", multiple=True, metavar="SPEC",
               help="Fault injection, repeatable: noecho, noreply, model=NAME, nak1[@N], nak2[@N], "
                    "noack[@N], garbage[=COUNT], close[@N].")
 @click.option("--eeprom", type=click.Path(dir_okay=False), metavar="FILE",
               help="Keep the EEPROM in FILE (loaded at start, saved after every download).")
-@click.option("--image", "image_path", type=click.Path(dir_okay=False, exists=True),
+@click.option("--image", "image_path", type=click.Path(dir_okay=False),
               metavar="FILE", help="Start with this program in EEPROM (any input flash accepts).")
 @click.option("--link", metavar="PATH", help="With --pty: also make PATH a symlink to the pty "
               "(refused if PATH exists, unless --force).")
@@ -403,6 +463,14 @@ def virtual_stamp_cmd(**options: Any) -> None:
     """
     from stampgen.bridge import commands
 
+    alias = options.pop("model_alias")
+    if alias is not None:  # --model, the old spelling: the same option
+        typed = click.get_current_context().get_parameter_source("model")
+        if typed == click.core.ParameterSource.COMMANDLINE and alias.lower() != \
+                options["model"].lower():
+            raise UsageError(f"--stamp {options['model']} and --model {alias} disagree "
+                             "(--model is the old name of --stamp)")
+        options["model"] = alias
     commands.virtual_stamp(**options)
 
 
@@ -410,13 +478,12 @@ def virtual_stamp_cmd(**options: Any) -> None:
 
 
 @main.command("emulate")
-@click.argument("program", type=click.Path(exists=True, dir_okay=False),
-                metavar="SRC.bs2|IMAGE.bin")
+@click.argument("program", type=click.Path(dir_okay=False), metavar="PROGRAM")
 @click.option("--max-time", type=click.FloatRange(min=0), default=None, metavar="SECONDS",
               help="Stop after this much virtual time (default 10; on a terminal, none).")
 @click.option("--input", "input_text", metavar="TEXT",
               help=r"What DEBUGIN/SERIN 16 receives; escapes \r \n \t \\ \xHH are understood.")
-@click.option("--input-file", type=click.Path(exists=True, dir_okay=False), metavar="FILE",
+@click.option("--input-file", type=click.Path(dir_okay=False), metavar="FILE",
               help="Take the DEBUGIN input bytes from FILE instead.")
 @click.option("--trace", "trace_path", type=click.Path(dir_okay=False), metavar="FILE.csv",
               help="Write every pin event with its virtual time to FILE.csv (columns t_us, "
@@ -431,10 +498,12 @@ def virtual_stamp_cmd(**options: Any) -> None:
                    "default).")
 @click.option("--raw", is_flag=True,
               help="Write the DEBUG bytes unchanged (no control-code handling).")
+@click.option("--json", "as_json", is_flag=True,
+              help="After the run, print one JSON object (keys below) instead of streaming DEBUG.")
 @expected_errors
 def emulate_cmd(program: str, max_time: float | None, input_text: str | None,
                 input_file: str | None, trace_path: str | None, stats: bool, fast: bool,
-                speed: float | None, raw: bool) -> None:
+                speed: float | None, raw: bool, as_json: bool) -> None:
     """Run a program on the virtual BS2; DEBUG output goes to stdout as it is produced.
 
     PROGRAM is PBASIC source (tokenized first), a 2048-byte EEPROM image, or a corpus JSON file.
@@ -451,6 +520,12 @@ def emulate_cmd(program: str, max_time: float | None, input_text: str | None,
     Other control bytes are shown as placeholders; 128-255 as Windows-1252 characters.
 
     \b
+    --json prints one object per run: program; reason (end, stop, time, input, crash);
+    virtual_s (virtual time at the stop); statements; wall_s; statements_per_s; crash (the
+    message, or null); debug (the DEBUG output as a pipe shows it, or with --raw the bytes
+    as Latin-1 characters); debug_bytes (how many bytes DEBUG sent).
+
+    \b
     Examples:
       stampgen emulate firmware/path_k1_1_k2_10.bs2 --max-time 2
       stampgen emulate examples/hello.bs2 --input '42\\r' --stats
@@ -460,11 +535,11 @@ def emulate_cmd(program: str, max_time: float | None, input_text: str | None,
     from stampgen.vm import cli as vm_cli
 
     vm_cli.emulate_command(program, max_time, input_text, input_file, trace_path, stats,
-                           raw=raw, fast=fast, speed=speed)
+                           raw=raw, fast=fast, speed=speed, as_json=as_json)
 
 
 @main.command("disasm")
-@click.argument("program", type=click.Path(exists=True, dir_okay=False), metavar="IMAGE|SRC")
+@click.argument("program", type=click.Path(dir_okay=False), metavar="PROGRAM")
 @click.option("--items", is_flag=True,
               help="Also show each instruction's raw postfix items and its size in bits.")
 @expected_errors
@@ -502,9 +577,11 @@ def disasm_cmd(program: str, items: bool) -> None:
               help="Print a memory map: the EEPROM (program, data, free) by 16-byte block, "
                    "and the RAM: words, bytes, nibs and bits used, and which register holds "
                    "them.")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print one JSON object per SRC, one a line (keys below), instead of text.")
 @expected_errors
 def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str | None,
-                 packets: str | None, show_map: bool) -> None:
+                 packets: str | None, show_map: bool, as_json: bool) -> None:
     """Compile PBASIC for the BS2 into its EEPROM image, exactly as Parallax's tokenizer 1.30.
 
     A program that does not compile prints Parallax's error number and text with the line and a
@@ -518,6 +595,13 @@ def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str |
     and the exit code is 1 (also when only one of several files fails).
 
     \b
+    --json prints, for each SRC, one line: {"source", "ok", "module" (BS2, ...), "pbasic"
+    (2.0 or 2.5), "eeprom_bytes" (used of 2048), "packets", "ram_bits" (used of 208),
+    "debug" (uses DEBUG), "outputs" (files written), "error"}; "error" is null, or
+    {"line", "column", "code", "message"} for a program that does not compile, or
+    {"message"} for a file that cannot be read or written.
+
+    \b
     Examples:
       stampgen tokenize firmware/path_k1_1_k2_10.bs2 --map
       stampgen tokenize examples/hello.bs2 -o hello.bin --packets hello.tok
@@ -526,7 +610,8 @@ def tokenize_cmd(sources: tuple[str, ...], output: str | None, output_dir: str |
     from stampgen.pbasic.tool import run_tokenize
 
     code = run_tokenize(sources, output, output_dir, packets, show_map,
-                        echo=click.echo, echo_err=lambda s: click.echo(s, err=True))
+                        echo=click.echo, echo_err=_echo_errors,
+                        as_json=as_json)
     if code:
         sys.exit(code)
 
@@ -634,7 +719,7 @@ def build_cmd(k1: float, k2: float, fr: float, d: float, hold: int,
                              template=template, calibration=calibration, telemetry=telemetry,
                              stop_radius=stop_radius, distance=distance, name=name,
                              output=output, as_json=as_json, timing=timing, echo=click.echo,
-                             echo_err=lambda s: click.echo(s, err=True),
+                             echo_err=_echo_err,
                              given=_given_options())
 
 
@@ -661,28 +746,29 @@ def _world_help() -> str:
 
 
 @main.command("simulate")
-@click.argument("firmware", required=False, type=click.Path(exists=True, dir_okay=False),
-                metavar="[FIRMWARE.bs2|IMAGE]")
+@click.argument("firmware", required=False, type=click.Path(dir_okay=False),
+                metavar="[PROGRAM]")
 @click.option("--world", "world", default="square", show_default=True, metavar="WORLD",
               help=_world_help())
 @click.option("--max-time", type=float, default=60.0, show_default=True, metavar="S",
               help="Virtual seconds to run at most.")
 @click.option("--trace", type=click.Path(dir_okay=False), metavar="FILE.csv",
-              help="Write t, x, y, theta, both pulse widths and the IR readings per servo loop "
+              help="Write t, x, y, theta, both pulse widths and the IR readings per pass "
                    "(and the firmware's telemetry estimate, if it sends one).")
 @click.option("--plot", type=click.Path(dir_okay=False), metavar="FILE.png",
-              help="Draw the world, the run and the host float model's path (needs the "
-                   "'plot' extra).")
+              help="Draw the world, the run and the host float model's path: .png, .svg or "
+                   ".pdf by the name's end (needs the 'plot' extra).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
 @click.option("--k1", type=float, default=None, metavar="GAIN",
-              help="Build firmware with these gains first (instead of FIRMWARE).")
+              help="Build firmware with these gains first (instead of PROGRAM).")
 @click.option("--k2", type=float, default=None, metavar="GAIN", help="With --k1.")
 @click.option("--template", default=None, metavar="NAME",
               help="With --k1/--k2: template to build. Default: obstacle_avoidance in a world "
                    "with obstacles, else path_following.")
 @_avoidance_options("With --k1/--k2: ")
 @click.option("--telemetry", type=click.IntRange(0, 255), default=0, show_default=True,
-              metavar="N", help="With --k1/--k2: a telemetry line every N loops.")
+              metavar="N", help="With --k1/--k2: a telemetry line every N control cycles "
+                                "(~46 ms each; 0 = off).")
 @click.option("--stop-radius", type=float, default=None, metavar="CM",
               help="With --k1/--k2: the firmware's stop radius. Default: build's.")
 @click.option("--calibration", type=click.Path(dir_okay=False), metavar="FILE",
@@ -728,6 +814,14 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
     so build it for the world's target as seen from the world's start pose (that is what
     --k1/--k2 does).
 
+    PROGRAM is PBASIC source (tokenized first; a build record NAME.json beside it gives the
+    gains for the host model's path), a 2048-byte EEPROM image or a corpus JSON file.
+
+    \b
+    Times (all virtual time, in s): time_s when the robot reached the target; virtual_s how
+    long the program ran; duration_s how long the robot's trace is (after END the robot
+    coasts to rest). loop_period_ms is one pass of the servo loop (see docs/tour.md).
+
     \b
     Examples:
       stampgen simulate --k1 1 --k2 10 --world square --plot fig6.png
@@ -765,10 +859,10 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
         sys.exit(population_command(
             fw.image, fw.label, commands.mission_world(world), robots, seed, max_time=max_time,
             plot=plot, as_json=as_json, min_success=min_success, echo=click.echo,
-            echo_err=lambda s: click.echo(s, err=True)))
+            echo_err=_echo_err))
     out = commands.simulate_command(fw, world, max_time=max_time, trace=trace, plot=plot,
                                     as_json=as_json, robot=robot, params=params, echo=click.echo,
-                                    echo_err=lambda s: click.echo(s, err=True), truth=truth)
+                                    echo_err=_echo_err, truth=truth)
     sys.exit(commands.mission_exit_code(out))
 
 
@@ -781,7 +875,8 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
 @click.option("--max-time", type=float, default=60.0, show_default=True, metavar="S",
               help="Robot seconds per pair.")
 @click.option("--period-ms", type=float, default=None, metavar="MS",
-              help="Control period of the host model. Default: the firmware's, from a build.")
+              help="Control cycle of the host model (how often it applies the law, passes A + "
+                   "B of the firmware). Default: the firmware's, from a build.")
 @click.option("--stop-radius", type=float, default=None, metavar="CM",
               help="The firmware's stop radius. Default: build's.")
 @click.option("--calibration", type=click.Path(dir_okay=False), metavar="FILE",
@@ -792,7 +887,8 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), metavar="FILE.csv",
               help="Write one row per pair: k1, k2, reached, collided, time, errors.")
 @click.option("--plot", type=click.Path(dir_okay=False), metavar="FILE.png",
-              help="Map success and time to target over the grid (needs the 'plot' extra).")
+              help="Map success and time to target over the grid: .png, .svg or .pdf by the "
+                   "name's end (needs the 'plot' extra).")
 @click.option("--verify", type=click.IntRange(0, 50), default=0, show_default=True, metavar="N",
               help="Build the best N pairs' firmware and re-run them on the virtual BS2.")
 @expected_errors
@@ -802,7 +898,7 @@ def sweep_cmd(k1_spec: str, k2_spec: str, world: str, max_time: float, period_ms
     """Run the host float model over a whole (k1, k2) grid at once.
 
     Every pair drives the paper's closed loop (eq. 4, with the firmware's wheel-speed
-    saturation and control period) from the world's start to its target, all pairs together
+    saturation and control cycle) from the world's start to its target, all pairs together
     in one numpy run; in a world with obstacles it sees them with IR headlights and swerves by
     eq. (5), as the obstacle_avoidance firmware does. Success = within the world's tolerance of
     the target at the end without touching an obstacle or leaving the platform. --verify N
@@ -861,7 +957,9 @@ def calibrate_cmd(robot_spec: str | None, port: str | None, output: str,
 
 def _terminal_progress() -> Callable[[int, str], Any] | None:
     """A click progress bar on stderr when it is a terminal (stdout stays clean for --json)."""
-    if not sys.stderr.isatty():
+    from stampgen.verbosity import quiet
+
+    if quiet() or not sys.stderr.isatty():
         return None
 
     def bar(total: int, label: str) -> Any:
@@ -928,3 +1026,11 @@ _SUMMARIES = {
 }
 for _name, _summary in _SUMMARIES.items():
     main.commands[_name].short_help = _summary
+for _command in main.commands.values():
+    _verbosity_options(_command)
+
+main.epilog = """\b
+Shell completion (bash; zsh and fish likewise, with zsh_source / fish_source):
+  eval "$(_STAMPGEN_COMPLETE=bash_source stampgen)"      in ~/.bashrc
+  _STAMPGEN_COMPLETE=zsh_source stampgen > ~/.stampgen-complete.zsh   then source it in ~/.zshrc
+Every command takes -v/--verbose (more detail) and -q/--quiet (only results and errors)."""

@@ -184,7 +184,7 @@ def test_waypoint_files(tmp_path: Path) -> None:
     badjs.write_text("[[1, 2], [3]]")
     with pytest.raises(StampgenError, match=r"item 2: expected \[x, y\]"):
         plan.load_waypoints(badjs)
-    with pytest.raises(StampgenError, match="waypoint file not found"):
+    with pytest.raises(StampgenError, match="no such file"):
         plan.load_waypoints(tmp_path / "none.txt")
     empty = tmp_path / "empty.txt"
     empty.write_text("# nothing\n")
@@ -320,7 +320,7 @@ BAD_FILES = {
         (["--k1", "abc"], 2, "Invalid value for '--k1': 'abc' is not a valid float"),
         (["--fr", "nan"], 2, "--fr = nan: must be a finite number in (0, 500]"),
         (["--d", "-1"], 2, "--d = -1: must be a finite number in [0, 500]"),
-        (["--hold", "0"], 2, "--hold = 0: must be 1..15 cycles"),
+        (["--hold", "0"], 2, "--hold = 0: must be 1..15 control cycles"),
         (["--telemetry", "300"], 2, "300 is not in the range 0<=x<=255"),
         (["--stop-radius", "inf"], 2, "--stop-radius = inf: must be a finite number in [0.5, 50]"),
         # targets outside what 16-bit fixed point holds
@@ -331,7 +331,7 @@ BAD_FILES = {
         (["--target", "1"], 2, "Option '--target' requires 2 arguments"),
         (["--target", "1", "2", "--waypoints", "w.txt"], 2, "give one or the other"),
         # calibration files: missing, malformed values, bad syntax, not a file
-        (["--calibration", "missing.toml"], 1, "missing.toml: calibration file not found"),
+        (["--calibration", "missing.toml"], 2, "missing.toml: no such file"),
         (["--calibration", "badcal.toml"], 1,
          "badcal.toml: robot.wheelbase_cm: must be a number in [5, 30], got 'x'"),
         (["--calibration", "nancal.toml"], 1, "nancal.toml: robot.wheelbase_cm: must be a number"),
@@ -339,7 +339,7 @@ BAD_FILES = {
         (["--calibration", "bad.json"], 1, "bad.json:1:11: not valid JSON"),
         (["--calibration", "."], 2, "Invalid value for '--calibration': File '.' is a directory"),
         # waypoint files: missing, malformed lines, empty, out of range, bad JSON, not text
-        (["--waypoints", "missing.txt"], 1, "missing.txt: waypoint file not found"),
+        (["--waypoints", "missing.txt"], 2, "missing.txt: no such file"),
         (["--waypoints", "badwp.txt"], 1, "badwp.txt:2: expected 'x y' in cm, got '50 abc'"),
         (["--waypoints", "three.txt"], 1, "three.txt:1: expected 'x y' in cm, got '1 2 3'"),
         (["--waypoints", "empty.txt"], 1, "empty.txt: no waypoints in the file"),
@@ -469,7 +469,7 @@ def test_timing_measured_on_the_virtual_bs2_agrees_with_the_model() -> None:
 
 
 def test_avoidance_hold_is_validated_and_rendered() -> None:
-    with pytest.raises(UsageError, match=r"--hold = 0: must be 1..15 cycles"):
+    with pytest.raises(UsageError, match=r"--hold = 0: must be 1..15 control cycles"):
         build(BuildOptions(template="obstacle_avoidance", hold_cycles=0))
     b = build(BuildOptions(template="obstacle_avoidance", hold_cycles=9, timing="model"))
     assert "HoldCycles   CON 9" in b.source and "--hold 9" in b.source

@@ -168,7 +168,7 @@ def test_tokenize_refuses_to_overwrite_its_source(tmp_path: Path, src: Path) -> 
     assert named_bin.read_text() == COUNT
     code, _, err = invoke("tokenize", str(src), "-o", str(tmp_path / "x"), "--packets",
                           str(tmp_path / "x"))
-    assert code == 1 and "both go to" in one_error_line(err)
+    assert code == 2 and "both go to" in one_error_line(err)
     assert not (tmp_path / "x").exists()
 
 

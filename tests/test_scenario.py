@@ -158,14 +158,15 @@ def test_load_checks_the_files_it_names(tmp_path: Path) -> None:
         load_scenario(path)
     assert err.value.message == f"{path}:2: program: no such file: {tmp_path}/missing.bs2"
     path = write(tmp_path, 'program = "prog.bs2"\nworld = "mars"\n[[step]]\nwait = 1\n', "END\n")
-    with pytest.raises(ScenarioError, match=r"s\.toml:2: world: mars: no such world file"):
+    with pytest.raises(ScenarioError,
+                       match=r"s\.toml:2: world: mars: no such file, and not a bundled world"):
         load_scenario(path)
     path = write(tmp_path, 'program = "prog.bs2"\nworld = "square"\nrobot = "bot.toml"\n'
                            "[[step]]\nwait = 1\n")
     with pytest.raises(ScenarioError) as err:
         load_scenario(path)
     assert err.value.message == (
-        f"{path}:3: robot: {tmp_path}/bot.toml: calibration file not found"
+        f"{path}:3: robot: {tmp_path}/bot.toml: no such file"
     )
     (tmp_path / "w.toml").write_text(LINE_WORLD)  # a world file beside the scenario
     path = write(tmp_path, 'program = "prog.bs2"\nworld = "w.toml"\n[[step]]\nwait = 1\n')

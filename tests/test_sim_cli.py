@@ -90,10 +90,10 @@ def test_simulate_builds_firmware_with_k1_k2() -> None:
 @pytest.mark.parametrize(
     ("args", "code", "needle"),
     [
-        (["simulate"], 2, "give FIRMWARE, or both --k1 and --k2"),
+        (["simulate"], 2, "give PROGRAM, or both --k1 and --k2"),
         (["simulate", FORWARD, "--k1", "1"], 2, "not both"),
         (["simulate", "--k1", "1"], 2, "both --k1 and --k2"),
-        (["simulate", FORWARD, "--world", "mars"], 2, "mars: no such world file"),
+        (["simulate", FORWARD, "--world", "mars"], 2, "mars: no such file, and not a bundled"),
         (["simulate", FORWARD, "--max-time", "0"], 2, "--max-time must be a positive"),
         (["simulate", FORWARD, "--tau-ms", "-5"], 2, "--tau-ms must be in [0, 1000]"),
         (["simulate", FORWARD, "--trim-left", "nan"], 2, "--trim-left must be in [-50, 50]"),
@@ -101,7 +101,7 @@ def test_simulate_builds_firmware_with_k1_k2() -> None:
         (["simulate", "--k1", "1", "--k2", "10", "--hold", "0"], 2, "--hold = 0: must be 1..15"),
         (["sweep", "--k1", "1:2", "--k2", "1"], 2, "--k1 '1:2': expected A:B:N"),
         (["sweep", "--k1", "1", "--k2", "1", "--period-ms", "0.1"], 2, "--period-ms must be"),
-        (["sweep", "--k1", "1", "--k2", "1", "--world", "nope"], 1, "not a bundled world"),
+        (["sweep", "--k1", "1", "--k2", "1", "--world", "nope"], 2, "not a bundled world"),
     ],
 )
 def test_bad_input(args: list[str], code: int, needle: str) -> None:
@@ -155,7 +155,7 @@ def test_sweep_text_json_csv(tmp_path: Path) -> None:
     code, out, err = run(
         "sweep",
         "--k1",
-        "0:2:3",
+        "0.001:2:3",
         "--k2",
         "5:10:2",
         "--world",
@@ -168,14 +168,15 @@ def test_sweep_text_json_csv(tmp_path: Path) -> None:
         str(out_csv),
     )
     assert code == 0, err
-    # k1 = 0 never moves (v = k1 d cos α): 4 of the 6 pairs succeed
+    # k1 = 0.001 barely moves (v = k1 d cos α, 0.1 cm/s at 112 cm; build refuses k1 = 0): 4 of
+    # the 6 pairs succeed
     assert "6 (k1, k2) pairs" in out and "4 reach the target" in out
     rows = list(csv.DictReader(io.StringIO(out_csv.read_text())))
-    assert len(rows) == 6 and {r["reached"] for r in rows if r["k1"] == "0.0"} == {"0"}
+    assert len(rows) == 6 and {r["reached"] for r in rows if r["k1"] == "0.001"} == {"0"}
     code, out, _ = run(
         "sweep",
         "--k1",
-        "0:2:3",
+        "0.001:2:3",
         "--k2",
         "5:10:2",
         "--max-time",

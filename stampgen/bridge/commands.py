@@ -16,11 +16,12 @@ from stampgen.bridge import ports as ports_mod
 from stampgen.bridge import protocol
 from stampgen.bridge.session import ProgressBar, Timeouts
 from stampgen.errors import StampgenError, UsageError
-from stampgen.files import refuse_same_file
+from stampgen.files import read_input, refuse_same_file
+from stampgen.verbosity import detail, quiet, say, verbose
 
 
 def _note(text: str) -> None:
-    click.echo(f"stampgen: {text}", err=True)
+    say(f"stampgen: {text}")  # -q drops notes, never warnings
 
 
 def _trace(enabled: bool):  # type: ignore[no-untyped-def]
@@ -35,6 +36,21 @@ def _device(port: str | None, directive: str | None = None) -> str:
     if advice:
         _note(advice)
     return device
+
+
+def _typed(param: str) -> bool:
+    """Whether the option was typed (a project file's default serves many programs)."""
+    ctx = click.get_current_context(silent=True)
+    return ctx is None or ctx.get_parameter_source(param) == click.core.ParameterSource.COMMANDLINE
+
+
+def _check_stamp_directive(stamp: str, named: str, origin: str) -> None:
+    """--stamp for a source: its {$STAMP} directive decides, so a different one is refused."""
+    if stamp.lower() != named.lower():
+        raise UsageError(f"--stamp {stamp}: {origin} names its own module, {{$STAMP {named}}}; "
+                         "--stamp is for images and packets files (drop it, or change the "
+                         "directive)")
+    _note(f"note: --stamp {stamp} is not needed: {origin}'s {{$STAMP {named}}} names the module")
 
 
 def _port_directive(source: str) -> str | None:
@@ -73,6 +89,8 @@ def flash(
     from stampgen.bridge.transport import SerialLink
 
     loaded = _load(program, stamp)  # a bad file fails before the port is touched
+    if stamp and loaded.kind == "source" and _typed("stamp"):
+        _check_stamp_directive(stamp, loaded.model.name, loaded.origin)
     problem = image.undecodable(loaded)
     if problem:  # still the user's image to flash (a real BS2 may know better than our VM)
         _note(f"warning: {loaded.origin}: the virtual BS2 cannot decode this image "
@@ -85,19 +103,26 @@ def flash(
     device = _device(port, _port_directive(program) if loaded.kind == "source" else None)
     refuse_same_file(_port_outputs(device), [program])
     timeouts = Timeouts(id_s=id_timeout, packet_s=packet_timeout, attempts=retries)
-    bar = ProgressBar(enabled=not no_progress)
+    bar = ProgressBar(enabled=not (no_progress or quiet()))
+
+    def progress(packets: int, total_packets: int, sent: int, total_bytes: int) -> None:
+        bar(packets, total_packets, sent, total_bytes)
+        if verbose():  # -v: one line per packet, after the bar's line
+            bar.done()
+            detail(f"stampgen: packet {packets}/{total_packets} echoed and acknowledged "
+                   f"({sent}/{total_bytes} bytes)")
+
     with SerialLink(device, trace=_trace(trace)) as link:
         try:
             result = session.flash_on(
-                link, loaded, slot=slot, timeouts=timeouts, progress=bar, note=_note
+                link, loaded, slot=slot, timeouts=timeouts, progress=progress, note=_note
             )
         finally:
             bar.done()
-        click.echo(
+        say(
             f"flashed {len(loaded.packets)} packets ({loaded.size} bytes) of {loaded.origin} "
             f"to the {result.identity.describe()} on {device} in {result.seconds:.2f} s "
-            f"(download {result.download_seconds:.2f} s); every packet acknowledged",
-            err=True,
+            f"(download {result.download_seconds:.2f} s); every packet acknowledged"
         )
         if not result.signed_off:
             _note("the sign-off byte 0x00 was not echoed; the program may not have started")
@@ -159,7 +184,7 @@ def list_ports(show_all: bool, as_json: bool = False) -> None:
     for port in found:
         click.echo(ports_mod.describe(port))
     if any(p.likely for p in found):
-        click.echo("(* = likely Stamp adapter: Parallax board or FTDI)", err=True)
+        say("(* = likely Stamp adapter: Parallax board or FTDI)")
 
 
 def monitor(
@@ -178,6 +203,8 @@ def monitor(
 
     baud = protocol.model_by_name(stamp).baud  # DEBUG runs at the download speed (protocol.md 7)
     refuse_same_file([("--csv", csv_path)], [record, port])
+    if record and csv_path is None:
+        _note(f"warning: --record {record} is only read with --csv FILE (ignored)")
     pos_per_cm = _position_unit(record) if record else None  # bad record: fail before the port
     device = _device(port)
     with contextlib.ExitStack() as stack:
@@ -222,9 +249,7 @@ def _position_unit(record: str) -> float | None:
     from stampgen.sim.telemetry import position_unit
 
     try:
-        data = json.loads(Path(record).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise StampgenError(f"{record}: cannot read the build record ({exc.strerror})") from None
+        data = json.loads(read_input(record).decode("utf-8"))
     except ValueError as exc:
         raise StampgenError(f"{record}: not a build record (bad JSON: {exc})") from None
     if not isinstance(data, dict) or position_unit(data) is None:
@@ -293,9 +318,7 @@ def virtual_stamp(
         window = BOOT_WINDOW_PTY_S if use_pty else BOOT_WINDOW_S
     stamp = protocol_bs2sim.make_stamp(options, boot_window_s=window)  # powered once loaded
     if address is None:
-        servers.serve_pty(
-            stamp, announce=_announce, say=servers.stderr_say, link=link, force=force
-        )
+        servers.serve_pty(stamp, announce=_announce, say=say, link=link, force=force)
     else:
         # The RFC 2217 server talks to the Stamp through a bs2sim:// port object (DTR, BREAK).
         name = f"rfc2217-server-{os.getpid()}"
@@ -304,7 +327,7 @@ def virtual_stamp(
             f"bs2sim://{name}",
             address,
             announce=_announce,
-            say=servers.stderr_say,
+            say=say,
             idle_timeout=idle_timeout,
         )
 

@@ -119,7 +119,8 @@ def validate(opts: BuildOptions) -> None:
     _check_range("--stop-radius", opts.stop_radius_cm, 0.5, 50.0)
     _check_range("--distance", opts.distance_cm, 1.0, 1000.0)
     if not 0 <= opts.telemetry <= 255:
-        raise UsageError(f"--telemetry = {opts.telemetry}: must be 0 (off) or 1..255 loops")
+        raise UsageError(f"--telemetry = {opts.telemetry}: must be 0 (off) or 1..255 control "
+                         "cycles")
     if not opts.targets:
         raise UsageError("--target/--waypoints: at least one goal is needed")
     # a bad --target is a usage error (exit 2); bad contents of a waypoint file are not (exit 1,
@@ -137,7 +138,7 @@ def validate(opts: BuildOptions) -> None:
                     f"{where}: {axis} = {v:g} cm is outside what 16-bit fixed point holds "
                     f"at 1/{POS_PER_CM} cm (allowed -{COORD_LIMIT_CM:g}..{COORD_LIMIT_CM:g} cm)")
     if not 1 <= opts.hold_cycles <= 15:
-        raise UsageError(f"--hold = {opts.hold_cycles}: must be 1..15 cycles")
+        raise UsageError(f"--hold = {opts.hold_cycles}: must be 1..15 control cycles")
     if opts.timing not in ("model", "vm"):
         raise UsageError(f"--timing {opts.timing!r}: choose 'model' or 'vm'")
     if opts.name is not None and not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", opts.name):

@@ -6,11 +6,13 @@ without click.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from stampgen.errors import StampgenError, UsageError
-from stampgen.files import refuse_same_file, same_path, write_atomic
+from stampgen.files import read_input, refuse_same_file, same_path, write_atomic
 from stampgen.pbasic import PBasicError, Program, tokenize
 from stampgen.pbasic.program import (
     FLAG_DATA,
@@ -24,10 +26,7 @@ USER_RAM_BYTES = 26
 
 def read_source(path: Path) -> str:
     """Source text with one character per byte, as Parallax's tokenizer sees the file."""
-    try:
-        return path.read_bytes().decode("latin-1")
-    except OSError as exc:
-        raise StampgenError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    return read_input(path).decode("latin-1")
 
 
 def format_error(path: str, source: str, err: PBasicError) -> str:
@@ -138,33 +137,46 @@ def run_tokenize(
     show_map: bool,
     echo: Callable[[str], None],
     echo_err: Callable[[str], None],
+    as_json: bool = False,
 ) -> int:
-    """Tokenize each source; return the exit code (1 if any failed to compile)."""
+    """Tokenize each source; return the exit code: 1 if any failed to compile or could not be
+    read or written, 2 if one is missing (a bad argument, as for every command)."""
     if not sources:
         raise UsageError("give at least one SRC.bs2")
     if output and output_dir:
         raise UsageError("use either -o/--output or --output-dir, not both")
     if len(sources) > 1 and (output or packets):
         raise UsageError("-o/--output and --packets take one SRC; use --output-dir for several")
-    failed = 0
+    if as_json and show_map:
+        raise UsageError("--map is a text report: give --map or --json, not both")
+    code = 0
     for name in sources:
+        row: dict[str, Any] = {"source": name, "ok": False, "module": None, "pbasic": None,
+                               "eeprom_bytes": None, "packets": None, "ram_bits": None,
+                               "debug": None, "outputs": [], "error": None}
         try:
             ok = _tokenize_one(name, output, output_dir, packets, show_map, echo, echo_err,
-                               inputs=sources)
+                               row if as_json else None, inputs=sources)
         except StampgenError as exc:  # unreadable source, unwritable output: go on with the rest
             echo_err(f"stampgen: error: {exc.message}")
-            ok = False
-        failed += not ok
-    return 1 if failed else 0
+            code = max(code, exc.exit_code)
+            row["error"] = {"message": exc.message}
+            ok = True  # counted already
+        if not ok:
+            code = max(code, 1)
+        if as_json:
+            echo(json.dumps(row))
+    return code
 
 
 def _tokenize_one(name: str, output: str | None, output_dir: str | None, packets: str | None,
                   show_map: bool, echo: Callable[[str], None],
-                  echo_err: Callable[[str], None], inputs: Sequence[str] = ()) -> bool:
+                  echo_err: Callable[[str], None], row: dict[str, Any] | None = None,
+                  inputs: Sequence[str] = ()) -> bool:
     """Tokenize one source and write its image (and packets); False if it does not compile.
 
     A program that does not compile writes nothing. StampgenError if a file cannot be read or
-    written.
+    written. With `row` (--json) the outcome is filled in there instead of echoed as text.
     """
     path = Path(name)
     if output:
@@ -186,6 +198,9 @@ def _tokenize_one(name: str, output: str | None, output_dir: str | None, packets
         program = tokenize(source)
     except PBasicError as err:
         echo_err(format_error(name, source, err))
+        if row is not None:
+            row["error"] = {"line": err.line, "column": err.column, "code": err.code,
+                            "message": err.message}
         return False
     write_atomic(image_path, program.eeprom)
     wrote = [str(image_path)]
@@ -194,6 +209,13 @@ def _tokenize_one(name: str, output: str | None, output_dir: str | None, packets
         wrote.append(str(tok_path))
     used = sum(1 for f in program.flags if f & 3)
     count = len(program.packets)
+    if row is not None:
+        bits, nibs, bytes_, words = program.var_counts
+        row.update(ok=True, module=MODULE_NAMES.get(program.module, "BS2"),
+                   pbasic=program.language / 100, eeprom_bytes=used, packets=count,
+                   ram_bits=bits + 4 * nibs + 8 * bytes_ + 16 * words,
+                   debug=bool(program.debug), outputs=wrote)
+        return True
     echo(f"{name}: {used} of 2048 EEPROM bytes used, {_plural(count, 'packet')} -> "
          + ", ".join(wrote))
     if show_map:

@@ -18,7 +18,7 @@ from stampgen.design.robot import DEFAULT_ROBOT, Robot, load_calibration
 from stampgen.errors import UsageError
 from stampgen.files import refuse_same_file, same_path, write_atomic
 from stampgen.sim.loop import SimResult, run_image
-from stampgen.sim.metrics import mission_failure, path_deviation
+from stampgen.sim.metrics import collision_points, mission_failure, path_deviation
 from stampgen.sim.population import Truth
 from stampgen.sim.robot import RobotParams
 from stampgen.sim.sweep import SweepResult, host_trajectory, parse_range, sweep
@@ -191,6 +191,7 @@ def build_firmware(
     from stampgen.pbasic import tokenize
 
     goals = tuple(world.to_robot_frame(p) for p in world.waypoints)
+    check_world_goals(world, goals)
     opts = BuildOptions(
         template=template or default_template(world),
         k1=k1,
@@ -209,6 +210,35 @@ def build_firmware(
     return firmware_from_record(bytes(image), f"{result.name}.bs2 (built)", result.record)
 
 
+def check_world_goals(world: World, goals: tuple[tuple[float, float], ...]) -> None:
+    """The world's goals must fit the firmware's fixed point; say so about the world, not about
+    a --target nobody typed."""
+    from stampgen.design.plan import COORD_LIMIT_CM
+    from stampgen.sim.world import WorldError
+
+    for i, ((x, y), (wx, wy)) in enumerate(zip(goals, world.waypoints, strict=True)):
+        if max(abs(x), abs(y)) > COORD_LIMIT_CM:
+            what = "target" if i == len(goals) - 1 else f"waypoint {i + 1}"
+            raise WorldError(
+                f"world {world.name}: the {what} ({wx:g}, {wy:g}) is ({x:.4g}, {y:.4g}) cm from "
+                f"the start pose; the firmware holds goals within -{COORD_LIMIT_CM:g}.."
+                f"{COORD_LIMIT_CM:g} cm of its start")
+
+
+def check_gain_ranges(k1s: np.ndarray, k2s: np.ndarray, k1_spec: str, k2_spec: str) -> None:
+    """Sweep ranges within what `build` accepts (k1 in (0, K_MAX], k2 in [0, K_MAX])."""
+    from stampgen.design.plan import K_MAX
+
+    for option, spec, values, lo_open in (("--k1", k1_spec, k1s, True),
+                                          ("--k2", k2_spec, k2s, False)):
+        low, high = float(values.min()), float(values.max())
+        if high > K_MAX or (low <= 0 if lo_open else low < 0):
+            allowed = f"{'(' if lo_open else '['}0, {K_MAX:g}]"
+            bad = high if high > K_MAX else low
+            raise UsageError(f"{option} {spec!r}: {option[2:]} = {bad:g} is outside what "
+                             f"build accepts, {allowed} (1/s)")
+
+
 def resolve_firmware(
     firmware: str | None,
     k1: float | None,
@@ -216,13 +246,13 @@ def resolve_firmware(
     world_spec: str,
     **build_options: Any,
 ) -> Firmware:
-    """FIRMWARE, or a build from --k1/--k2 for the world; exactly one of the two."""
+    """PROGRAM, or a build from --k1/--k2 for the world; exactly one of the two."""
     if firmware is not None:
         if k1 is not None or k2 is not None:
-            raise UsageError("give FIRMWARE or --k1/--k2 (to build one), not both")
+            raise UsageError("give PROGRAM or --k1/--k2 (to build one), not both")
         fw = load_firmware(firmware)
     elif k1 is None or k2 is None:
-        raise UsageError("give FIRMWARE, or both --k1 and --k2 to build firmware for the world")
+        raise UsageError("give PROGRAM, or both --k1 and --k2 to build firmware for the world")
     else:
         fw = build_firmware(k1, k2, mission_world(world_spec), **build_options)
     calibration = build_options.get("calibration")
@@ -311,8 +341,8 @@ def summary_text(out: dict[str, Any], world: World) -> str:
     lines = []
     if out["reached"]:
         lines.append(
-            f"{world.name}: reached the target ({gx:g}, {gy:g}) in {out['time_s']:.2f} s, "
-            f"final error {out['final_error_cm']:.1f} cm"
+            f"{world.name}: reached the target ({gx:g}, {gy:g}) at {out['time_s']:.2f} s of "
+            f"virtual time, final error {out['final_error_cm']:.1f} cm"
         )
     else:
         lines.append(
@@ -340,8 +370,8 @@ def summary_text(out: dict[str, Any], world: World) -> str:
         )
     period = f", loop period {out['loop_period_ms']:.2f} ms" if out["loop_period_ms"] else ""
     lines.append(
-        f"path {out['path_length_cm']:.1f} cm; {out['virtual_s']:.2f} s of virtual time "
-        f"(ended: {out['ended']}){period}; {out['wall_s']:.3f} s wall"
+        f"path {out['path_length_cm']:.1f} cm; the program ran {out['virtual_s']:.2f} s of "
+        f"virtual time (ended: {out['ended']}){period}; {out['wall_s']:.3f} s wall"
     )
     lines.append(verdict_line(out))
     return "\n".join(lines)
@@ -436,8 +466,9 @@ def simulate_command(
     if warning and echo_err:
         echo_err(f"stampgen: {warning}")
     if plot:
-        from stampgen.sim.plot import pyplot
+        from stampgen.sim.plot import plot_format, pyplot
 
+        plot_format(plot)  # a bad name fails before the run, not after it
         pyplot()  # fail before the run, not after it, when matplotlib is missing
     if truth is None:
         result = simulate_firmware(firmware, world, max_time=max_time, robot=robot,
@@ -474,8 +505,8 @@ def plot_run(
 ) -> None:
     from stampgen.sim.plot import Track, plot_tracks
 
-    _, x, y, _ = result.arrays()
-    tracks = [Track("emulated firmware (virtual BS2)", x, y, "-", "tab:blue")]
+    t, x, y, _ = result.arrays()
+    tracks = [Track("emulated firmware (virtual BS2)", x, y, "-", "tab:blue", t=t)]
     if host is not None:
         tracks.append(Track("host float model", host[1], host[2], "--", "tab:orange"))
     if firmware.pos_per_cm:
@@ -487,7 +518,7 @@ def plot_run(
     marks = [(s.x, s.y) for s in result.samples if s.ir_left == 0 or s.ir_right == 0]
     gains = f"k1={firmware.k1:g}, k2={firmware.k2:g}" if firmware.k1 is not None else firmware.label
     s = result.summary
-    outcome = f"reached the target in {s.time_s:.2f} s" if s.reached and s.time_s else "missed"
+    outcome = f"reached the target at {s.time_s:.2f} s" if s.reached and s.time_s else "missed"
     touches = {0: "no collision", 1: "1 collision"}.get(s.collisions, f"{s.collisions} collisions")
     note = f"{outcome}, final error {s.final_error_cm:.1f} cm, {touches}"
     if host is not None and len(host[1]):
@@ -501,6 +532,10 @@ def plot_run(
         body_radius=params.body_radius_cm,
         marks=marks,
         note=note,
+        # solid obstacles push the body back before a trace row is taken: the robot itself
+        # says where each contact began; an overlap in the trace is one too
+        collisions=list(result.bot.contact_points)
+        + collision_points(world, x, y, params.body_radius_cm),
     )
 
 
@@ -537,6 +572,7 @@ def sweep_command(
         raise UsageError(f"--csv and --plot both name {csv_path}; give each its own file")
     world = load_world(world_spec)
     k1s, k2s = parse_range(k1_spec, "--k1"), parse_range(k2_spec, "--k2")
+    check_gain_ranges(k1s, k2s, k1_spec, k2_spec)
     if stop_radius is None:
         from stampgen.design.plan import BuildOptions
 
@@ -544,8 +580,9 @@ def sweep_command(
     if period_ms is not None and not (math.isfinite(period_ms) and 1.0 <= period_ms <= 1000.0):
         raise UsageError(f"--period-ms must be in [1, 1000], got {period_ms:g}")
     if plot:
-        from stampgen.sim.plot import pyplot
+        from stampgen.sim.plot import plot_format, pyplot
 
+        plot_format(plot)  # a bad name fails before the run, not after it
         pyplot()
     reference = reference_firmware(world, robot, calibration, stop_radius)
     if period_ms is None:
@@ -567,13 +604,6 @@ def sweep_command(
     ranked = result.ranked()
     if csv_path:
         write_atomic(csv_path, sweep_csv(result))
-    if plot:
-        from stampgen.sim.plot import plot_sweep
-
-        title = (
-            f"{world.name}: host model, {max_time:g} s per pair, control period {period_ms:.1f} ms"
-        )
-        plot_sweep(plot, result, title=title)
     checks = []
     if verify:
         with bar(min(verify, len(ranked)), "verify") as runs:
@@ -591,6 +621,14 @@ def sweep_command(
                     )
                 )
                 runs.update(1)
+    if plot:  # after --verify, whose runs it marks
+        from stampgen.sim.plot import plot_sweep
+
+        title = (
+            f"{world.name}: host model, {max_time:g} s per pair, control cycle {period_ms:.1f} ms"
+        )
+        marked = [(c["k1"], c["k2"], bool(c["reached"])) for c in checks]
+        plot_sweep(plot, result, title=title, verified=marked)
     best = [{"k1": a, "k2": b, "time_s": round(t, 3)} for a, b, t in ranked[:top]]
     if as_json:
         echo(
@@ -601,7 +639,8 @@ def sweep_command(
                     "succeeded": int(result.success.sum()),
                     "refused_by_build": int(result.refused.sum())
                     if result.refused is not None else 0,
-                    "period_ms": round(period_ms, 3),
+                    "period_ms": round(period_ms, 3),  # kept for old scripts
+                    "control_cycle_ms": round(period_ms, 3),
                     "best": best,
                     "verified": checks,
                 }
@@ -611,7 +650,7 @@ def sweep_command(
     model = "host model" + (", swerving by eq. (5)" if avoidance else "")
     echo(
         f"{world.name}: {result.reached.size} (k1, k2) pairs, {max_time:g} s each, control "
-        f"period {period_ms:.2f} ms ({model}): {int(result.success.sum())} reach the target "
+        f"cycle {period_ms:.2f} ms ({model}): {int(result.success.sum())} reach the target "
         "without a collision"
         + (f" ({int(result.refused.sum())} pairs left out: build refuses their gains)"
            if result.refused is not None and result.refused.any() else "")

@@ -226,6 +226,7 @@ class BoeBot(Device):
         self._solid = self.world.sensed  # obstacles, and the bounds when they are walls
         self._touching = False
         self.contacts = 0
+        self.contact_points: list[tuple[float, float]] = []
         self.deepest_cm = 0.0
         # the IR apex's top speed per unit of wheel speed (see _surely_blind)
         self._ir_offset = p.ir_offset_cm  # read per IR burst: off the params dataclass
@@ -429,6 +430,7 @@ class BoeBot(Device):
                     self.deepest_cm = pen
         if touching and not self._touching:
             self.contacts += 1
+            self.contact_points.append((self.x, self.y))  # where it began, for the plots
         self._touching = touching
 
     def _record(self, t_us: float) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import queue
@@ -10,11 +11,11 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import BinaryIO
 
 from stampgen.errors import StampgenError, UsageError
-from stampgen.files import refuse_same_file
+from stampgen.files import read_input, refuse_same_file
+from stampgen.verbosity import say, verbose
 from stampgen.vm.devices import Device
 from stampgen.vm.emulate import load_program, run_stats
 from stampgen.vm.machine import Machine, StopReason, VMError
@@ -28,12 +29,16 @@ def unescape(text: str) -> bytes:
 
     def repl(m: re.Match[str]) -> str:
         s = m.group(1)
+        if s is None:  # a typo like \xZZ must not be sent as the four characters it is
+            shown = text[m.start():m.start() + 4]
+            raise UsageError(f"--input: bad escape '{shown}' at character {m.start() + 1} "
+                             r"(use \r \n \t \\ \0 or \xHH with two hex digits)")
         if s.startswith("x"):
             return chr(int(s[1:], 16))
         return _ESCAPES[s]
 
     try:
-        return re.sub(r"\\(x[0-9A-Fa-f]{2}|[rnt\\0])", repl, text).encode("latin-1")
+        return re.sub(r"\\(x[0-9A-Fa-f]{2}|[rnt\\0])?", repl, text).encode("latin-1")
     except UnicodeEncodeError:
         raise UsageError("--input: only characters 0..255 can be sent to the Stamp") from None
 
@@ -163,12 +168,15 @@ def run_paced(m: Machine, limit_us: float, speed: float | None,
 
 def emulate_command(program: str, max_time: float | None, input_text: str | None,
                     input_file: str | None, trace_path: str | None, stats: bool,
-                    raw: bool = False, fast: bool = False, speed: float | None = None) -> None:
+                    raw: bool = False, fast: bool = False, speed: float | None = None,
+                    as_json: bool = False) -> None:
     """Run PROGRAM; DEBUG to stdout; notes, stats and errors to stderr.
 
     On a terminal (stdin and stdout): real time unless --fast, the keyboard is DEBUGIN (when
     no --input is given), no time limit unless --max-time, Ctrl-] stops.  DEBUG goes through
     the monitor's screen model: ANSI on a terminal, lines on a pipe, bytes with --raw.
+    With `as_json` the run is a script's: flat out, no keyboard, and one JSON object on stdout
+    afterwards holds the DEBUG output with the run's outcome (`run_summary`).
     """
     if input_text is not None and input_file is not None:
         raise UsageError("give --input or --input-file, not both")
@@ -177,11 +185,11 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
     if speed is not None and not (math.isfinite(speed) and speed > 0):
         raise UsageError(f"--speed: give a finite number of virtual seconds per second > 0, "
                          f"not {speed}")
-    interactive = _is_tty(sys.stdout) and _is_tty(sys.stdin)
+    interactive = not as_json and _is_tty(sys.stdout) and _is_tty(sys.stdin)
     if max_time is None:
         max_time = math.inf if interactive else 10.0
-    elif not math.isfinite(max_time):
-        raise UsageError(f"--max-time: give a finite number of seconds, not {max_time}")
+    elif not (math.isfinite(max_time) and max_time > 0):  # as simulate refuses it
+        raise UsageError(f"--max-time must be a positive number of seconds, got {max_time:g}")
     if speed is None and interactive and not fast:
         speed = 1.0
     refuse_same_file([("--trace", trace_path)], [program, input_file])
@@ -189,14 +197,12 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
     if input_text is not None:
         data = unescape(input_text)
     elif input_file is not None:
-        try:
-            data = Path(input_file).read_bytes()
-        except OSError as exc:
-            raise StampgenError(f"{input_file}: cannot read ({exc.strerror or exc})") from None
+        data = read_input(input_file)
     image = load_program(program)
     m = Machine(image)
-    out = sys.stdout.buffer
-    render = None if raw else _renderer("ansi" if _is_tty(sys.stdout) else "text")
+    out: BinaryIO = io.BytesIO() if as_json else sys.stdout.buffer
+    screen = "ansi" if _is_tty(sys.stdout) and not as_json else "text"
+    render = None if raw else _renderer(screen)
     m.attach(StdoutDebug(out, render))
     trace = m.attach(TraceRecorder(trace_path)) if trace_path else None
     m.feed_input(data)
@@ -206,8 +212,7 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
         m.close_input()
     else:
         terminal.start()
-        print("stampgen: note: DEBUGIN from the keyboard; Ctrl-] or Ctrl-C stops",
-              file=sys.stderr)
+        say("stampgen: note: DEBUGIN from the keyboard; Ctrl-] or Ctrl-C stops")
     start = time.perf_counter()
     quit_key = False
     try:
@@ -224,27 +229,43 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
     finally:
         if terminal is not None:
             terminal.stop()
-        if render is not None:
+        if render is not None and not as_json:
             out.write(render(None))  # on a terminal: the prompt on a fresh line
         sys.stdout.buffer.flush()
     if trace is not None:
         trace.close(finished=True)
     wall = time.perf_counter() - start
     if quit_key:
-        print(f"stampgen: note: stopped with Ctrl-] at {m.time_us / 1e6:.6f} s",
-              file=sys.stderr)
+        say(f"stampgen: note: stopped with Ctrl-] at {m.time_us / 1e6:.6f} s")
     elif reason is StopReason.TIME:
-        print(f"stampgen: note: stopped at the virtual time limit ({max_time:g} s); "
-              "the program had not ended (use --max-time to run longer)", file=sys.stderr)
+        say(f"stampgen: note: stopped at the virtual time limit ({max_time:g} s); "
+            "the program had not ended (use --max-time to run longer)")
     elif reason is StopReason.INPUT:
-        print(f"stampgen: note: the program waits for more DEBUGIN/SERIN input (or a SEROUT "
-              f"flow-control go) at {m.time_us / 1e6:.6f} s (give input with --input or "
-              "--input-file)", file=sys.stderr)
-    if stats:
+        say(f"stampgen: note: the program waits for more DEBUGIN/SERIN input (or a SEROUT "
+            f"flow-control go) at {m.time_us / 1e6:.6f} s (give input with --input or "
+            "--input-file)")
+    if stats or verbose():  # -v: the run's numbers, as --stats gives them
         print(json.dumps(run_stats(m, wall, reason)), file=sys.stderr)
+    if as_json:
+        assert isinstance(out, io.BytesIO)
+        print(json.dumps(run_summary(program, m, wall, reason, out.getvalue(), raw)))
+        sys.stdout.flush()
     if reason is StopReason.CRASH:  # "the program will most likely crash" (M22 p.461)
         raise StampgenError(f"the program wrote over its own code with WRITE and crashed at "
                             f"{m.time_us / 1e6:.6f} s: {m.crash_message}")
+
+
+def run_summary(program: str, m: Machine, wall_s: float, reason: StopReason, debug: bytes,
+                raw: bool) -> dict[str, object]:
+    """`emulate --json`'s object: the program, why and when it stopped, and its DEBUG output.
+
+    `debug` is the text a pipe shows (CR as a line end, other control codes dropped), or with
+    --raw the exact bytes as Latin-1 characters; the rest is `--stats`'s (`run_stats`).
+    """
+    return {"program": program, **run_stats(m, wall_s, reason),
+            "crash": m.crash_message if reason is StopReason.CRASH else None,
+            "debug": debug.decode("latin-1" if raw else "utf-8"),
+            "debug_bytes": len(m.debug_output)}
 
 
 def _renderer(mode: str) -> Callable[[bytes | None], bytes]:
