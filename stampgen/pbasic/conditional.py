@@ -60,8 +60,9 @@ _BINARY: dict[int, Callable[[int, int], int]] = {
     oc.SUB: lambda a, b: a - b,
     oc.MUL: lambda a, b: a * b,
     oc.DIV: lambda a, b: a // b if b else 0,  # Parallax's evaluator has no guard; never seen
-    oc.SHL: lambda a, b: a << b,
-    oc.SHR: lambda a, b: a >> b,
+    # 1.30 shifts a 32-bit C int on x86, where the count is taken mod 32 (F3)
+    oc.SHL: lambda a, b: a << (b & 31),
+    oc.SHR: lambda a, b: a >> (b & 31),
     oc.AND: lambda a, b: a & b,
     oc.OR: lambda a, b: a | b,
     oc.XOR: lambda a, b: a ^ b,
@@ -259,17 +260,26 @@ class ConditionalMixin(ExpressionMixin):
         chars = []
         while self.more():
             e = self.get()
-            if e.kind != CONST:
+            value = e.value if e.kind == CONST else self._error_constant(e)
+            if value is None:
                 raise self.fail(198)
-            chars.append(chr(int(e.value) & 0xFF))  # type: ignore[call-overload]
+            chars.append(chr(int(value) & 0xFF))  # type: ignore[call-overload]
             sep = self.get()
             if sep.kind == END:
                 break
             if not (sep.kind == PUNCT and sep.value == ","):
                 raise self.fail(130)
         last = self.last
+        # 1.30 keeps the text as a C string: it ends at the first zero character (F2)
+        text = "".join(chars).split("\x00", 1)[0]
         raise PBasicError(199, directive.start, last.start + last.length - 1 - directive.start,
-                          text="".join(chars))
+                          text=text)
+
+    def _error_constant(self, e: Element) -> object:
+        """A built-in constant (CR, LF, CLS, MSBFIRST, ...) is a character for #ERROR too (F1);
+        user CONs are not declared yet, and #DEFINE'd names, modules and $STAMP are refused."""
+        sym = self.symbols.get(str(e.value)) if e.kind == SYMBOL else None
+        return sym[1] if sym is not None and sym[0] == sy.CON else None
 
     # ---- #SELECT / #CASE / #ENDSELECT -----------------------------------------------------------
     def _cc_select(self, here: int) -> None:
