@@ -111,6 +111,9 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         self.pending: list[tuple[int, Element]] = []  # forward label fields
         self.started = False
         self._low_byte = 2048  # lowest EEPROM byte the program has reached
+        # source span of the DATA item that filled each EEPROM byte (error 124 reports one)
+        self.data_spans: dict[int, tuple[int, int]] = {}
+        self.data_span = (0, 0)
         self._handlers: dict[str, Callable[[Element], None]] = {
             name: getattr(self, method) for name, method in _HANDLER_NAMES.items()
         }
@@ -260,10 +263,20 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         if low < 0:
             raise self.fail(127)
         if low < self._low_byte:
-            for b in range(low, self._low_byte):
+            for b in range(self._low_byte - 1, low - 1, -1):  # in the order bytes are entered
                 if self.flags[b] & 3 in (1, 2):
-                    raise PBasicError(124, 0, 0)
+                    raise PBasicError(124, *self._clash_span(b))
             self._low_byte = low
+
+    def _clash_span(self, byte: int) -> tuple[int, int]:
+        """Where 1.30 points error 124 (F4): it reads its per-byte DATA spans at four times the
+        clashing bit index, in a table of two words per byte, so at the span of the DATA byte
+        whose address is twice that bit index; a byte no DATA item filled gives 0/0.
+
+        Past the table (bit index 1024 and up) 1.30 reads unrelated memory; 0/0 is ours there.
+        """
+        address = 2 * 8 * (2047 - byte)
+        return self.data_spans.get(address, (0, 0)) if address < 2048 else (0, 0)
 
     def instructions(self) -> None:
         """The statements (tokens.md §5.2), the final END, and blocks left open (2.5)."""

@@ -195,6 +195,7 @@ class DeclarationMixin(ExpressionMixin):
                 word = True
                 e = self.get()
         value, defined = 0, False
+        self.data_span = (e.start, e.length)  # the item's first element after WORD (error 124)
         if not (e.kind == PUNCT and e.value == "("):
             self.pos -= 1
             value, _ = self.resolve_constant(final)
@@ -224,6 +225,7 @@ class DeclarationMixin(ExpressionMixin):
                     raise self.fail(115)
                 self.flags[pointer] = 2 if defined else 1
                 self.eeprom[pointer] = byte
+                self.data_spans[pointer] = self.data_span
             pointer += 1
             byte = (value >> 8) & 0xFF
         return pointer
