@@ -12,6 +12,7 @@ import re
 from dataclasses import dataclass
 
 from stampgen.pbasic.errors import PBasicError
+from stampgen.pbasic.lexer import MAX_ELEMENTS
 from stampgen.pbasic.symbols import MODULES
 
 _ETX = "\x03"
@@ -35,8 +36,16 @@ class _Item:
     length: int
 
 
+# The only characters 1.30 takes inside an editor directive (F5); any other one is error 103,
+# or 102 inside a quoted file name, which may also hold blanks, commas and braces (not tabs).
+_DIRECTIVE_CHARS = frozenset(
+    "!#$%&'()+-./0123456789:;=@ABCDEFGHIJKLMNOPQRSTUVWXYZ[\\]^_`abcdefghijklmnopqrstuvwxyz~"
+)
+_QUOTED_CHARS = _DIRECTIVE_CHARS | frozenset(" ,{}")
+
+
 def _is_file_char(ch: str) -> bool:
-    return ch not in (_ETX, " ", "\t", ",", "}", '"') and ord(ch) >= 32
+    return ch in _DIRECTIVE_CHARS
 
 
 _NAME_TAIL = re.compile(r"[A-Za-z0-9_]{0,32}")
@@ -53,11 +62,38 @@ def _scan(source: str) -> list[_Item]:
     text = source.translate(_TO_ETX) + _ETX * 2
     n = len(source)
     items: list[_Item] = []
+    count = [0]  # the elements 1.30 enters (error 107)
     pos = text.find("'", 0, n)
     while pos >= 0:
-        pos = _scan_comment(text, n, pos + 1, items)
+        first = len(items)
+        try:
+            pos = _scan_comment(text, n, pos + 1, items)
+        except PBasicError:
+            _count_elements(count, items[first:])  # a 107 earlier in the comment wins
+            raise
+        _count_elements(count, items[first:])
+        if len(items) > first and items[-1].kind == "close":
+            _count_elements(count, [_end_after_close(text, n, items[-1].start, pos)])
         pos = text.find("'", pos, n) if pos < n else -1
     return items
+
+
+def _end_after_close(text: str, n: int, close: int, resume: int) -> _Item:
+    """The line end 1.30 enters after a directive closed by '}' (F6), where it reports it when
+    it is the element too many: at the next comment's quote, else at the source's last
+    character, else (nothing after the directive's line) at the '}' with length 2."""
+    quote = text.find("'", resume, n) if resume < n else -1
+    if quote >= 0:
+        return _Item("end", 0, quote, 1)
+    return _Item("end", 0, n - 1, 1) if resume < n else _Item("end", 0, close, 2)
+
+
+def _count_elements(count: list[int], new: list[_Item]) -> None:
+    """Directive comments share 1.30's element list: error 107 at the 10,241st element (F6)."""
+    for item in new:
+        if count[0] == MAX_ELEMENTS:
+            raise PBasicError(107, item.start, item.length)
+        count[0] += 1
 
 
 def _after_blanks(text: str, n: int, i: int) -> int:
@@ -137,9 +173,9 @@ def _quoted_file(text: str, first: int, items: list[_Item]) -> int:
     if text[first] == '"':
         raise PBasicError(101, first, 1)
     close = first
-    while text[close] not in ('"', _ETX):
+    while text[close] in _QUOTED_CHARS:
         close += 1
-    if text[close] != '"':
+    if text[close] != '"':  # the line ends, or a character 1.30 does not take
         raise PBasicError(102, first, close - first)
     items.append(_Item("file", text[first:close], first, close - first))
     return close + 1
