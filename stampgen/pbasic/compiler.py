@@ -155,6 +155,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
 
     def bit(self, b: int) -> None:
         self.bits.write(b, 1)
+        self._check_room()  # 1.30 checks every bit it enters: 127 at the element being read
 
     def push_const(self, value: int) -> None:
         self.push(constant_expr(value))
@@ -1016,9 +1017,13 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         return [constant_expr(_char_value(c)) for c in text + (' = "' if asc else " = ")]
 
     def output_sequence(self) -> None:
-        """DEBUG/SEROUT items (tokens.md §4.2): each ``X 0``, joined by 1 and closed by 0."""
-        items: list[Expr] = []
+        """DEBUG/SEROUT items (tokens.md §4.2): each ``X 0``, joined by 1 and closed by 0.
+
+        Each item is entered as soon as it is read, as 1.30 does, so that EEPROM full (127)
+        points at the item that did not fit.
+        """
         while True:
+            items: list[Expr] = []
             e = self.get()
             sym = self.lookup(e) if e.kind == SYMBOL else None
             fmt = sym[1] if sym is not None and sym[0] == sy.FORMATTER else None
@@ -1055,9 +1060,14 @@ class Compiler(DeclarationMixin, ConditionalMixin):
                     items.extend(self._text(False))
                     if (word & 0xF) != 6:
                         word |= oc.FMT_INDICATED
-                item = constant_expr(word)
-                item.extend(self.value(1))
-                items.append(item)
+                for text in items:  # entered before the value is read (127's position)
+                    self.raw(text)
+                    self.bit(0)
+                    self.bit(1)
+                items = []
+                self.raw(constant_expr(word))
+                self.bit(1)  # the formatter word is in; its value follows in the same item
+                items.append(self.value(1))
             else:
                 self.unget()
                 items.append(self.value(1))
@@ -1065,14 +1075,14 @@ class Compiler(DeclarationMixin, ConditionalMixin):
                 items.append(constant_expr(34))
             if question:
                 items.append(constant_expr(13))
-            if self.is_punct(self.peek(), ","):
-                self.get()
-                continue
-            break
-        for k, item in enumerate(items):
-            self.raw(item)
-            self.bit(0)
-            self.bit(1 if k < len(items) - 1 else 0)
+            more = self.is_punct(self.peek(), ",")
+            for k, item in enumerate(items):
+                self.raw(item)
+                self.bit(0)
+                self.bit(1 if more or k < len(items) - 1 else 0)
+            if not more:
+                break
+            self.get()
 
     def _st_debug(self, e: Element) -> None:
         self.debug = True
