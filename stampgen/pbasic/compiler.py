@@ -157,12 +157,23 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         self.bits.write(b, 1)
         self._check_room()  # 1.30 checks every bit it enters: 127 at the element being read
 
+    def emit(self, bits: int, width: int) -> None:
+        """Raw bits, checked as 1.30's EnterEEPROM checks every call (127/124 positions)."""
+        self.bits.write(bits, width)
+        self._check_room()
+
+    def emit_address(self, addr: int) -> None:
+        """A known 14-bit address, checked; a forward one is reserved unchecked (:meth:`reserve`),
+        as 1.30 only steps over it, so a field that overflows is found by the next write."""
+        self.bits.address(addr)
+        self._check_room()
+
     def push_const(self, value: int) -> None:
         self.push(constant_expr(value))
 
     def next_address(self) -> None:
         """NX: an address field holding the address right after itself."""
-        self.bits.address(self.bits.length + 14)
+        self.emit_address(self.bits.length + 14)
 
     def reserve(self) -> int:
         return self.bits.reserve_address()
@@ -175,7 +186,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         e = self.get()
         sym = self.lookup(e) if e.kind == SYMBOL else None
         if sym is not None and sym[0] == sy.LABEL:
-            self.bits.address(int(sym[1]))  # type: ignore[call-overload]
+            self.emit_address(int(sym[1]))  # type: ignore[call-overload]
         elif e.kind == SYMBOL and sym is None:
             self.pending.append((self.reserve(), e))
         else:
@@ -183,7 +194,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
 
     def label_constant(self) -> None:
         """A label pushed as a constant (``1 101110 1`` + address field)."""
-        self.bits.write(0xDD, 8)
+        self.emit(0xDD, 8)
         self.address_enter()
 
     def comma_or_bracket(self) -> bool:
@@ -304,7 +315,6 @@ class Compiler(DeclarationMixin, ConditionalMixin):
                     if handler is None:
                         raise self.fail(149)
                     handler(e)
-            self._check_room()
             self._end_of_statement()
         if self.started:
             self.op(oc.OP_END)
@@ -470,16 +480,16 @@ class Compiler(DeclarationMixin, ConditionalMixin):
             self.raw(self.value(2))
             self.expect("\\", 118)
             self.push_const(16)
-            self.bits.write(0x40 | oc.MOD, 7)
+            self.emit(0x40 | oc.MOD, 7)
             self.push(self.value(3))
             self.push_const(16)
-            self.bits.write(0x40 | oc.MUL, 7)
-            self.bits.write(0x40 | oc.ADD, 7)
+            self.emit(0x40 | oc.MUL, 7)
+            self.emit(0x40 | oc.ADD, 7)
             if self.check("\\"):
                 self.push(self.value(3))
             else:
                 self.push_const(2)
-            self.bits.write(0x40 | oc.NOT, 7)
+            self.emit(0x40 | oc.NOT, 7)
             self.bit(0)
             if self.comma_or_bracket():
                 break
@@ -662,7 +672,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
                 raise self.fail(143)
             self.unget()
             cmp = oc.EQ
-        self.bits.write(cmp & 7, 3)
+        self.emit(cmp & 7, 3)
         self._value_list(3)
         self.comma()
         write = self.read_write(1, True)
@@ -687,7 +697,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
     def _st_gosub(self, e: Element) -> None:
         self.op(oc.OP_GOSUB)
         self.gosub_id += 1
-        self.bits.write(self.gosub_id, 8)
+        self.emit(self.gosub_id, 8)
         self.address_enter()
         self.bits.patch(14 * self.gosub_id, self.bits.length)
 
@@ -699,7 +709,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         if kw == "GOSUB":
             self.op(oc.OP_GOSUB)
             self.gosub_id += 1
-            self.bits.write(self.gosub_id, 8)
+            self.emit(self.gosub_id, 8)
             self.next_address()
         self.push(index)
         self.op(oc.OP_BRANCH)
@@ -847,7 +857,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         self.bit(0)
         self.raw(write.expr)
         self.bit(0)
-        self.bits.address(block.jump)
+        self.emit_address(block.jump)
         for pos in block.exits:
             self.patch_here(pos)
         self.blocks.pop()
@@ -876,7 +886,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         block = self.innermost("DO", 164)
         if self.peek().kind == END:
             self.op(oc.OP_GOTO)
-            self.bits.address(block.jump)
+            self.emit_address(block.jump)
             if block.skip:
                 self.patch_here(block.skip)
         else:
@@ -888,11 +898,11 @@ class Compiler(DeclarationMixin, ConditionalMixin):
             self.push(self.cond_expr(0))
             self.op(oc.OP_IF)
             if kw == "WHILE":
-                self.bits.address(block.jump)
+                self.emit_address(block.jump)
             else:
                 skip = self.reserve()
                 self.op(oc.OP_GOTO)
-                self.bits.address(block.jump)
+                self.emit_address(block.jump)
                 self.patch_here(skip)
         for pos in block.exits:
             self.patch_here(pos)
