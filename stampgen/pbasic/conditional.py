@@ -296,6 +296,7 @@ class ConditionalMixin(ExpressionMixin):
     def _check_selector(self) -> None:
         """The selector is only checked here, as a constant expression (error 225), and compiled
         against each #CASE value later."""
+        divides = False
         while True:
             e = self.get()
             if e.kind == OPERATOR and e.value in _SELECTOR_LEADING:
@@ -306,10 +307,13 @@ class ConditionalMixin(ExpressionMixin):
                     raise self.fail(225)
                 if e.value in self.undef_declared:
                     raise self.fail(195)
+            value = e.value if e.kind == CONST else sym[1] if sym is not None else 0
+            if divides and value == 0:  # checked as a CON expression is (found by difffuzz)
+                raise self.fail(113)
             nxt = self.peek()
             if not (nxt.kind == OPERATOR and nxt.value in _SELECTOR_OPERATORS):
                 return
-            self.get()
+            divides = self.get().value == "/"
 
     def _case_part(self, frame: _Frame) -> Expr:
         """One comma-separated part of a #CASE: ``sel = v``, ``sel op v`` or ``lo TO hi``."""
