@@ -145,6 +145,8 @@ def classify(mine: dict, theirs: dict) -> str:
     fields = differing(mine, theirs)
     if mine.get("code") == 0 or theirs.get("module", 2) != 2:
         return "out of scope: a module other than the BS2"
+    if theirs.get("code") == -2:
+        return f"1.30 fails: {theirs['message']}"
     if mine["ok"] != theirs["ok"] or mine.get("code") != theirs.get("code"):
         return f"ours {side(mine)} / 1.30 {side(theirs)}"
     return f"{side(mine)}: {'+'.join(fields)}"
@@ -332,13 +334,125 @@ def mutate(rng: random.Random, source: str) -> str:
     return "\n".join(lines)
 
 
+def _nest(rng: random.Random, depth: int) -> list[str]:
+    """*depth* nested blocks of one kind, closed (or, now and then, not)."""
+    kind = rng.choice(["IF", "FOR", "DO", "SELECT", "#IF", "#SELECT", "ELSEIF", "CASE",
+                       "EXIT", "GOSUB"])
+    if kind == "IF":
+        body = [f"IF x = {k} THEN" for k in range(depth)] + ["x = 1"] + ["ENDIF"] * depth
+    elif kind == "FOR":
+        body = [f"FOR x{k % 4} = 1 TO 2" for k in range(depth)] + ["x = 1"] + ["NEXT"] * depth
+    elif kind == "DO":
+        body = ["DO"] * depth + ["EXIT"] + ["LOOP"] * depth
+    elif kind == "SELECT":
+        body = [f"SELECT x\nCASE {k}" for k in range(depth)] + ["x = 1"] + ["ENDSELECT"] * depth
+    elif kind == "#IF":
+        body = [f"#IF {k} #THEN" for k in range(1, depth + 1)] + ["x = 1"] + ["#ENDIF"] * depth
+    elif kind == "#SELECT":
+        body = [f"#SELECT {k}\n#CASE {k}" for k in range(depth)] + ["x = 1"]
+        body += ["#ENDSELECT"] * depth
+    elif kind == "ELSEIF":
+        body = ["IF x = 0 THEN"] + [f"ELSEIF x = {k} THEN" for k in range(depth)]
+        body += ["ELSE", "x = 1", "ENDIF"]
+    elif kind == "CASE":
+        body = ["SELECT x"] + [f"CASE {k}\nx = {k}" for k in range(depth)] + ["ENDSELECT"]
+    elif kind == "EXIT":
+        body = ["DO"] + ["IF x THEN EXIT"] * depth + ["LOOP"]
+    else:
+        body = [f"GOSUB S{k}" for k in range(depth)] + ["END"]
+        body += [f"S{k}: RETURN" for k in range(depth)]
+    if rng.random() < 0.15:
+        del body[-1]
+    return body
+
+
+def limits_program(rng: random.Random) -> str:
+    """Programs at the tokenizer's limits: nesting, GOSUBs, names, digits, sizes, RAM, EEPROM."""
+    lines = [HEADER25.rstrip("\n"), "x VAR Byte", "x0 VAR Nib", "x1 VAR Nib", "x2 VAR Nib",
+             "x3 VAR Nib"]
+    r = rng.random()
+    if r < 0.35:
+        lines += _nest(rng, rng.choice([1, 6, 15, 16, 17, 254, 255, 256]))
+    elif r < 0.45:
+        n = rng.choice([31, 32, 33])
+        name = rng.choice("ABCxyz_") + "".join(rng.choice("abcXYZ019_") for _ in range(n - 1))
+        lines += [f"{name} {rng.choice(['VAR Word', 'CON 5', 'DATA 1'])}", f"DEBUG DEC {name}"]
+    elif r < 0.55:
+        digits = "".join(rng.choice("0123456789") for _ in range(rng.choice([15, 16, 17])))
+        prefix = rng.choice(["", "$", "%", ""])
+        if prefix == "%":
+            digits = digits.translate(str.maketrans("23456789", "01010101"))
+        lines += [f"k CON {prefix}{digits}", "DEBUG DEC k"]
+    elif r < 0.7:
+        lines += [f"v{k} VAR {rng.choice(['Bit', 'Nib', 'Byte', 'Word'])}"
+                  for k in range(rng.randint(20, 60))]
+    elif r < 0.85:
+        n = rng.choice([60, 120, 200, 240, 260])
+        lines += [f'DEBUG "{"x" * rng.randint(1, 9)}", DEC x' for _ in range(n)]
+        if rng.random() < 0.5:
+            lines.insert(2, f"T DATA @{rng.choice([1000, 1500, 1800, 1900, 2000])}, 1, 2, 3")
+    else:
+        n = rng.choice([255, 256, 257, 300])
+        lines.append(f'DEBUG "{"y" * n}"' if rng.random() < 0.5 else
+                     "LOOKUP x, [" + ", ".join(str(k % 256) for k in range(n)) + "], x")
+    lines.append("END")
+    return "\n".join(lines) + "\n"
+
+
+def big_program(rng: random.Random, corpus: list[tuple[str, str]]) -> str:
+    """Near-full EEPROM: the body of a random valid corpus program repeated (its labels renamed
+    in each copy) to 4-16 KB of source, with DATA now and then, so EEPROM full (127) and DATA
+    clashes (124) meet every kind of statement."""
+    source = rng.choice([src for name, src in corpus if name.startswith("rand_")])
+    lines = source.split("\n")
+    decls = [x for x in lines if x.startswith("'") or " VAR " in x or " CON " in x]
+    body = [x for x in lines if x and x not in decls]
+    labels = re.findall(r"^(\w+):", "\n".join(body), re.M)
+    pattern = re.compile(r"\b(" + "|".join(labels) + r")\b") if labels else None
+    out: list[str] = []
+    size, copy = rng.randint(4000, 16000), 0
+    while sum(len(x) for x in out) < size:
+        copy += 1
+        text = "\n".join(body)
+        suffix = f"_{copy}"
+        out.append(pattern.sub(lambda m, s=suffix: m.group(1) + s, text) if pattern else text)
+    if rng.random() < 0.3:
+        decls.append(f"T DATA @{rng.randint(1200, 2047)}, {rng.randint(0, 255)}")
+    return "\n".join(decls + out) + "\n"
+
+
+def scramble(rng: random.Random, source: str) -> str:
+    """Character-level damage: odd bytes anywhere, other line ends, cut-off text, crossover."""
+    r = rng.random()
+    if r < 0.4:
+        for _ in range(rng.randint(1, 3)):
+            k = rng.randint(0, len(source))
+            source = source[:k] + rng.choice(ODD_CHARS) + source[k:]
+    elif r < 0.55:
+        source = source.replace("\n", rng.choice(["\r\n", "\r", "\n\r", "\n\n"]))
+    elif r < 0.7:
+        source = source[: rng.randint(0, len(source))]
+    else:
+        lines = source.split("\n")
+        k = rng.randrange(len(lines))
+        lines[k] = lines[k].upper() if rng.random() < 0.5 else lines[k].lower()
+        j = rng.randrange(len(lines))
+        lines[k], lines[j] = lines[j], lines[k]
+        source = "\n".join(lines)
+    return source
+
+
 GENERATORS: dict[str, Callable[[random.Random, list[tuple[str, str]]], str]] = {
+    "limits": lambda rng, corpus: limits_program(rng),
+    "big": big_program,
+    "scramble": lambda rng, corpus: scramble(rng, rng.choice(corpus)[1]),
     "mutation": lambda rng, corpus: mutate(rng, rng.choice(corpus)[1]),
     "directives": lambda rng, corpus: directive_program(rng),
     "edge": lambda rng, corpus: edge_program(rng),
     "editor": lambda rng, corpus: editor_directive_program(rng),
 }
-WEIGHTS = {"mutation": 5, "directives": 3, "edge": 2, "editor": 1}
+WEIGHTS = {"mutation": 5, "directives": 3, "edge": 2, "editor": 1, "limits": 2, "scramble": 3,
+           "big": 1}
 
 
 # ---- the runs --------------------------------------------------------------------------------
