@@ -317,8 +317,17 @@ class Compiler(DeclarationMixin, ConditionalMixin):
                     handler(e)
             self._end_of_statement()
         if self.started:
-            self.op(oc.OP_END)
-            self._check_room()
+            try:
+                self.op(oc.OP_END)
+            except PBasicError as exc:
+                if exc.code != 127:
+                    raise
+                # 1.30 enters the final END past its last element, where the element still
+                # current is the last one that is not a line end (found by difffuzz)
+                kept = [x for k, x in enumerate(self.elements[: self.end])
+                        if x.kind != END and not self.cancelled[k]]
+                last = kept[-1] if kept else self.last
+                raise PBasicError(127, last.start, last.length) from None
         if self.lang250 and self.blocks:
             b = self.blocks[-1]
             e = self.elements[b.element]
@@ -1076,8 +1085,9 @@ class Compiler(DeclarationMixin, ConditionalMixin):
                     self.bit(1)
                 items = []
                 self.raw(constant_expr(word))
+                value = self.value(1)
                 self.bit(1)  # the formatter word is in; its value follows in the same item
-                items.append(self.value(1))
+                items.append(value)
             else:
                 self.unget()
                 items.append(self.value(1))
