@@ -366,6 +366,20 @@ def _nest(rng: random.Random, depth: int) -> list[str]:
     return body
 
 
+def _symbols_or_data(rng: random.Random) -> list[str]:
+    """Many names (the 1024-entry symbol table) or much DATA (2 KB, overlaps, full)."""
+    if rng.random() < 0.5:
+        n = rng.choice([500, 620, 627, 628, 629, 640, 700])
+        out = [f"c{k} CON {k}" for k in range(n)]
+        return out + [f"L{k}:" for k in range(rng.randint(0, 8))]
+    out = []
+    for k in range(rng.randint(1, 40)):
+        addr = f"@{rng.randint(0, 2047)}, " if rng.random() < 0.3 else ""
+        count = rng.choice([1, 16, 50, 100, 255, 600])
+        out.append(f"D{k} DATA {addr}{rng.choice(['', 'Word '])}{rng.randint(0, 300)}({count})")
+    return out
+
+
 def limits_program(rng: random.Random) -> str:
     """Programs at the tokenizer's limits: nesting, GOSUBs, names, digits, sizes, RAM, EEPROM."""
     lines = [HEADER25.rstrip("\n"), "x VAR Byte", "x0 VAR Nib", "x1 VAR Nib", "x2 VAR Nib",
@@ -391,6 +405,13 @@ def limits_program(rng: random.Random) -> str:
         lines += [f'DEBUG "{"x" * rng.randint(1, 9)}", DEC x' for _ in range(n)]
         if rng.random() < 0.5:
             lines.insert(2, f"T DATA @{rng.choice([1000, 1500, 1800, 1900, 2000])}, 1, 2, 3")
+    elif r < 0.9:
+        lines += _symbols_or_data(rng)
+    elif r < 0.95:
+        depth = rng.choice([5, 7, 8, 9, 12, 20, 40])
+        expr = "(" * depth + "x" + "".join(f" {rng.choice(CC_OPS[:11])} {k})" for k in range(depth))
+        lines.append(rng.choice([f"x = {expr}", f"IF {expr} THEN Done", f"DEBUG DEC {expr}"]))
+        lines.append("Done:")
     else:
         n = rng.choice([255, 256, 257, 300])
         lines.append(f'DEBUG "{"y" * n}"' if rng.random() < 0.5 else
