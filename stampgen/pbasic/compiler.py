@@ -111,6 +111,9 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         self.pending: list[tuple[int, Element]] = []  # forward label fields
         self.started = False
         self._low_byte = 2048  # lowest EEPROM byte the program has reached
+        # source span of the DATA item that filled each EEPROM byte (error 124 reports one)
+        self.data_spans: dict[int, tuple[int, int]] = {}
+        self.data_span = (0, 0)
         self._handlers: dict[str, Callable[[Element], None]] = {
             name: getattr(self, method) for name, method in _HANDLER_NAMES.items()
         }
@@ -152,13 +155,25 @@ class Compiler(DeclarationMixin, ConditionalMixin):
 
     def bit(self, b: int) -> None:
         self.bits.write(b, 1)
+        self._check_room()  # 1.30 checks every bit it enters: 127 at the element being read
+
+    def emit(self, bits: int, width: int) -> None:
+        """Raw bits, checked as 1.30's EnterEEPROM checks every call (127/124 positions)."""
+        self.bits.write(bits, width)
+        self._check_room()
+
+    def emit_address(self, addr: int) -> None:
+        """A known 14-bit address, checked; a forward one is reserved unchecked (:meth:`reserve`),
+        as 1.30 only steps over it, so a field that overflows is found by the next write."""
+        self.bits.address(addr)
+        self._check_room()
 
     def push_const(self, value: int) -> None:
         self.push(constant_expr(value))
 
     def next_address(self) -> None:
         """NX: an address field holding the address right after itself."""
-        self.bits.address(self.bits.length + 14)
+        self.emit_address(self.bits.length + 14)
 
     def reserve(self) -> int:
         return self.bits.reserve_address()
@@ -171,7 +186,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         e = self.get()
         sym = self.lookup(e) if e.kind == SYMBOL else None
         if sym is not None and sym[0] == sy.LABEL:
-            self.bits.address(int(sym[1]))  # type: ignore[call-overload]
+            self.emit_address(int(sym[1]))  # type: ignore[call-overload]
         elif e.kind == SYMBOL and sym is None:
             self.pending.append((self.reserve(), e))
         else:
@@ -179,7 +194,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
 
     def label_constant(self) -> None:
         """A label pushed as a constant (``1 101110 1`` + address field)."""
-        self.bits.write(0xDD, 8)
+        self.emit(0xDD, 8)
         self.address_enter()
 
     def comma_or_bracket(self) -> bool:
@@ -260,10 +275,20 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         if low < 0:
             raise self.fail(127)
         if low < self._low_byte:
-            for b in range(low, self._low_byte):
+            for b in range(self._low_byte - 1, low - 1, -1):  # in the order bytes are entered
                 if self.flags[b] & 3 in (1, 2):
-                    raise PBasicError(124, 0, 0)
+                    raise PBasicError(124, *self._clash_span(b))
             self._low_byte = low
+
+    def _clash_span(self, byte: int) -> tuple[int, int]:
+        """Where 1.30 points error 124 (F4): it reads its per-byte DATA spans at four times the
+        clashing bit index, in a table of two words per byte, so at the span of the DATA byte
+        whose address is twice that bit index; a byte no DATA item filled gives 0/0.
+
+        Past the table (bit index 1024 and up) 1.30 reads unrelated memory; 0/0 is ours there.
+        """
+        address = 2 * 8 * (2047 - byte)
+        return self.data_spans.get(address, (0, 0)) if address < 2048 else (0, 0)
 
     def instructions(self) -> None:
         """The statements (tokens.md §5.2), the final END, and blocks left open (2.5)."""
@@ -290,11 +315,19 @@ class Compiler(DeclarationMixin, ConditionalMixin):
                     if handler is None:
                         raise self.fail(149)
                     handler(e)
-            self._check_room()
             self._end_of_statement()
         if self.started:
-            self.op(oc.OP_END)
-            self._check_room()
+            try:
+                self.op(oc.OP_END)
+            except PBasicError as exc:
+                if exc.code != 127:
+                    raise
+                # 1.30 enters the final END past its last element, where the element still
+                # current is the last one that is not a line end (found by difffuzz)
+                kept = [x for k, x in enumerate(self.elements[: self.end])
+                        if x.kind != END and not self.cancelled[k]]
+                last = kept[-1] if kept else self.last
+                raise PBasicError(127, last.start, last.length) from None
         if self.lang250 and self.blocks:
             b = self.blocks[-1]
             e = self.elements[b.element]
@@ -456,16 +489,16 @@ class Compiler(DeclarationMixin, ConditionalMixin):
             self.raw(self.value(2))
             self.expect("\\", 118)
             self.push_const(16)
-            self.bits.write(0x40 | oc.MOD, 7)
+            self.emit(0x40 | oc.MOD, 7)
             self.push(self.value(3))
             self.push_const(16)
-            self.bits.write(0x40 | oc.MUL, 7)
-            self.bits.write(0x40 | oc.ADD, 7)
+            self.emit(0x40 | oc.MUL, 7)
+            self.emit(0x40 | oc.ADD, 7)
             if self.check("\\"):
                 self.push(self.value(3))
             else:
                 self.push_const(2)
-            self.bits.write(0x40 | oc.NOT, 7)
+            self.emit(0x40 | oc.NOT, 7)
             self.bit(0)
             if self.comma_or_bracket():
                 break
@@ -648,7 +681,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
                 raise self.fail(143)
             self.unget()
             cmp = oc.EQ
-        self.bits.write(cmp & 7, 3)
+        self.emit(cmp & 7, 3)
         self._value_list(3)
         self.comma()
         write = self.read_write(1, True)
@@ -673,7 +706,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
     def _st_gosub(self, e: Element) -> None:
         self.op(oc.OP_GOSUB)
         self.gosub_id += 1
-        self.bits.write(self.gosub_id, 8)
+        self.emit(self.gosub_id, 8)
         self.address_enter()
         self.bits.patch(14 * self.gosub_id, self.bits.length)
 
@@ -685,7 +718,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         if kw == "GOSUB":
             self.op(oc.OP_GOSUB)
             self.gosub_id += 1
-            self.bits.write(self.gosub_id, 8)
+            self.emit(self.gosub_id, 8)
             self.next_address()
         self.push(index)
         self.op(oc.OP_BRANCH)
@@ -833,7 +866,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         self.bit(0)
         self.raw(write.expr)
         self.bit(0)
-        self.bits.address(block.jump)
+        self.emit_address(block.jump)
         for pos in block.exits:
             self.patch_here(pos)
         self.blocks.pop()
@@ -862,7 +895,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         block = self.innermost("DO", 164)
         if self.peek().kind == END:
             self.op(oc.OP_GOTO)
-            self.bits.address(block.jump)
+            self.emit_address(block.jump)
             if block.skip:
                 self.patch_here(block.skip)
         else:
@@ -874,11 +907,11 @@ class Compiler(DeclarationMixin, ConditionalMixin):
             self.push(self.cond_expr(0))
             self.op(oc.OP_IF)
             if kw == "WHILE":
-                self.bits.address(block.jump)
+                self.emit_address(block.jump)
             else:
                 skip = self.reserve()
                 self.op(oc.OP_GOTO)
-                self.bits.address(block.jump)
+                self.emit_address(block.jump)
                 self.patch_here(skip)
         for pos in block.exits:
             self.patch_here(pos)
@@ -1003,9 +1036,13 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         return [constant_expr(_char_value(c)) for c in text + (' = "' if asc else " = ")]
 
     def output_sequence(self) -> None:
-        """DEBUG/SEROUT items (tokens.md §4.2): each ``X 0``, joined by 1 and closed by 0."""
-        items: list[Expr] = []
+        """DEBUG/SEROUT items (tokens.md §4.2): each ``X 0``, joined by 1 and closed by 0.
+
+        Each item is entered as soon as it is read, as 1.30 does, so that EEPROM full (127)
+        points at the item that did not fit.
+        """
         while True:
+            items: list[Expr] = []
             e = self.get()
             sym = self.lookup(e) if e.kind == SYMBOL else None
             fmt = sym[1] if sym is not None and sym[0] == sy.FORMATTER else None
@@ -1042,9 +1079,15 @@ class Compiler(DeclarationMixin, ConditionalMixin):
                     items.extend(self._text(False))
                     if (word & 0xF) != 6:
                         word |= oc.FMT_INDICATED
-                item = constant_expr(word)
-                item.extend(self.value(1))
-                items.append(item)
+                for text in items:  # entered before the value is read (127's position)
+                    self.raw(text)
+                    self.bit(0)
+                    self.bit(1)
+                items = []
+                self.raw(constant_expr(word))
+                value = self.value(1)
+                self.bit(1)  # the formatter word is in; its value follows in the same item
+                items.append(value)
             else:
                 self.unget()
                 items.append(self.value(1))
@@ -1052,14 +1095,14 @@ class Compiler(DeclarationMixin, ConditionalMixin):
                 items.append(constant_expr(34))
             if question:
                 items.append(constant_expr(13))
-            if self.is_punct(self.peek(), ","):
-                self.get()
-                continue
-            break
-        for k, item in enumerate(items):
-            self.raw(item)
-            self.bit(0)
-            self.bit(1 if k < len(items) - 1 else 0)
+            more = self.is_punct(self.peek(), ",")
+            for k, item in enumerate(items):
+                self.raw(item)
+                self.bit(0)
+                self.bit(1 if more or k < len(items) - 1 else 0)
+            if not more:
+                break
+            self.get()
 
     def _st_debug(self, e: Element) -> None:
         self.debug = True
