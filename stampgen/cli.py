@@ -630,8 +630,19 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
 @click.option("--k1", "k1_spec", required=True, metavar="A:B:N",
               help="k1 values: N evenly spaced from A to B (or one value).")
 @click.option("--k2", "k2_spec", required=True, metavar="A:B:N", help="k2 values, likewise.")
-@click.option("--world", "world", default="square", show_default=True, metavar="WORLD",
-              help=_world_help())
+@click.option("--world", "worlds", multiple=True, metavar="WORLD",
+              help=_world_help() + " Default: square. --firmware: repeat for several.")
+@click.option("--firmware", "exact", is_flag=True,
+              help="Build and run the exact firmware on the virtual BS2 for every point.")
+@click.option("--robots", type=int, default=None, metavar="N",
+              help="--firmware: on N drawn robots random:SEED.. (default: the ideal robot).")
+@click.option("--seed", type=int, default=1, show_default=True, help="First robot's seed.")
+@click.option("--jobs", type=int, default=None, metavar="N",
+              help="--firmware: worker processes (default: all cores).")
+@click.option("--executor", default="local", show_default=True, metavar="SPEC",
+              help="--firmware: local, dask:local or dask://HOST:PORT ('cluster' extra).")
+@click.option("--resume", is_flag=True,
+              help="--firmware: continue the sweep in --csv, skipping its finished runs.")
 @click.option("--max-time", type=float, default=60.0, show_default=True, metavar="S",
               help="Robot seconds per pair.")
 @click.option("--period-ms", type=float, default=None, metavar="MS",
@@ -650,7 +661,9 @@ def simulate_cmd(firmware: str | None, world: str, max_time: float, trace: str |
 @click.option("--verify", type=click.IntRange(0, 50), default=0, show_default=True, metavar="N",
               help="Build the best N pairs' firmware and re-run them on the virtual BS2.")
 @expected_errors
-def sweep_cmd(k1_spec: str, k2_spec: str, world: str, max_time: float, period_ms: float | None,
+def sweep_cmd(k1_spec: str, k2_spec: str, worlds: tuple[str, ...], exact: bool,
+              robots: int | None, seed: int, jobs: int | None, executor: str, resume: bool,
+              max_time: float, period_ms: float | None,
               stop_radius: float | None, calibration: str | None, top: int, as_json: bool,
               csv_path: str | None, plot: str | None, verify: int) -> None:
     """Run the host float model over a whole (k1, k2) grid at once.
@@ -668,10 +681,28 @@ def sweep_cmd(k1_spec: str, k2_spec: str, world: str, max_time: float, period_ms
       stampgen sweep --k1 0.5:10:100 --k2 0:20:100 --world square --plot sweep.png
       stampgen sweep --k1 1:5:5 --k2 5:15:3 --verify 3
       stampgen sweep --k1 1 --k2 0:20:41 --csv k2.csv
+      stampgen sweep --firmware --k1 0.5:5:10 --k2 0:20:10 --robots 20 --csv fw.csv --resume
+      stampgen sweep --firmware ... --world square --world square_obstacle --executor dask:local
     """
     from stampgen.sim import commands
 
     robot = commands.robot_model(calibration)
+    if exact or robots is not None or resume or jobs is not None or executor != "local":
+        from stampgen.sim.fleet import fleet_command
+
+        if not exact:
+            raise commands.UsageError("--robots/--jobs/--executor/--resume go with --firmware")
+        if verify or period_ms is not None:
+            raise commands.UsageError("--firmware runs every point: no --verify or --period-ms")
+        fleet_command(k1_spec, k2_spec, worlds or ("square",), robots=robots, seed=seed,
+                      max_time=max_time, robot=robot, calibration=calibration,
+                      stop_radius=stop_radius, jobs=jobs, executor=executor, resume=resume,
+                      csv_path=csv_path, plot=plot, top=top, as_json=as_json, echo=click.echo,
+                      progress=_terminal_progress())
+        return
+    if len(worlds) > 1:
+        raise commands.UsageError("several --world need --firmware")
+    world = worlds[0] if worlds else "square"
     commands.sweep_command(k1_spec, k2_spec, world, max_time=max_time, period_ms=period_ms,
                            stop_radius=stop_radius, robot=robot, calibration=calibration,
                            top=top, as_json=as_json, csv_path=csv_path, plot=plot,
