@@ -5,6 +5,7 @@ from __future__ import annotations
 import bisect
 import json
 import math
+import time
 from collections.abc import Callable
 from contextlib import AbstractContextManager
 from dataclasses import dataclass, replace
@@ -400,13 +401,18 @@ def simulate_command(
         from stampgen.sim.plot import pyplot
 
         pyplot()  # fail before the run, not after it, when matplotlib is missing
+    c0, w0 = time.process_time(), time.perf_counter()  # the run itself, VM compile included
     if truth is None:
         result = simulate_firmware(firmware, world, max_time=max_time, robot=robot,
                                    params=params)
     else:
         result = simulate_firmware(firmware, world, max_time=max_time, robot=truth.robot(),
                                    params=truth.params(params))
+    cpu_s, wall_s = time.process_time() - c0, time.perf_counter() - w0
     out, host = report(firmware, world, result, robot)
+    out.update(cpu_s=round(cpu_s, 4), wall_s=round(wall_s, 4),
+               speedup=round(result.virtual_s / wall_s) if wall_s > 0 else None,
+               speedup_cpu=round(result.virtual_s / cpu_s) if cpu_s > 0 else None)
     out["robot"] = robot_label(truth)
     if trace:
         write_atomic(trace, trace_csv(result, firmware.pos_per_cm))
