@@ -8,8 +8,11 @@ Three figures for docs/scaling.md, each saying what it measures:
   of a batch after its first), in process CPU time;
 * Dask's overhead per task on a LocalCluster of 2 worker processes: the wall time of 200
   trivial tasks submitted at once, per task (scheduler, serialisation, transfer);
-* the share of the 2 workers' time spent in simulation in a real `sweep --firmware` on that
-  LocalCluster (builds included, cluster start-up excluded). Goal (issue 13): >= 80 %.
+* the share of the 2 workers' CPU time spent in simulation in a real `sweep --firmware` on
+  that LocalCluster (the builds, deserialising, Dask's own threads are the rest; cluster
+  start-up excluded). Goal (issue 13): >= 80 %. The share of 2 cores x wall time is printed
+  beside it with the load average: this machine is shared, so that one also counts the time
+  other users' processes had the cores.
 
 Exits 1 with the reason when the goal is missed (or 0 with a note when dask is missing).
 Run: python bench/bench_fleet.py [--robots N]
@@ -18,6 +21,7 @@ Run: python bench/bench_fleet.py [--robots N]
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -82,12 +86,19 @@ def dask_figures(robots: int) -> tuple[float, float, dict]:
         per_task = (time.perf_counter() - t0) / 200
         ex = DaskExecutor(cluster.scheduler_address, 0)
         try:
+            before = client.run(time.process_time)
+            load0 = os.getloadavg()[0]
             result = fleet_sweep([0.8, 1.0, 1.5], [8.0, 12.0], [load_world("square")],
                                  robots=robots, max_time_s=60.0, executor=ex)
+            after = client.run(time.process_time)
+            load1 = os.getloadavg()[0]
         finally:
             ex.close()
     out = summary(result, 1)
-    return per_task, out["sim_share"], out
+    worker_cpu = sum(after[w] - before[w] for w in after if w in before)
+    out["worker_cpu_s"] = worker_cpu
+    out["load"] = (load0, load1)
+    return per_task, result.sim_cpu_s / worker_cpu, out
 
 
 def main() -> int:
@@ -108,13 +119,17 @@ def main() -> int:
     per_task, share, out = dask_figures(args.robots)
     print(f"Dask LocalCluster, 2 worker processes: {1000 * per_task:.2f} ms wall per trivial "
           "task (200 at once)")
-    print(f"sweep --firmware on it: {out['runs']} runs in {out['wall_s']:.1f} s wall, "
-          f"{out['sim_cpu_s']:.1f} s CPU in simulation, {out['runs_per_cpu_s']:.1f} runs per "
-          f"simulation CPU-second; share of the cores' time in simulation {share:.1%} "
-          f"(goal >= {GOAL_SHARE:.0%})")
+    print(f"sweep --firmware on it: {out['runs']} runs ({out['builds']} builds) in "
+          f"{out['wall_s']:.1f} s wall; the 2 workers used {out['worker_cpu_s']:.1f} s CPU, "
+          f"{out['sim_cpu_s']:.1f} s of it in the runs ({out['runs_per_cpu_s']:.1f} runs per "
+          "simulation CPU-second)")
+    print(f"share of the workers' CPU time in simulation: {share:.1%} (goal >= "
+          f"{GOAL_SHARE:.0%}); of 2 cores x wall time: {out['sim_share']:.1%} (load average "
+          f"{out['load'][0]:.1f} -> {out['load'][1]:.1f} on this shared machine: other users' "
+          "processes take the rest)")
     if share < GOAL_SHARE:
-        print(f"GOAL MISSED: simulation share {share:.1%} < {GOAL_SHARE:.0%} (the machine is "
-              "shared: compare the CPU time to the wall time above)")
+        print(f"GOAL MISSED: the workers spent only {share:.1%} of their CPU time in simulation "
+              f"(goal >= {GOAL_SHARE:.0%})")
         return 1
     return 0
 
