@@ -10,6 +10,7 @@ restarted and the unfinished tasks resubmitted; Dask reschedules a dead worker's
 from __future__ import annotations
 
 import os
+import signal
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -66,7 +67,8 @@ class PoolExecutor(Executor):
         todo = set(range(len(tasks)))
         restarts = 0
         while todo:
-            self._pool = ProcessPoolExecutor(max_workers=self.workers)
+            self._pool = ProcessPoolExecutor(max_workers=self.workers,
+                                             initializer=_ignore_sigint)
             futures: dict[Future[Any], int] = {
                 self._pool.submit(fn, tasks[i]): i for i in sorted(todo)
             }
@@ -85,13 +87,27 @@ class PoolExecutor(Executor):
                         f"the local process pool broke {restarts} times (a worker was killed "
                         "or ran out of memory); finished runs are kept: continue with --resume"
                     ) from None
+            except BaseException:  # Ctrl-C, or the caller stopped: don't wait for the batches
+                self._stop_workers()
+                raise
             finally:
                 self.close()
+
+    def _stop_workers(self) -> None:
+        """End the pool's processes now (ProcessPoolExecutor has no public way before 3.14)."""
+        procs = getattr(self._pool, "_processes", None) or {}
+        for proc in list(procs.values()):
+            proc.terminate()
 
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+
+
+def _ignore_sigint() -> None:
+    """Pool workers leave Ctrl-C to the parent, which saves what is done and stops them."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 class DaskExecutor(Executor):
