@@ -106,9 +106,11 @@ def test_resume_after_an_interrupt(tmp_path: Path, reference: bytes) -> None:
 
 
 def test_resume_with_other_arguments_is_refused(tmp_path: Path, reference: bytes) -> None:
-    sweep(tmp_path, "a.csv", Executor())
+    sweep(tmp_path, "a.csv", Executor(), robots=1)
+    with pytest.raises(UsageError, match="robots"):
+        sweep(tmp_path, "a.csv", Executor(), resume=True)
     with pytest.raises(UsageError, match="max time"):
-        sweep(tmp_path, "a.csv", Executor(), resume=True, max_time_s=9.0)
+        sweep(tmp_path, "a.csv", Executor(), resume=True, robots=1, max_time_s=9.0)
     (tmp_path / "b.csv").write_text("x,y\n1,2\n")
     with pytest.raises(StampgenError, match="not a sweep --firmware CSV"):
         sweep(tmp_path, "b.csv", Executor(), resume=True)

@@ -23,6 +23,7 @@ world's goals) and its EEPROM image runs on the virtual BS2 with each robot in e
 from __future__ import annotations
 
 import csv
+import functools
 import hashlib
 import io
 import json
@@ -84,6 +85,7 @@ class RunBatch:
     images: dict[str, bytes]
     worlds: tuple[World, ...]
     max_time_s: float
+    ideal: Robot  #: the robot the firmware was built for (its ideal robot)
     runs: tuple[tuple[tuple[str, str, str, str], str, int, int | None], ...]
 
 
@@ -117,16 +119,22 @@ def constants_key(k1: float, k2: float, robot: Robot) -> tuple[Any, ...]:
 def build_task(task: BuildTask) -> list[tuple[str | None, bytes | None, str | None]]:
     """Build the task's first point (the others share its constants): (digest, image, error)
     repeated once per point. Runs in a worker."""
+    k1, k2 = task.points[0]
+    return [_build(k1, k2, task.world, task.spec)] * len(task.points)
+
+
+@functools.lru_cache(maxsize=256)
+def _build(k1: float, k2: float, world: World, spec: BuildSpec
+           ) -> tuple[str | None, bytes | None, str | None]:
+    """One build (kept: a resumed or repeated sweep in the same process reuses it)."""
     from stampgen.sim.commands import build_firmware
 
-    k1, k2 = task.points[0]
     try:
-        fw = build_firmware(k1, k2, task.world, robot=task.spec.robot,
-                            calibration=task.spec.calibration,
-                            stop_radius=task.spec.stop_radius)
+        fw = build_firmware(k1, k2, world, robot=spec.robot, calibration=spec.calibration,
+                            stop_radius=spec.stop_radius)
     except StampgenError as exc:
-        return [(None, None, str(exc))] * len(task.points)
-    return [(hashlib.sha256(fw.image).hexdigest()[:16], fw.image, None)] * len(task.points)
+        return None, None, str(exc)
+    return hashlib.sha256(fw.image).hexdigest()[:16], fw.image, None
 
 
 def build_batch(tasks: Sequence[BuildTask]) -> list[list[tuple[str | None, bytes | None,
@@ -145,7 +153,7 @@ def run_batch(batch: RunBatch) -> BatchResult:
     for key, image_id, w, seed in batch.runs:
         if seed is None:
             result = run_image(batch.images[image_id], batch.worlds[w],
-                               max_time_s=batch.max_time_s)
+                               max_time_s=batch.max_time_s, robot=batch.ideal)
         else:
             truth = draw(seed)
             result = run_image(batch.images[image_id], batch.worlds[w],
@@ -360,7 +368,7 @@ def fleet_sweep(
         size = batch_size(len(runs), executor.workers, max_batch)
         batches = [
             RunBatch({d: images[d] for d in {r[1] for r in chunk}}, tuple(worlds), max_time_s,
-                     tuple(chunk))
+                     spec.robot, tuple(chunk))
             for chunk in _chunks(runs, size)
         ]
         with bar(total_runs, "runs") as bar_runs:
