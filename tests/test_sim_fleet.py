@@ -123,9 +123,9 @@ def test_equal_constants_share_one_build() -> None:
     a = build_firmware(1.0, 10.0, WORLDS[0]).image
     assert build_firmware(1.00001, 10.0, WORLDS[0]).image == a
     assert build_firmware(1.001, 10.0, WORLDS[0]).image != a
-    result = fleet_sweep([1.0, 1.00001], [10.0], WORLDS[:1], robots=None, max_time_s=2.0,
+    result = fleet_sweep([1.0, 1.00001, 1.0], [10.0], WORLDS[:1], robots=None, max_time_s=2.0,
                          executor=Executor())
-    assert result.builds == 1 and result.images == 1 and len(result.rows) == 2
+    assert result.builds == 1 and result.images == 1 and len(result.rows) == 2  # 1.0 once
     assert result.rows[0][4:] == result.rows[1][4:] and result.rows[0][3] == "ideal"
 
 

@@ -26,11 +26,12 @@ import csv
 import functools
 import hashlib
 import io
+import itertools
 import json
 import math
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import AbstractContextManager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -252,16 +253,29 @@ class FleetResult:
         return ok / len(self.robots)
 
 
-def plan_keys(k1s: Sequence[float], k2s: Sequence[float], worlds: Sequence[World],
-              robots: Sequence[str]) -> dict[tuple[str, str, str, str], int]:
-    """Every run's row key, numbered in canonical order."""
-    keys = {}
-    for a in k1s:
-        for b in k2s:
-            for w in worlds:
-                for r in robots:
-                    keys[(gain_text(a), gain_text(b), w.name, r)] = len(keys)
-    return keys
+class Order:
+    """The canonical row order (k1, k2, world as given, robot) and each key's place in it,
+    computed from four small tables rather than stored per run (a 3 x 10^6-run sweep)."""
+
+    def __init__(self, *axes: Sequence[str]) -> None:
+        self.axes = tuple(tuple(dict.fromkeys(a)) for a in axes)  # each value once, in order
+        self._pos = tuple({v: i for i, v in enumerate(a)} for a in self.axes)
+
+    def __len__(self) -> int:
+        return math.prod(len(a) for a in self.axes)
+
+    def __iter__(self) -> Iterator[tuple[str, ...]]:
+        return itertools.product(*self.axes)
+
+    def index(self, key: Sequence[str]) -> int | None:
+        """The key's place in the order, None if it is not a run of this sweep."""
+        n = 0
+        for value, pos in zip(key, self._pos, strict=True):
+            i = pos.get(value)
+            if i is None:
+                return None
+            n = n * len(pos) + i
+        return n
 
 
 def batch_size(runs: int, workers: int, max_batch: int = MAX_BATCH) -> int:
@@ -300,9 +314,10 @@ def fleet_sweep(
         raise UsageError(f"--world: each world once (names {', '.join(names)})")
     if resume and not csv_path:
         raise UsageError("--resume continues the sweep in --csv FILE: give --csv")
+    k1s, k2s = _unique(k1s), _unique(k2s)  # --k1 1:1:3 is one column, not three
     seeds: list[int | None] = [None] if robots is None else list(range(seed, seed + robots))
     labels = tuple("ideal" if s is None else f"random:{s}" for s in seeds)
-    keys = plan_keys(k1s, k2s, worlds, labels)
+    order = Order([gain_text(k) for k in k1s], [gain_text(k) for k in k2s], names, labels)
     t0 = time.perf_counter()
 
     done: dict[tuple[str, ...], tuple[str, ...]] = {}
@@ -315,12 +330,12 @@ def fleet_sweep(
         if resume and path.exists():
             _check_manifest(side, manifest)
             done = read_done(path)
-            stray = [k for k in done if k not in keys]
+            stray = [k for k in done if order.index(k) is None]
             if stray:
                 raise StampgenError(f"{path}: row {','.join(stray[0])} is not a run of this "
                                     "sweep; remove the file or leave out --resume")
         write_atomic(side, json.dumps(manifest, indent=1) + "\n")
-    todo_keys = [k for k in keys if k not in done]
+    todo_keys = [k for k in order if k not in done]
 
     # builds: one per (world, constants key) still needed
     wi = {w.name: i for i, w in enumerate(worlds)}
@@ -364,7 +379,7 @@ def fleet_sweep(
             done[row[:4]] = row
         if appender is not None and refused:
             appender.add(refused)
-        runs.sort(key=lambda r: (r[1], r[2], keys[r[0]]))  # one image per worker: warm code
+        runs.sort(key=lambda r: (r[1], r[2], order.index(r[0])))  # one image per worker: warm code
         size = batch_size(len(runs), executor.workers, max_batch)
         batches = [
             RunBatch({d: images[d] for d in {r[1] for r in chunk}}, tuple(worlds), max_time_s,
@@ -386,7 +401,7 @@ def fleet_sweep(
     finally:
         if appender is not None:
             appender.close()
-    rows = sorted(done.values(), key=lambda row: keys[row[:4]])
+    rows = sorted(done.values(), key=lambda row: order.index(row[:4]))
     if path is not None:
         write_atomic(path, HEADER + csv_rows(rows))
     return FleetResult(
@@ -395,6 +410,14 @@ def fleet_sweep(
         builds=len(build_tasks), ran=ran, wall_s=time.perf_counter() - t0,
         sim_cpu_s=sim_cpu, workers=executor.workers, executor=executor.name,
     )
+
+
+def _unique(gains: Sequence[float]) -> list[float]:
+    """Each gain once (as the CSV writes it), in the given order."""
+    seen: dict[str, float] = {}
+    for g in gains:
+        seen.setdefault(gain_text(g), float(g))
+    return list(seen.values())
 
 
 def _spec_dict(spec: BuildSpec) -> dict[str, Any]:
@@ -465,7 +488,7 @@ def summary(result: FleetResult, top: int) -> dict[str, Any]:
 def summary_text(out: dict[str, Any]) -> str:
     lines = [
         f"{out['runs']} runs ({out['points']} (k1, k2) points x {len(out['worlds'])} world(s) "
-        f"x {out['robots']} robot(s)), {out['ran']} run now on {out['executor']} in "
+        f"x {out['robots']} robot(s)), {out['ran']} of them run now on {out['executor']} in "
         f"{out['wall_s']:.1f} s; {out['builds']} builds, {out['images']} distinct images"
     ]
     for w in out["by_world"]:
