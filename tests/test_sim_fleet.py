@@ -163,6 +163,17 @@ def test_make_executor() -> None:
         make_executor("local", 0)
 
 
+def test_simulate_json_times_the_run() -> None:
+    r = CliRunner().invoke(main, ["simulate", "--k1", "1", "--k2", "10", "--max-time", "20",
+                                  "--json"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.output)
+    assert out["virtual_s"] > 5 and 0 < out["cpu_s"] and 0 < out["wall_s"]
+    # cpu_s is rounded to 0.1 ms in the output: the ratio agrees to about 1 %
+    assert abs(out["speedup_cpu"] - out["virtual_s"] / out["cpu_s"]) <= 1 + 0.01 * out[
+        "speedup_cpu"]
+
+
 # ---- Dask: a real LocalCluster (scheduler and worker processes) -----------------------------
 
 distributed = pytest.importorskip("distributed")
@@ -197,4 +208,7 @@ def test_dask_lost_worker_is_survived(tmp_path: Path, reference: bytes, cluster)
                 killed.set()
 
         data, _ = sweep(tmp_path, "lost.csv", ex, on_batch=kill_one)
+        after = ex.client.run(os.getpid)
     assert killed.is_set() and data == reference
+    assert next(iter(pids.values())) not in after.values()  # that worker really died
+
