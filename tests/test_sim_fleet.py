@@ -176,11 +176,10 @@ def test_simulate_json_times_the_run() -> None:
 
 # ---- Dask: a real LocalCluster (scheduler and worker processes) -----------------------------
 
-distributed = pytest.importorskip("distributed")
-
-
 @pytest.fixture(scope="module")
 def cluster():  # type: ignore[no-untyped-def]
+    """Skips (only the Dask tests) when dask/distributed, the 'cluster' extra, are missing."""
+    distributed = pytest.importorskip("distributed")
     c = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                  dashboard_address=None)
     try:
