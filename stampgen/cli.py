@@ -762,7 +762,7 @@ _SUMMARIES = {
     "disasm": "List a decoded image with bit addresses.",
     "emulate": "Run a program on the virtual BS2; DEBUG to stdout.",
     "simulate": "Drive a simulated Boe-Bot with the exact image.",
-    "sweep": "Host float model over a (k1, k2) grid; plot success.",
+    "sweep": "Host float model (or --firmware) over a (k1, k2) grid.",
     "ports": "List serial ports; likely Stamp adapters marked '*'.",
     "identify": "Reset the Stamp; report its model and firmware.",
     "flash": "Download a program to a BASIC Stamp and start it.",
