@@ -676,6 +676,11 @@ def sweep_cmd(k1_spec: str, k2_spec: str, worlds: tuple[str, ...], exact: bool,
     then builds the N fastest pairs' firmware and runs each image on the virtual BS2 with the
     simulated robot. On a terminal, progress bars show on stderr.
 
+    --firmware instead builds every point's firmware and runs it on the virtual BS2 for every
+    robot (--robots N) and --world: one CSV row per run, in a canonical order, the same from
+    any --jobs or --executor; --resume continues an interrupted --csv (README: "Sweeps on a
+    cluster").
+
     \b
     Examples:
       stampgen sweep --k1 0.5:10:100 --k2 0:20:100 --world square --plot sweep.png
