@@ -444,7 +444,8 @@ def virtual_stamp_cmd(**options: Any) -> None:
     It echoes every byte, answers identification as a BS2 with firmware 1.0, checks each
     packet's checksum, writes its EEPROM, and after the sign-off runs the image on the virtual
     BS2, streaming DEBUG output back and taking DEBUGIN input.  On a pty (no DTR/BREAK) the
-    host's receive flush is the reset signal (protocol.md section 8); the pty starts at
+    host's receive flush is the reset signal (a pty has no DTR line: a downloader flushes
+    its input right after it pulses DTR, so the flush stands for the pulse); the pty starts at
     9600 baud, raw, like a real adapter.
 
     \b
