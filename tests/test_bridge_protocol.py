@@ -129,6 +129,42 @@ def test_download_failures(reply, error, code, text) -> None:  # type: ignore[no
     assert "EEPROM $7F0-$7FF" in exc.value.message
 
 
+class _LateLink:
+    """A link on a virtual clock: after each write, its reply bytes arrive at the given delays
+    (seconds after the write), e.g. a virtual Stamp descheduled on a loaded machine."""
+
+    def __init__(self, arrivals: list[tuple[float, bytes]]) -> None:
+        self.arrivals, self.now, self.due = arrivals, 0.0, bytearray()
+        self.queue: list[tuple[float, int]] = []
+
+    def write(self, data: bytes) -> None:
+        self.queue = [(self.now + t, b) for t, chunk in self.arrivals for b in chunk]
+
+    def read(self, n: int, timeout: float) -> bytes:
+        ready = [(t, b) for t, b in self.queue if t <= self.now + timeout][:n]
+        del self.queue[: len(ready)]
+        # n bytes: the clock stops at the last one; fewer: the whole timeout passed
+        self.now = ready[-1][0] if len(ready) == n and ready else self.now + timeout
+        return bytes(b for _, b in ready)
+
+
+def test_a_slow_but_talking_line_is_not_a_fault() -> None:
+    """Issue 9: the first echo byte at 0.9 s, the rest at 1.5 s.  One 1 s limit for the whole
+    packet called that "echo stopped after 1 of 18 bytes"; the limit is on silence (1 s)."""
+    link = _LateLink([(0.9, HI_PACKET[:1]), (1.5, HI_PACKET[1:] + b"\x00")])
+    protocol.download(link, _bs2(), [HI_PACKET], timeout=1.0)
+    assert link.now == 1.5
+    # A line that really stops: 1 byte, then 1 s of nothing, is still the fault (the rest at
+    # 2.5 s is too late), and the message says how long it was quiet.
+    link = _LateLink([(0.9, HI_PACKET[:1]), (2.5, HI_PACKET[1:] + b"\x00")])
+    with pytest.raises(errors.PacketNoEcho, match=r"after 1 of 18 bytes \(then nothing for 1 s"):
+        protocol.download(link, _bs2(), [HI_PACKET], timeout=1.0)
+    # Echo complete, ACK never: MissingAck after the silence, as before.
+    link = _LateLink([(0.5, HI_PACKET)])
+    with pytest.raises(errors.MissingAck, match="nothing for 1 s after the echo"):
+        protocol.download(link, _bs2(), [HI_PACKET], timeout=1.0)
+
+
 def test_download_golden_packets_stop_and_wait_with_progress() -> None:
     doc = json.loads((CORPUS / "boebot_maneuvers.json").read_text())
     raw = bytes.fromhex(doc["packet_bytes"])

@@ -181,6 +181,22 @@ def _read_echo(link: Link, byte: int, timeout: float, skip_junk: bool) -> tuple[
         junk += got
 
 
+def read_while_talking(link: Link, n: int, idle: float) -> bytes:
+    """Up to `n` bytes, giving up only after `idle` seconds in which nothing came.
+
+    A real Stamp's echo is a resistor and its ACK follows a few ms of EEPROM write, so a line
+    that goes quiet for `idle` is a fault wherever it happens; but one total limit per packet
+    also fails a host or a virtual Stamp that is merely slow to be scheduled (seen: "echo
+    stopped after 1 of 18 bytes within 1 s" on a loaded machine, the rest on its way)."""
+    got = bytearray()
+    while len(got) < n:
+        more = link.read(n - len(got), idle)  # fewer than asked only after `idle` seconds
+        if not more:
+            break
+        got += more
+    return bytes(got)
+
+
 def _surplus(link: Link) -> bytes:
     """Bytes already waiting beyond the one expected (a zero-timeout read never waits).
 
@@ -367,7 +383,8 @@ def download(
     """Send the slot byte (multi-slot models) and every packet, stop-and-wait on its ACK.
 
     Raises on the first packet that is not echoed exactly and acknowledged with 0x00, so a
-    return means every packet was acknowledged.
+    return means every packet was acknowledged.  `timeout` is the silence that counts as a
+    fault while a packet's echo and ACK come back (see `read_while_talking`).
     """
     total_bytes = len(packets) * PACKET_SIZE
     if identity.model.slots:
@@ -388,7 +405,7 @@ def download(
             raise errors.BadImage(f"packet {index + 1} has {len(packet)} bytes, not {PACKET_SIZE}")
         where = _packet_name(index, len(packets), packet)
         link.write(bytes(packet))
-        got = link.read(PACKET_SIZE + 1, timeout)
+        got = read_while_talking(link, PACKET_SIZE + 1, timeout)
         if len(got) < PACKET_SIZE:
             if not got:
                 raise errors.PacketNoEcho(
@@ -396,7 +413,7 @@ def download(
                 )
             raise errors.PacketNoEcho(
                 f"{where}: echo stopped after {len(got)} of "
-                f"{PACKET_SIZE} bytes within {timeout:g} s"
+                f"{PACKET_SIZE} bytes (then nothing for {timeout:g} s)"
             )
         if got[:PACKET_SIZE] != bytes(packet):
             at = next(i for i in range(PACKET_SIZE) if got[i] != packet[i])
@@ -404,7 +421,9 @@ def download(
                 f"{where}: line error, byte {at} sent 0x{packet[at]:02X} but echoed 0x{got[at]:02X}"
             )
         if len(got) == PACKET_SIZE:
-            raise errors.MissingAck(f"{where}: echoed but not acknowledged within {timeout:g} s")
+            raise errors.MissingAck(
+                f"{where}: echoed but not acknowledged (nothing for {timeout:g} s after the echo)"
+            )
         ack = got[PACKET_SIZE]
         if ack == NAK_CHECKSUM:
             raise errors.NakChecksum(

@@ -22,7 +22,7 @@ class Timeouts:
     """Per-exchange timeouts; the defaults follow the hosts in protocol.md 4.2 / 5."""
 
     id_s: float = 0.25  # per ID byte (BS2PROG 200 ms, SBL 250 ms)
-    packet_s: float = 1.0  # per packet, echo + ACK (BS2PROG 1 s)
+    packet_s: float = 1.0  # silence allowed in a packet's echo + ACK (BS2PROG: 1 s a packet)
     attempts: int = 3  # identification rounds
 
 
