@@ -137,6 +137,10 @@ def _monitor_options(fn: F) -> F:
                       help="Stop monitoring after S seconds (default: until Ctrl-]).")(fn)
     fn = click.option("--no-echo", is_flag=True,
                       help="Hide the hardware echo of the keys you type (DEBUGIN).")(fn)
+    fn = click.option("--until", metavar="TEXT",
+                      help="Stop once the Stamp's output contains TEXT (its bytes as sent: a "
+                           "CR is $'\\r' in bash); with --duration, exit 50 if it did not "
+                           "come in time.")(fn)
     return fn
 
 
@@ -149,7 +153,8 @@ def _monitor_options(fn: F) -> F:
 @click.option("--slot", type=click.IntRange(0, 7), default=0, show_default=True,
               help="Program slot on multi-slot models (BS2e/sx/p/pe/px).")
 @click.option("--packet-timeout", type=click.FloatRange(0.05, 30), default=1.0,
-              show_default=True, metavar="S", help="Seconds to wait for a packet's echo and ACK.")
+              show_default=True, metavar="S",
+              help="Seconds of silence that fail a packet while its echo and ACK come back.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 @_identify_options
 @_monitor_options

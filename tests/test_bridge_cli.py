@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 import serial
 from click.testing import CliRunner
+from conftest import wall
 
 from stampgen.bridge.image import make_packet, split_packets
 from stampgen.bridge.urlhandler import protocol_bs2sim
@@ -17,6 +18,10 @@ CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
 # Successful sessions keep the default timeouts and retries (robust on a loaded machine); only
 # the faults whose outcome *is* a timeout get short ones, via fault_options().
 FAST = ["--no-progress"]
+# Monitoring stops on the last text expected (--until), never after a guessed window; the
+# --duration beside it is only the point where a test gives up (exit 50).
+LIMIT = ["--duration", f"{wall(30):g}"]
+DEBUG_20_END = "bA = 0\r"  # the last line debug_20.bs2 prints
 
 
 def fault_options(fault: str) -> list[str]:
@@ -183,15 +188,33 @@ def test_flash_then_monitor_shows_debug_output() -> None:
         "--port",
         "bs2sim://mon?instant",
         "--monitor",
-        "--duration",
-        "0.6",
+        "--until",
+        DEBUG_20_END,
+        *LIMIT,
         *FAST,
     )
     assert code == 0, err
     assert out == "Value: 0\nbA = 0\n"
     # A second open of the same Stamp with --reset: the program runs again from EEPROM.
-    code, out, _ = run("monitor", "--port", "bs2sim://mon", "--duration", "0.8", "--reset")
+    code, out, _ = run("monitor", "--port", "bs2sim://mon", "--until", DEBUG_20_END, *LIMIT,
+                       "--reset")
     assert code == 0 and out == "Value: 0\nbA = 0\n"
+
+
+def test_monitor_until_text_that_never_comes_is_exit_50() -> None:
+    pytest.importorskip("stampgen.vm.machine")
+    url = f"bs2sim://?instant&image={CORPUS / 'debug_20.json'}"
+    # the program ENDs after its two lines, so "bA = 1" cannot come, however long we wait
+    code, out, err = run("monitor", "--port", url, "--until", "bA = 1", "--duration", "2")
+    assert code == 50 and out == "Value: 0\nbA = 0\n", err
+    assert err.strip() == (
+        "stampgen: error: --until 'bA = 1': not in the Stamp's output within 2 s "
+        "(16 bytes received)"
+    )
+    code, _, err = run("monitor", "--port", url, "--until", "")
+    assert code == 2 and "--until: the text is empty" in err
+    code, _, err = run("monitor", "--port", url, "--until", "\u20ac")
+    assert code == 2 and "beyond latin-1" in err
 
 
 def test_monitor_raw_keeps_bytes(tmp_path: Path) -> None:
@@ -202,7 +225,9 @@ def test_monitor_raw_keeps_bytes(tmp_path: Path) -> None:
     )
     assert code == 0 and ee.stat().st_size == 2048, err
     # A new Stamp from the saved EEPROM powers up and runs the program (no BREAK at boot).
-    code, out, _ = run("monitor", "--port", f"bs2sim://?eeprom={ee}", "--raw", "--duration", "0.8")
+    code, out, _ = run(
+        "monitor", "--port", f"bs2sim://?eeprom={ee}", "--raw", "--until", DEBUG_20_END, *LIMIT
+    )
     assert code == 0 and out == "Value: 0\rbA = 0\r"
 
 
@@ -384,10 +409,14 @@ def test_monitor_talks_at_the_models_speed(tmp_path: Path) -> None:
         'DO\n  DEBUGIN key\n  DEBUG "key ", DEC key, CR\nLOOP\n'
     )
     url = f"bs2sim://?instant&model=BS2px&image={src}"
-    args = ["monitor", "--port", url, "--duration", "0.8", "--no-echo"]
+    args = ["monitor", "--port", url, "--no-echo"]
     # A byte during the boot window starts the program (the virtual Stamp's choice), so 'A'
     # may be eaten by the boot; 'B' then reaches DEBUGIN.
-    right = CliRunner().invoke(main, [*args, "--stamp", "BS2px"], input=b"AB")
+    right = CliRunner().invoke(
+        main, [*args, "--stamp", "BS2px", "--until", "key 66\r", *LIMIT], input=b"AB"
+    )
     assert right.exit_code == 0 and right.stdout.endswith("key 66\n"), right.stderr
-    wrong = CliRunner().invoke(main, args, input=b"AB")  # the default, a BS2's 9600 baud
+    # The default, a BS2's 9600 baud: nothing may come.  An absence has no event to wait on,
+    # so this one keeps a window (a slow machine can only make it pass more easily).
+    wrong = CliRunner().invoke(main, [*args, "--duration", "0.8"], input=b"AB")
     assert wrong.exit_code == 0 and wrong.stdout == ""

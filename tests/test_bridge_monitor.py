@@ -7,9 +7,10 @@ import io
 
 import pytest
 import serial
+from conftest import wall
 
 from stampgen.bridge import errors
-from stampgen.bridge.monitor import DebugRenderer, EchoFilter, run_monitor
+from stampgen.bridge.monitor import DebugRenderer, EchoFilter, TextWatch, run_monitor
 from stampgen.bridge.ports import PortInfo, choose_port, describe, filter_ports, port_advice
 from stampgen.bridge.transport import open_error
 from stampgen.errors import UsageError
@@ -75,18 +76,47 @@ class _FakeLink:
         self.written += data
 
 
+class _EchoLink(_FakeLink):
+    """The hardware echo: what is written comes back."""
+
+    def write(self, data: bytes) -> None:
+        super().write(data)
+        self.chunks.append(bytes(data))
+
+
 def test_run_monitor_raw_and_rendered() -> None:
+    # --until: the monitor stops on the last output it waits for, not after a guessed window
     out = io.BytesIO()
-    n = run_monitor(_FakeLink([b"HI\r", b"\x00X"]), out=out, raw=True, duration=0.2)
-    assert n == 5 and out.getvalue() == b"HI\r\x00X"
+    link = _FakeLink([b"HI\r", b"\x00X", b"late"])
+    n = run_monitor(link, out=out, raw=True, duration=wall(30), until=b"X")
+    assert n == 5 and out.getvalue() == b"HI\r\x00X" and link.chunks == [b"late"]
     out = io.BytesIO()
-    run_monitor(_FakeLink([b"HI\r", b"\x00X"]), out=out, ansi=True, duration=0.2)
+    run_monitor(_FakeLink([b"HI\r", b"\x00X"]), out=out, ansi=True, duration=wall(30), until=b"X")
     assert out.getvalue() == b"HI\r\n\x1b[2J\x1b[HX"
 
 
+def test_text_watch_matches_across_reads() -> None:
+    watch = TextWatch(b"bA = 0\r")
+    assert [watch.feed(chunk) for chunk in (b"Value: 0\rb", b"A = ", b"0", b"\r")] == [
+        False, False, False, True,
+    ]
+    assert TextWatch(b"\r").feed(b"x\r") and not TextWatch(b"").feed(b"anything")
+    lone = TextWatch(b"ab")
+    assert not lone.feed(b"a") and not lone.feed(b"xb")  # "a", "xb": no "ab" across the join
+
+
+def test_until_not_seen_within_the_duration_is_an_error() -> None:
+    out = io.BytesIO()
+    with pytest.raises(errors.UntilTimeout, match=r"'done\\r': not in the Stamp's output") as exc:
+        run_monitor(_FakeLink([b"working\r"]), out=out, duration=0.05, until=b"done\r")
+    assert exc.value.exit_code == 50 and "(8 bytes received)" in exc.value.message
+    assert out.getvalue() == b"working\n"  # what came is still shown
+
+
 def test_run_monitor_sends_piped_input() -> None:
-    link = _FakeLink([])
-    run_monitor(link, out=io.BytesIO(), duration=0.3, stdin=io.BytesIO(b"7\r"))
+    """Stops on the echo of the piped keys: the keyboard thread may run late on a busy machine."""
+    link = _EchoLink([])
+    run_monitor(link, out=io.BytesIO(), duration=wall(30), stdin=io.BytesIO(b"7\r"), until=b"7\r")
     assert bytes(link.written) == b"7\r"
 
 
@@ -210,4 +240,4 @@ def test_run_monitor_reraises_a_failed_keystroke_write() -> None:
             raise errors.PortLost("PORT vanished while in use")
 
     with pytest.raises(errors.PortLost):
-        run_monitor(_Gone([]), out=io.BytesIO(), duration=5, stdin=io.BytesIO(b"x"))
+        run_monitor(_Gone([]), out=io.BytesIO(), duration=wall(30), stdin=io.BytesIO(b"x"))

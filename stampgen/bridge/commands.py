@@ -52,11 +52,13 @@ def flash(
     raw: bool,
     duration: float | None,
     no_echo: bool,
+    until: str | None = None,
 ) -> None:
     from stampgen.bridge import image, session
     from stampgen.bridge.monitor import run_monitor
     from stampgen.bridge.transport import SerialLink
 
+    wanted = _until_bytes(until)
     loaded = image.load(program, _stamp(stamp))  # a bad file fails before the port is touched
     if slot and not loaded.model.slots:
         raise UsageError(
@@ -83,7 +85,9 @@ def flash(
             _note("the sign-off byte 0x00 was not echoed; the program may not have started")
         if monitor:
             _note("DEBUG output follows (Ctrl-] quits)")
-            run_monitor(link, raw=raw, duration=duration, echo=not no_echo, stdin=_stdin())
+            run_monitor(
+                link, raw=raw, duration=duration, echo=not no_echo, stdin=_stdin(), until=wanted
+            )
 
 
 def identify(port: str | None, retries: int, id_timeout: float, trace: bool) -> None:
@@ -121,10 +125,12 @@ def monitor(
     stamp: str = "BS2",
     csv_path: str | None = None,
     record: str | None = None,
+    until: str | None = None,
 ) -> None:
     from stampgen.bridge.monitor import run_monitor
     from stampgen.bridge.transport import SerialLink
 
+    wanted = _until_bytes(until)
     baud = protocol.model_by_name(stamp).baud  # DEBUG runs at the download speed (protocol.md 7)
     pos_per_cm = _position_unit(record) if record else None  # bad record: fail before the port
     device = _device(port)
@@ -139,11 +145,32 @@ def monitor(
             _note(f"monitoring {device} at {baud} baud (Ctrl-] quits)")
         try:
             run_monitor(
-                link, raw=raw, duration=duration, echo=not no_echo, stdin=_stdin(), tap=tap
+                link,
+                raw=raw,
+                duration=duration,
+                echo=not no_echo,
+                stdin=_stdin(),
+                tap=tap,
+                until=wanted,
             )
         finally:
             if csv_path is not None:
                 _note(f"{rows()} telemetry rows written to {csv_path}")
+
+
+def _until_bytes(until: str | None) -> bytes:
+    """--until TEXT as the bytes the Stamp would send (the Debug Terminal's latin-1)."""
+    if until is None:
+        return b""
+    if not until:
+        raise UsageError("--until: the text is empty (give the output to wait for)")
+    try:
+        return until.encode("latin-1")
+    except UnicodeEncodeError:
+        raise UsageError(
+            f"--until {until!r}: a Stamp sends bytes 0-255; the text has a character beyond "
+            "latin-1"
+        ) from None
 
 
 def _position_unit(record: str) -> float | None:

@@ -122,6 +122,13 @@ class BadImage(BridgeError):
     exit_code = 41
 
 
+# ---- the monitor ----------------------------------------------------------------------------
+class UntilTimeout(BridgeError):
+    """monitor --until: the text did not come within --duration."""
+
+    exit_code = 50
+
+
 #: (exit code, class) for the help texts and the report; kept in one place so docs cannot drift.
 EXIT_CODES: tuple[tuple[int, str], ...] = tuple(
     (cls.exit_code, (cls.__doc__ or "").strip().splitlines()[0])
@@ -143,5 +150,6 @@ EXIT_CODES: tuple[tuple[int, str], ...] = tuple(
         PacketNoEcho,
         ProgramTooLarge,
         BadImage,
+        UntilTimeout,
     )
 )

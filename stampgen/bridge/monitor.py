@@ -24,6 +24,8 @@ import time
 from collections.abc import Callable
 from typing import BinaryIO, Protocol
 
+from stampgen.bridge.errors import UntilTimeout
+
 CTRL_RIGHT_BRACKET = 0x1D  # Ctrl-]: quit, like telnet and miniterm
 
 (
@@ -138,6 +140,25 @@ class EchoFilter:
             return bytes(out)
 
 
+class TextWatch:
+    """Has `text` come in yet?  Scripts and tests stop on the output they wait for instead of
+    guessing how long it takes (a loaded machine misses any fixed window); a match may span
+    two reads."""
+
+    def __init__(self, text: bytes) -> None:
+        self.text = text
+        self.seen = False
+        self._tail = b""
+
+    def feed(self, data: bytes) -> bool:
+        if self.text and not self.seen:
+            window = self._tail + data
+            self.seen = self.text in window
+            keep = len(self.text) - 1
+            self._tail = window[-keep:] if keep else b""
+        return self.seen
+
+
 class StreamLink(Protocol):
     def read_available(self, wait: float = ...) -> bytes: ...
 
@@ -233,11 +254,14 @@ def run_monitor(
     stdin: BinaryIO | None = None,
     initial: bytes = b"",
     tap: Callable[[bytes], None] | None = None,
+    until: bytes = b"",
 ) -> int:
-    """Show the DEBUG stream until Ctrl-], `duration` seconds, or the port goes away.
+    """Show the DEBUG stream until Ctrl-], `duration` seconds, the bytes `until`, or the port
+    goes away.
 
     `tap`, if given, also gets every received chunk as it arrives (without the echo of the
-    keys typed), e.g. to record telemetry.  Returns the bytes received.  PortLost propagates.
+    keys typed), e.g. to record telemetry.  Returns the bytes received.  PortLost propagates;
+    `until` not seen within `duration` raises UntilTimeout.
     """
     stream = out if out is not None else sys.stdout.buffer
     if ansi is None:
@@ -262,12 +286,14 @@ def run_monitor(
     keyboard.start()
     received = 0
     end = None if duration is None else time.monotonic() + duration
+    watch = TextWatch(until)
 
     def show(data: bytes) -> None:
         if echo_filter is not None:
             data = echo_filter.filter(data)
         if tap is not None:
             tap(data)
+        watch.feed(data)
         if raw:
             stream.write(data)
         else:
@@ -278,7 +304,9 @@ def run_monitor(
         if initial:
             received += len(initial)
             show(initial)
-        while not quit_flag.is_set() and (end is None or time.monotonic() < end):
+        while not quit_flag.is_set() and not watch.seen and (
+            end is None or time.monotonic() < end
+        ):
             wait = 0.05 if end is None else max(0.0, min(0.05, end - time.monotonic()))
             data = link.read_available(wait)
             if data:
@@ -288,4 +316,9 @@ def run_monitor(
         keyboard.stop()
     if failed:
         raise failed[0]  # e.g. PortLost: the user must not see a clean exit
+    if until and duration is not None and not watch.seen and not quit_flag.is_set():
+        raise UntilTimeout(
+            f"--until {until.decode('latin-1')!r}: not in the Stamp's output within "
+            f"{duration:g} s ({received} bytes received)"
+        )
     return received
