@@ -201,6 +201,31 @@ def test_flash_then_monitor_shows_debug_output() -> None:
     assert code == 0 and out == "Value: 0\nbA = 0\n"
 
 
+def test_a_slowly_loaded_image_still_shows_its_first_output(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Issue 9: `image=prog.bs2` is tokenized when the port opens; on a loaded machine that took
+    longer than the 0.3 s boot window, the program ran inside the open's RX flush and its first
+    lines were lost (the e2e terminal test then waited out its limit).  The Stamp now powers up
+    once its image is loaded.  The slow load is a sleep, which never returns early."""
+    pytest.importorskip("stampgen.vm.machine")
+    import time
+
+    from stampgen.bridge import image
+    from stampgen.bridge.virtual import BOOT_WINDOW_S
+
+    fast_load = image.load
+
+    def slow_load(*args: object, **kwargs: object) -> image.FlashImage:
+        time.sleep(2 * BOOT_WINDOW_S)
+        return fast_load(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(image, "load", slow_load)
+    url = f"bs2sim://?instant&image={CORPUS / 'debug_20.json'}"
+    code, out, err = run("monitor", "--port", url, "--until", DEBUG_20_END, *LIMIT)
+    assert code == 0 and out == "Value: 0\nbA = 0\n", err
+
+
 def test_monitor_until_text_that_never_comes_is_exit_50() -> None:
     pytest.importorskip("stampgen.vm.machine")
     url = f"bs2sim://?instant&image={CORPUS / 'debug_20.json'}"

@@ -242,7 +242,7 @@ def virtual_stamp(
     window = boot_window
     if window is None:
         window = BOOT_WINDOW_PTY_S if use_pty else BOOT_WINDOW_S
-    stamp = protocol_bs2sim.make_stamp(options, now=time.monotonic(), boot_window_s=window)
+    stamp = protocol_bs2sim.make_stamp(options, boot_window_s=window)
     if address is None:
         servers.serve_pty(stamp, announce=_announce, say=servers.stderr_say, link=link)
     else:

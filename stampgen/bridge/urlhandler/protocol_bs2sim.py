@@ -49,9 +49,13 @@ def parse_url(url: str) -> tuple[str, dict[str, list[str]]]:
 
 
 def make_stamp(
-    options: dict[str, list[str]], *, now: float, boot_window_s: float = BOOT_WINDOW_S
+    options: dict[str, list[str]], *, now: float | None = None, boot_window_s: float = BOOT_WINDOW_S
 ) -> VirtualStamp:
-    """Build the Stamp a URL describes (shared by the pty and RFC 2217 servers' options)."""
+    """Build the Stamp a URL describes (shared by the pty and RFC 2217 servers' options).
+
+    It powers up at `now`, by default once its image is loaded: tokenizing a source takes a
+    while (seconds on a loaded machine), and a clock started before that could run the whole
+    boot window out, so the program's first output fell into the flush of the port's open."""
     model = protocol.model_by_name(options["model"][-1]) if options.get("model") else protocol.BS2
     faults = Faults.parse(options.get("fault", []))
     eeprom: bytes | None = None
@@ -77,7 +81,7 @@ def make_stamp(
         eeprom=eeprom,
         faults=faults,
         on_download=on_download,
-        now=now,
+        now=time.monotonic() if now is None else now,
         boot_window_s=boot_window_s,
     )
 
@@ -95,7 +99,7 @@ class Serial(SerialBase):
             with _SHARED_LOCK:
                 stamp = _SHARED.get(name) if name else None
                 if stamp is None or stamp.closed:
-                    stamp = make_stamp(options, now=time.monotonic())
+                    stamp = make_stamp(options)
                     if name:
                         _SHARED[name] = stamp
         except StampgenError as exc:
