@@ -1,6 +1,8 @@
 """End to end, in separate processes: `virtual-stamp --pty` / `--rfc2217`, `flash`, `monitor`.
 
-Every subprocess has a timeout and is killed in a finally block.
+Every subprocess has a timeout and is killed in a finally block.  Nothing waits for a guessed
+time: monitoring stops on the last text expected (`--until`), servers are waited on through
+their log, and each wall limit (conftest.wall) is only where a test gives up.
 """
 
 from __future__ import annotations
@@ -17,15 +19,18 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+from conftest import wall
 
 CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
 CLI = [sys.executable, "-c", "from stampgen.cli import main; main()"]
 FAST = ["--no-progress"]  # default timeouts and 3 identification rounds: robust under load
+LIMIT = ["--duration", f"{wall(60):g}"]  # monitoring gives up here (exit 50 with --until)
+DEBUG_20_END = "bA = 0\r"  # the last line debug_20.bs2 prints
 needs_pty = pytest.mark.skipif(os.name != "posix", reason="pseudo-terminals are POSIX only")
 
 
-def stampgen(*args: str, timeout: float = 30, stdin: bytes = b"") -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, *args], input=stdin, capture_output=True, timeout=timeout)
+def stampgen(*args: str, timeout: float = 90, stdin: bytes = b"") -> subprocess.CompletedProcess:
+    return subprocess.run([*CLI, *args], input=stdin, capture_output=True, timeout=wall(timeout))
 
 
 class Served:
@@ -34,9 +39,9 @@ class Served:
     def __init__(self, proc: subprocess.Popen, port: str, log: list[str]) -> None:
         self.proc, self.port, self.log = proc, port, log
 
-    def wait_for_log(self, needle: str, count: int = 1, timeout: float = 20) -> None:
+    def wait_for_log(self, needle: str, count: int = 1, timeout: float = 30) -> None:
         """Block until `needle` is in `count` log lines (a reset, a run): no guessed sleeps."""
-        deadline = time.monotonic() + timeout
+        deadline = time.monotonic() + wall(timeout)
         while sum(needle in line for line in self.log) < count:
             if time.monotonic() > deadline or self.proc.poll() is not None:
                 raise AssertionError(f"no {needle!r} x{count} in the log: {self.log}")
@@ -61,18 +66,18 @@ def virtual_stamp(*args: str) -> Iterator[tuple[str, Served]]:
             daemon=True,
         ).start()
         try:
-            port = lines.get(timeout=20).decode().strip()
+            port = lines.get(timeout=wall(30)).decode().strip()
         except queue.Empty:
-            raise AssertionError("virtual-stamp printed no port within 20 s") from None
+            raise AssertionError(f"virtual-stamp printed no port within {wall(30):g} s") from None
         assert port, log
         yield port, Served(proc, port, log)
     finally:
         proc.terminate()
         try:
-            proc.wait(timeout=5)
+            proc.wait(timeout=wall(10))
         except subprocess.TimeoutExpired:
             proc.kill()
-            proc.wait(timeout=5)
+            proc.wait(timeout=wall(10))
 
 
 def text(result: subprocess.CompletedProcess) -> str:
@@ -86,9 +91,9 @@ def test_pty_flash_then_monitor_reads_debug_output() -> None:
         flashed = stampgen("flash", str(CORPUS / "debug_20.bs2"), "--port", port, *FAST)
         assert flashed.returncode == 0, flashed.stderr.decode()
         assert b"every packet acknowledged" in flashed.stderr
-        # Opening the pty flushes it: the virtual Stamp resets and runs the program from EEPROM.
-        # The pty boot window is 1.0 s (BREAK is invisible there), so give it 2.5 s.
-        shown = stampgen("monitor", "--port", port, "--duration", "2.5")
+        # Opening the pty flushes it: the virtual Stamp resets and, after its boot window (1 s on
+        # a pty, where BREAK is invisible), runs the program from EEPROM.
+        shown = stampgen("monitor", "--port", port, "--until", DEBUG_20_END, *LIMIT)
         assert shown.returncode == 0, shown.stderr.decode()
         assert text(shown) == "Value: 0\nbA = 0\n"
 
@@ -115,8 +120,9 @@ def test_pty_paced_flash_with_monitor_and_debugin(tmp_path: Path) -> None:
             "--port",
             port,
             "--monitor",
-            "--duration",
-            "1.2",
+            "--until",
+            "got 42\r",
+            *LIMIT,
             *FAST,
             stdin=b"21\r",
         )
@@ -129,8 +135,9 @@ def test_pty_paced_flash_with_monitor_and_debugin(tmp_path: Path) -> None:
             "--port",
             port,
             "--monitor",
-            "--duration",
-            "1.2",
+            "--until",
+            "got 42\r",
+            *LIMIT,
             "--no-echo",
             *FAST,
             stdin=b"21\r",
@@ -159,7 +166,7 @@ def test_pty_faults(fault: str, code: int, message: bytes) -> None:
         # keep timeouts that a busy 2-core CI machine meets.
         short = {
             "noecho": ["--retries", "1", "--id-timeout", "0.05"],
-            "noreply": ["--retries", "1", "--id-timeout", "0.4"],
+            "noreply": ["--retries", "1", "--id-timeout", f"{wall(0.4):g}"],
         }.get(fault, [])
         result = stampgen("flash", str(CORPUS / "boebot_maneuvers.json"), "--port", port, *short)
         assert result.returncode == code, result.stderr.decode()
@@ -187,14 +194,15 @@ def test_rfc2217_flash_monitor_and_identify() -> None:
             "--port",
             url,
             "--monitor",
-            "--duration",
-            "1.2",
+            "--until",
+            DEBUG_20_END,
+            *LIMIT,
             *FAST,
         )
         assert flashed.returncode == 0, flashed.stderr.decode()
         assert text(flashed) == "Value: 0\nbA = 0\n"
         # A later client: DTR is carried, so --reset restarts the stored program.
-        shown = stampgen("monitor", "--port", url, "--reset", "--duration", "1.2")
+        shown = stampgen("monitor", "--port", url, "--reset", "--until", DEBUG_20_END, *LIMIT)
         assert text(shown) == "Value: 0\nbA = 0\n"
         ident = stampgen("identify", "--port", url)
         assert ident.returncode == 0 and text(ident).startswith("BS2 firmware 1.0")
@@ -210,7 +218,7 @@ def test_rfc2217_nak_fault() -> None:
 def test_monitor_reports_a_vanished_port() -> None:
     with virtual_stamp("--pty", "--instant") as (port, server):
         monitor = subprocess.Popen(
-            [*CLI, "monitor", "--port", port, "--duration", "10"],
+            [*CLI, "monitor", "--port", port, *LIMIT],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
         )
@@ -218,11 +226,11 @@ def test_monitor_reports_a_vanished_port() -> None:
             # Opening the pty flushes it: the server logs a reset once the monitor has the port.
             server.wait_for_log(" reset")
             server.proc.terminate()  # the "USB cable" is pulled
-            _, err = monitor.communicate(timeout=10)
+            _, err = monitor.communicate(timeout=wall(30))
         finally:
             if monitor.poll() is None:
                 monitor.kill()
-                monitor.wait(5)
+                monitor.wait(wall(10))
         assert monitor.returncode == 13, err.decode()
         assert err.decode().strip().endswith(")") and "vanished while in use" in err.decode()
 
@@ -249,14 +257,14 @@ def monitor_on_a_terminal(*args: str) -> Iterator[tuple[int, subprocess.Popen]]:
     finally:
         if proc.poll() is None:
             proc.kill()
-            proc.wait(5)
+            proc.wait(wall(10))
         os.close(master)
 
 
-def read_until(master: int, done: Callable[[bytes], bool], timeout: float = 15) -> bytes:
-    """What the terminal shows, read until `done(seen)` or the timeout."""
+def read_until(master: int, done: Callable[[bytes], bool], timeout: float = 30) -> bytes:
+    """What the terminal shows, read until `done(seen)` or the (scaled) timeout."""
     seen = b""
-    deadline = time.monotonic() + timeout
+    deadline = time.monotonic() + wall(timeout)
     while not done(seen) and time.monotonic() < deadline:
         ready, _, _ = select.select([master], [], [], 0.2)
         if ready:
@@ -274,7 +282,7 @@ def test_monitor_on_a_terminal_renders_ansi_and_quits_on_ctrl_bracket() -> None:
         # CR is rendered as CR LF (the terminal's own output processing may add another CR).
         assert b"Value: 0\r" in seen and b"\nbA = 0" in seen, seen
         os.write(master, b"\x1d")  # Ctrl-]
-        assert proc.wait(timeout=10) == 0
+        assert proc.wait(timeout=wall(30)) == 0
 
 
 KEY_CODE_SRC = """' {$STAMP BS2}
@@ -300,4 +308,4 @@ def test_monitor_on_a_terminal_sends_enter_as_cr(tmp_path: Path) -> None:
         seen = read_until(master, lambda seen: b"key " in seen and seen.endswith(b"\n"))
         assert b"key 13" in seen, seen
         os.write(master, b"\x1d")  # Ctrl-]
-        assert proc.wait(timeout=10) == 0
+        assert proc.wait(timeout=wall(30)) == 0
