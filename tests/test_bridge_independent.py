@@ -27,6 +27,7 @@ from pathlib import Path
 
 import pytest
 import serial
+from conftest import wall
 from test_bridge_e2e import virtual_stamp  # the e2e helper: starts it, always kills it
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
@@ -47,8 +48,12 @@ class DownloadFailed(Exception):
 class IndependentDownloader:
     """A host written from protocol.md; `port` is any pyserial URL or device."""
 
-    T_ID = 0.25  # section 4.4: 200-250 ms per ID exchange
-    T_PKT = 1.0  # section 4.2: 1 s per packet is safe
+    # Section 4.4 gives 200-250 ms per ID exchange and 4.2 1 s per packet, for a real Stamp.
+    # This host talks to a virtual Stamp in another process on a possibly loaded machine, so it
+    # waits longer: a timeout only decides when a failure is declared (it costs time only in
+    # the BS2sx probing below, where the BS2 and BS2e queries get no reply).
+    T_ID = wall(0.5)
+    T_PKT = wall(2.0)
     # section 3.1/3.2: query -> accepted replies (reply = query + minor version; lower = 24-pin)
     MODELS = [
         ("BS2", b"BS2"),
@@ -129,12 +134,13 @@ class IndependentDownloader:
             raise DownloadFailed("sign-off not echoed")
         return model
 
-    def listen(self, seconds: float) -> bytes:
-        """Section 4.3: be ready for the program's output right after the sign-off."""
-        end = time.monotonic() + seconds
+    def listen(self, expected: bytes, limit: float) -> bytes:
+        """Section 4.3: be ready for the program's output right after the sign-off; read until
+        `expected` has come, giving up after `limit` seconds."""
+        end = time.monotonic() + limit
         out = bytearray()
         self.ser.timeout = 0.05
-        while time.monotonic() < end:
+        while expected not in out and time.monotonic() < end:
             out += self.ser.read(256)
         return bytes(out)
 
@@ -146,7 +152,8 @@ def test_independent_downloader_against_our_paced_pty_stamp() -> None:
         host = IndependentDownloader(port)
         try:
             assert host.download(golden("debug_20")) == ("BS2", "1.0")
-            assert host.listen(1.0) == b"Value: 0\rbA = 0\r"  # DEBUG output after sign-off
+            expected = b"Value: 0\rbA = 0\r"  # DEBUG output after sign-off
+            assert host.listen(expected, wall(30)) == expected
         finally:
             host.close()
 
@@ -157,7 +164,8 @@ def test_independent_downloader_against_our_rfc2217_stamp() -> None:
         host = IndependentDownloader(url)
         try:
             assert host.download(golden("debug_20")) == ("BS2", "1.0")
-            assert host.listen(1.0) == b"Value: 0\rbA = 0\r"
+            expected = b"Value: 0\rbA = 0\r"
+            assert host.listen(expected, wall(30)) == expected
         finally:
             host.close()
 
@@ -290,13 +298,13 @@ class StrictStamp(threading.Thread):
 
     def close(self) -> None:
         self._halt.set()
-        self.join(2)
+        self.join(wall(10))
         os.close(self.master)
         os.close(self.slave)
 
 
 def stampgen(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, *args], capture_output=True, timeout=60)
+    return subprocess.run([*CLI, *args], capture_output=True, timeout=wall(90))
 
 
 @pytest.fixture

@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 import serial
 from click.testing import CliRunner
+from conftest import wall
 
 from stampgen.bridge.image import split_packets
 from stampgen.bridge.transport import register_url_handlers
@@ -105,7 +106,7 @@ class ForeignStamp(threading.Thread):
         if self.server is not None:
             self.server.close()
         else:
-            self.join(2)
+            self.join(wall(10))
             os.close(self.master)
             os.close(self.slave)
 
@@ -178,7 +179,7 @@ def _ide_style_session(port: serial.SerialBase, raw: bytes, sign_off: bool) -> b
 def test_ide_style_host_against_bs2sim() -> None:
     register_url_handlers()
     raw = golden_raw("debug_20")
-    port = serial.serial_for_url("bs2sim://ide?instant", timeout=1)
+    port = serial.serial_for_url("bs2sim://ide?instant", timeout=wall(5))
     try:
         assert _ide_style_session(port, raw, sign_off=True) == b"\x00\x10"
     finally:
@@ -188,15 +189,20 @@ def test_ide_style_host_against_bs2sim() -> None:
 
 def test_stampbc_style_host_without_sign_off() -> None:
     """No 0x00 at the end (SBL): the program still ends up in EEPROM and runs after idle."""
+    from stampgen.bridge.virtual import SIGNOFF_IDLE_S
+
     register_url_handlers()
     raw = golden_raw("debug_20")
-    port = serial.serial_for_url("bs2sim://sbl?instant", timeout=1)
+    port = serial.serial_for_url("bs2sim://sbl?instant", timeout=wall(5))
     try:
         _ide_style_session(port, raw, sign_off=False)
         stamp = protocol_bs2sim._SHARED["sbl"]
         assert stamp.state.name == "WAIT_PKT"
-        time.sleep(2.2)
-        port.in_waiting  # noqa: B018 - polling lets the virtual Stamp's clock act
+        # Wait for the event (the program runs), not for a guess at when it happens.
+        deadline = time.monotonic() + wall(SIGNOFF_IDLE_S + 30)
+        while stamp.state.name == "WAIT_PKT" and time.monotonic() < deadline:
+            port.in_waiting  # noqa: B018 - polling lets the virtual Stamp's clock act
+            time.sleep(0.05)
         assert stamp.state.name == "RUNNING"
     finally:
         port.close()
@@ -218,12 +224,11 @@ def test_ide_style_host_against_our_pty_server() -> None:
     )
     server.start()
     try:
-        for _ in range(100):
-            if paths:
-                break
+        deadline = time.monotonic() + wall(30)
+        while not paths and time.monotonic() < deadline:
             time.sleep(0.02)
         raw = golden_raw("boebot_maneuvers")
-        port = serial.Serial(paths[0], 9600, timeout=1)
+        port = serial.Serial(paths[0], 9600, timeout=wall(5))
         try:
             assert _ide_style_session(port, raw, sign_off=True) == b"\x00\x10"
         finally:
@@ -231,4 +236,4 @@ def test_ide_style_host_against_our_pty_server() -> None:
         assert stamp.packets_received == split_packets(raw)
     finally:
         done.set()
-        server.join(2)
+        server.join(wall(10))
