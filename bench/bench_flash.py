@@ -18,7 +18,6 @@ import subprocess
 import sys
 import tempfile
 import threading
-import time
 from pathlib import Path
 
 from stampgen.bridge import session
@@ -85,8 +84,7 @@ def main() -> None:
                 proc.wait(5)
         if not opts.no_rfc2217:
             proc, url = served(["--rfc2217", "0"])
-            try:
-                time.sleep(0.1)
+            try:  # the URL is printed once the server listens: no need to wait
                 report("rfc2217 loopback", [one_flash(url, image_path) for _ in range(opts.runs)])
             finally:
                 proc.terminate()

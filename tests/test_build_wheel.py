@@ -8,6 +8,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from conftest import wall
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -16,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("dist")
     proc = subprocess.run([sys.executable, "-m", "build", "--wheel", "--outdir", str(out),
-                           str(ROOT)], capture_output=True, text=True, timeout=600)
+                           str(ROOT)], capture_output=True, text=True, timeout=wall(600))
     if proc.returncode != 0 and "hatchling" in proc.stdout + proc.stderr and (
             "Could not" in proc.stderr or "No matching distribution" in proc.stderr):
         pytest.skip("cannot fetch the build backend (hatchling) here: " + proc.stderr[-300:])
@@ -43,7 +44,7 @@ def test_installed_templates_are_found_without_the_source_tree(wheel: Path,
             "print(build(BuildOptions(timing='model')).source.splitlines()[0])")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           cwd=tmp_path, env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"},
-                          timeout=120)
+                          timeout=wall(120))
     assert proc.returncode == 0, proc.stderr
     first, count, line = proc.stdout.splitlines()
     assert Path(first) == site / "stampgen" / "templates"

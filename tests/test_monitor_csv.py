@@ -9,7 +9,9 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from conftest import wall
 
+import stampgen
 from stampgen.cli import main
 from stampgen.sim.telemetry import CsvRecorder, position_unit
 
@@ -51,11 +53,19 @@ def test_monitor_records_telemetry_from_a_flashed_virtual_stamp(tmp_path: Path) 
     log = tmp_path / "run.csv"
     record = tmp_path / "tlm.json"
     # The firmware beeps for 2 s at start, then sends a line every two control periods (~92 ms).
+    # The virtual BS2 on virtual time says what its third line is: monitoring stops on it
+    # (--until) rather than after a guessed window.
+    lines = stampgen.emulate((tmp_path / "tlm.bs2").read_text(), max_time=5).debug.split(b"\r")
+    assert len(lines) > 3 and all(line.startswith(b"T") for line in lines[:3])
+    third = lines[2].decode() + "\r"
     code, out, err = run("monitor", "--port", "bs2sim://tlm-csv?instant", "--reset",
-                         "--duration", "3.0", "--csv", str(log), "--record", str(record))
+                         "--until", third, "--duration", f"{wall(60):g}",
+                         "--csv", str(log), "--record", str(record))
     assert code == 0, err
     rows = list(csv.DictReader(log.open()))
     assert len(rows) >= 3, (out, err)
+    x0 = int(lines[0][1:5], 16)  # HEX4 x of the emulator's first line, a signed word
+    assert int(rows[0]["x"]) == (x0 ^ 0x8000) - 0x8000
     assert f"{len(rows)} telemetry rows written" in err
     per_cm = json.loads(record.read_text())["units"]["position_per_cm"]
     times = [float(r["t_s"]) for r in rows]
