@@ -165,6 +165,36 @@ def test_a_slow_but_talking_line_is_not_a_fault() -> None:
         protocol.download(link, _bs2(), [HI_PACKET], timeout=1.0)
 
 
+def test_flash_waits_for_a_late_sign_off_echo_like_for_a_packet() -> None:
+    """Issue 9: the sign-off echo 0.5 s late (a loaded virtual Stamp) was reported as "not
+    echoed; the program may not have started" after the 250 ms ID timeout; it is not retried,
+    so it gets the packet timeout (1 s).  Virtual clock: no wall time, no flakiness."""
+    from stampgen.bridge import session
+    from stampgen.bridge.image import load
+    from stampgen.bridge.testing import MemLink
+    from stampgen.bridge.virtual import State, VirtualStamp
+
+    class LateSignOff(MemLink):
+        delay = 0.5
+
+        def write(self, data: bytes) -> None:
+            stamp = self.stamp
+            if data == b"\x00" and stamp.state is State.WAIT_PKT and stamp.packets_received:
+                self.written += data
+                stamp.receive(data, self.now + self.delay)  # reaches the Stamp this much later
+            else:
+                super().write(data)
+
+    image = load(CORPUS / "debug_20.json")
+    stamp = VirtualStamp(paced=False, runner_factory=lambda image: None)
+    result = session.flash_on(LateSignOff(stamp), image)  # type: ignore[arg-type]
+    assert result.signed_off and stamp.state is State.RUNNING
+    # An echo that does not come within the 1 s is still reported as missing.
+    LateSignOff.delay = 1.5
+    stamp = VirtualStamp(paced=False, runner_factory=lambda image: None)
+    assert not session.flash_on(LateSignOff(stamp), image).signed_off  # type: ignore[arg-type]
+
+
 def test_download_golden_packets_stop_and_wait_with_progress() -> None:
     doc = json.loads((CORPUS / "boebot_maneuvers.json").read_text())
     raw = bytes.fromhex(doc["packet_bytes"])

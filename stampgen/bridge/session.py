@@ -132,7 +132,9 @@ def flash_on(
         link, identity, image.packets, slot=slot, timeout=timeouts.packet_s, progress=progress
     )
     download_seconds = time.monotonic() - begin
-    signed = protocol.sign_off(link, timeouts.id_s)
+    # The sign-off's echo gets a packet's patience: it is not retried, and a virtual Stamp on a
+    # loaded machine can be later than an ID byte's 250 ms (a real echo is instant either way).
+    signed = protocol.sign_off(link, max(timeouts.id_s, timeouts.packet_s))
     return FlashResult(image, identity, time.monotonic() - start, download_seconds, signed)
 
 
