@@ -229,12 +229,13 @@ def test_a_slowly_loaded_image_still_shows_its_first_output(
 def test_monitor_until_text_that_never_comes_is_exit_50() -> None:
     pytest.importorskip("stampgen.vm.machine")
     url = f"bs2sim://?instant&image={CORPUS / 'debug_20.json'}"
-    # the program ENDs after its two lines, so "bA = 1" cannot come, however long we wait
+    # the program ENDs after its two lines, so "bA = 1" cannot come, however long we wait; what
+    # did come is shown (all of it, unless a loaded machine was slower than the 2 s)
     code, out, err = run("monitor", "--port", url, "--until", "bA = 1", "--duration", "2")
-    assert code == 50 and out == "Value: 0\nbA = 0\n", err
+    assert code == 50 and "Value: 0\nbA = 0\n".startswith(out), err
     assert err.strip() == (
         "stampgen: error: --until 'bA = 1': not in the Stamp's output within 2 s "
-        "(16 bytes received)"
+        f"({len(out)} bytes received)"
     )
     code, _, err = run("monitor", "--port", url, "--until", "")
     assert code == 2 and "--until: the text is empty" in err

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import io
+import time
 
 import pytest
 import serial
@@ -105,10 +106,19 @@ def test_text_watch_matches_across_reads() -> None:
     assert not lone.feed(b"a") and not lone.feed(b"xb")  # "a", "xb": no "ab" across the join
 
 
+class _WaitingLink(_FakeLink):
+    """Like a port: a read with nothing to give waits `wait` seconds."""
+
+    def read_available(self, wait: float = 0.05) -> bytes:
+        if not self.chunks:
+            time.sleep(wait)
+        return super().read_available(wait)
+
+
 def test_until_not_seen_within_the_duration_is_an_error() -> None:
     out = io.BytesIO()
     with pytest.raises(errors.UntilTimeout, match=r"'done\\r': not in the Stamp's output") as exc:
-        run_monitor(_FakeLink([b"working\r"]), out=out, duration=0.05, until=b"done\r")
+        run_monitor(_WaitingLink([b"working\r"]), out=out, duration=0.5, until=b"done\r")
     assert exc.value.exit_code == 50 and "(8 bytes received)" in exc.value.message
     assert out.getvalue() == b"working\n"  # what came is still shown
 
