@@ -70,6 +70,11 @@ def virtual_stamp(*args: str) -> Iterator[tuple[str, Served]]:
         except queue.Empty:
             raise AssertionError(f"virtual-stamp printed no port within {wall(30):g} s") from None
         assert port, log
+        if port.startswith("rfc2217://"):
+            # pyserial's RFC 2217 client gives the server 3 s to negotiate at open, too short
+            # for a server starved on a loaded machine (seen: "Remote does not accept parameter
+            # change"); its timeout option only matters when the answer is late.
+            port += f"?timeout={wall(30):g}"
         yield port, Served(proc, port, log)
     finally:
         proc.terminate()
