@@ -102,6 +102,18 @@ def test_reset_sequence_order_and_minimum_times() -> None:
     assert t[5] - t[4] >= 0.020  # relax before flushing the reflected break
 
 
+def test_monitor_reset_flushes_before_the_pulse() -> None:
+    """monitor --reset: the program restarts on the DTR pulse and may talk at once, so the RX
+    flush comes first (issue 9: after the pulse, over RFC 2217 under load, it ate the output)."""
+    link, rec, _ = recording_link()
+    rec.events.clear()
+    link.pulse_reset()
+    link.close()
+    seq = [(w, v) for _, w, v in rec.events]
+    assert seq[:3] == [("flush", None), ("dtr", True), ("dtr", False)]
+    assert ("flush", None) not in seq[1:]
+
+
 def test_a_flash_flushes_only_inside_resets_and_ends_with_dtr_low() -> None:
     """On a pty a flush *is* the reset signal (protocol.md 8), so the host must never flush
     between packets; and every packet must be written whole, then read back as echo + ACK."""

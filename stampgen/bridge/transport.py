@@ -172,12 +172,15 @@ class SerialLink:
                 self._io(self.ser.reset_input_buffer)
 
     def pulse_reset(self) -> None:
-        """Reset without BREAK: the Stamp restarts its program (monitor --reset)."""
-        self._trace("reset: DTR pulse, no BREAK")
+        """Reset without BREAK: the Stamp restarts its program (monitor --reset).  RX is flushed
+        first: a flush after the pulse could throw away the restarted program's first output
+        (it did, over RFC 2217 on a loaded machine, where each line change is a round trip).
+        On a pty the flush is itself the reset (protocol.md 8)."""
+        self._trace("reset: flush, then DTR pulse, no BREAK")
+        self._io(self.ser.reset_input_buffer)
         self._lines(dtr=True)
         time.sleep(self.timing.atn_pulse_s)
         self._lines(dtr=False)
-        self._io(self.ser.reset_input_buffer)
 
     def write(self, data: bytes) -> None:
         self._trace(f"write {len(data)}: {hexb(data)}")
