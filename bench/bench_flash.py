@@ -32,8 +32,11 @@ CLI = [sys.executable, "-c", "from stampgen.cli import main; main()"]
 def one_flash(port: str, image_path: Path) -> tuple[float, float]:
     """(download seconds, whole session seconds) of one flash."""
     image = load(image_path)
+    # A freshly started server on a loaded machine can be slow to answer its first ID bytes;
+    # identification is not what is measured here, so it gets a patient timeout.
+    timeouts = session.Timeouts(id_s=1.0, attempts=5)
     with SerialLink(port) as link:
-        result = session.flash_on(link, image)
+        result = session.flash_on(link, image, timeouts=timeouts)
     assert len(result.image.packets) == 128
     return result.download_seconds, result.seconds
 
