@@ -18,7 +18,6 @@ import subprocess
 import sys
 import tempfile
 import threading
-import time
 from pathlib import Path
 
 from stampgen.bridge import session
@@ -33,8 +32,11 @@ CLI = [sys.executable, "-c", "from stampgen.cli import main; main()"]
 def one_flash(port: str, image_path: Path) -> tuple[float, float]:
     """(download seconds, whole session seconds) of one flash."""
     image = load(image_path)
+    # A freshly started server on a loaded machine can be slow to answer its first ID bytes;
+    # identification is not what is measured here, so it gets a patient timeout.
+    timeouts = session.Timeouts(id_s=1.0, attempts=5)
     with SerialLink(port) as link:
-        result = session.flash_on(link, image)
+        result = session.flash_on(link, image, timeouts=timeouts)
     assert len(result.image.packets) == 128
     return result.download_seconds, result.seconds
 
@@ -85,8 +87,7 @@ def main() -> None:
                 proc.wait(5)
         if not opts.no_rfc2217:
             proc, url = served(["--rfc2217", "0"])
-            try:
-                time.sleep(0.1)
+            try:  # the URL is printed once the server listens: no need to wait
                 report("rfc2217 loopback", [one_flash(url, image_path) for _ in range(opts.runs)])
             finally:
                 proc.terminate()

@@ -83,11 +83,13 @@ def flash(
     raw: bool,
     duration: float | None,
     no_echo: bool,
+    until: str | None = None,
 ) -> None:
     from stampgen.bridge import image, session
     from stampgen.bridge.monitor import run_monitor
     from stampgen.bridge.transport import SerialLink
 
+    wanted = _until_bytes(until)
     loaded = _load(program, stamp)  # a bad file fails before the port is touched
     if stamp and loaded.kind == "source" and _typed("stamp"):
         _check_stamp_directive(stamp, loaded.model.name, loaded.origin)
@@ -128,7 +130,9 @@ def flash(
             _note("the sign-off byte 0x00 was not echoed; the program may not have started")
         if monitor:
             _note("DEBUG output follows (Ctrl-] quits)")
-            run_monitor(link, raw=raw, duration=duration, echo=not no_echo, stdin=_stdin())
+            run_monitor(
+                link, raw=raw, duration=duration, echo=not no_echo, stdin=_stdin(), until=wanted
+            )
 
 
 def _load(program: str, stamp: str | None):  # type: ignore[no-untyped-def]
@@ -197,10 +201,12 @@ def monitor(
     csv_path: str | None = None,
     record: str | None = None,
     hold_input: float = 1.5,
+    until: str | None = None,
 ) -> None:
     from stampgen.bridge.monitor import run_monitor
     from stampgen.bridge.transport import SerialLink
 
+    wanted = _until_bytes(until)
     baud = protocol.model_by_name(stamp).baud  # DEBUG runs at the download speed (protocol.md 7)
     refuse_same_file([("--csv", csv_path)], [record, port])
     if record and csv_path is None:
@@ -225,6 +231,7 @@ def monitor(
                 stdin=_stdin(),
                 tap=tap,
                 hold_input=hold_input,  # opening the port (or --reset) restarted the Stamp
+                until=wanted,
             )
         finally:
             if csv_path is not None:
@@ -242,6 +249,21 @@ def _port_outputs(device: str) -> list[tuple[str, str | None]]:
     except Exception:  # noqa: BLE001 (a bad URL is reported when the port opens)
         return []
     return [("the port's eeprom=", path) for path in options.get("eeprom", [])]
+
+
+def _until_bytes(until: str | None) -> bytes:
+    """--until TEXT as the bytes the Stamp would send (the Debug Terminal's latin-1)."""
+    if until is None:
+        return b""
+    if not until:
+        raise UsageError("--until: the text is empty (give the output to wait for)")
+    try:
+        return until.encode("latin-1")
+    except UnicodeEncodeError:
+        raise UsageError(
+            f"--until {until!r}: a Stamp sends bytes 0-255; the text has a character beyond "
+            "latin-1"
+        ) from None
 
 
 def _position_unit(record: str) -> float | None:

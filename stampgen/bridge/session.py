@@ -22,7 +22,7 @@ class Timeouts:
     """Per-exchange timeouts; the defaults follow the hosts in protocol.md 4.2 / 5."""
 
     id_s: float = 0.25  # per ID byte (BS2PROG 200 ms, SBL 250 ms)
-    packet_s: float = 1.0  # per packet, echo + ACK (BS2PROG 1 s)
+    packet_s: float = 1.0  # silence allowed in a packet's echo + ACK (BS2PROG: 1 s a packet)
     attempts: int = 3  # identification rounds
 
 
@@ -132,7 +132,9 @@ def flash_on(
         link, identity, image.packets, slot=slot, timeout=timeouts.packet_s, progress=progress
     )
     download_seconds = time.monotonic() - begin
-    signed = protocol.sign_off(link, timeouts.id_s)
+    # The sign-off's echo gets a packet's patience: it is not retried, and a virtual Stamp on a
+    # loaded machine can be later than an ID byte's 250 ms (a real echo is instant either way).
+    signed = protocol.sign_off(link, max(timeouts.id_s, timeouts.packet_s))
     return FlashResult(image, identity, time.monotonic() - start, download_seconds, signed)
 
 
