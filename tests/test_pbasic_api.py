@@ -141,10 +141,33 @@ def test_missing_stamp_directive() -> None:
     assert (info.value.code, info.value.start, info.value.length) == (156, 0, 0)
 
 
-def test_other_targets_are_not_supported_yet() -> None:
-    with pytest.raises(PBasicError) as info:
-        tokenize("' {$STAMP BS2SX}\nEND\n")
-    assert "not supported yet" in info.value.message and "BS2SX" in info.value.message
+def _code_bits(program: Program, count: int) -> str:
+    """The first *count* bits after the 14-bit start address (no GOSUBs), read from 0x7FF down."""
+    stream = "".join(format(program.eeprom[0x7FF - k], "08b") for k in range(8))
+    return stream[14 : 14 + count]
+
+
+@pytest.mark.parametrize(("name", "module", "done", "baud"),
+                         [("BS2", 2, 0x1A, 84), ("bs2e", 3, 0x1D, 84), ("BS2sx", 4, 0x1D, 240),
+                          ("BS2P", 5, 0x1F, 240), ("BS2pe", 6, 0x1F, 84)])
+def test_family_modules_move_done_and_debug_baud(name: str, module: int, done: int,
+                                                 baud: int) -> None:
+    """modules.md §4: the module id, `var = expr`'s end code and DEBUG's 9600-baud constant.
+
+    ``B0 = 1`` is 1 P(1) 1 P(write B0) 0 Done, and ``DEBUG 65`` starts 1 P(baud) 1 P(16)
+    0 SEROUT, as on the BS2 (tokens.md §4.1, §4.2) but with the module's codes.
+    """
+    head = f"' {{$STAMP {name}}}\n"
+    let = tokenize(head + "B0 = 1\n")
+    assert let.module == module and not let.debug
+    want = "1" + _bits(*const_item(1)) + "1" + _bits(oc.ITEM_WRITE | oc.SIZE_BYTE, 6, 5)
+    want += "0" + format(done, "06b")
+    assert _code_bits(let, len(want)) == want
+    debug = tokenize(head + "DEBUG 65\n")
+    assert debug.debug and debug.module == module
+    want = "1" + _bits(*const_item(baud)) + "1" + _bits(*const_item(16))
+    want += "0" + format(oc.OP_SEROUT_NOFLOW, "06b")
+    assert _code_bits(debug, len(want)) == want
 
 
 def test_nothing_to_tokenize() -> None:

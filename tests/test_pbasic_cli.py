@@ -73,11 +73,14 @@ def test_option_errors(tmp_path: Path) -> None:
     assert "Traceback" not in result.output
 
 
-def test_unsupported_target(tmp_path: Path) -> None:
+def test_family_target(tmp_path: Path) -> None:
+    """A BS2sx program tokenizes (modules.md §4: END alone gives the BS2's image)."""
     src = _write(tmp_path, "sx.bs2", "' {$STAMP BS2SX}\nEND\n")
-    result = CliRunner().invoke(main, ["tokenize", str(src)])
-    assert result.exit_code == 1
-    assert "not supported yet" in result.output and "BS2SX" in result.output
+    bs2 = _write(tmp_path, "bs2.bs2", "' {$STAMP BS2}\nEND\n")
+    for path in (src, bs2):
+        result = CliRunner().invoke(main, ["tokenize", str(path)])
+        assert result.exit_code == 0, result.output
+    assert src.with_suffix(".bin").read_bytes() == bs2.with_suffix(".bin").read_bytes()
 
 
 def test_map_shows_where_the_variables_live(tmp_path: Path) -> None:

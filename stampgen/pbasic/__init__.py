@@ -38,7 +38,7 @@ def _tokenize(source: str) -> Program:
     symbols["$PORT"] = (sy.DOLLAR, 0xFFFF if directives.port is None else directives.port)
     if not elements:
         raise PBasicError(157, 0, 0)
-    comp = Compiler(source, elements, lang250, symbols)
+    comp = Compiler(source, elements, lang250, symbols, directives.module)
     comp.compile()
     image = comp.eeprom
     flags = comp.flags

@@ -77,8 +77,9 @@ class Compiler(DeclarationMixin, ConditionalMixin):
     """Compiles one program; use :func:`stampgen.pbasic.tokenize` rather than this class."""
 
     def __init__(self, source: str, elements: list[Element], lang250: bool,
-                 symbols: dict[str, sy.Symbol]) -> None:
+                 symbols: dict[str, sy.Symbol], module: int = oc.MODULE_BS2) -> None:
         self.source = source
+        self.module = module
         self.end = len(elements)
         last = elements[-1]
         self.elements = elements + [Element(END, END_HARD, last.start, last.length)] * 8
@@ -360,7 +361,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
             raise self.fail(150)
         self.push(self.value(0))
         self.push(write.expr)
-        self.op(oc.OP_DONE)
+        self.op(oc.DONE_BY_MODULE[self.module])
 
     # ---- simple instructions -------------------------------------------------------------------
     def _st_end(self, e: Element) -> None:
@@ -1106,7 +1107,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
 
     def _st_debug(self, e: Element) -> None:
         self.debug = True
-        self.push_const(oc.DEBUG_BAUD)
+        self.push_const(oc.DEBUG_BAUD_BY_MODULE[self.module])
         self.push_const(oc.DEBUG_PIN)
         self.op(oc.OP_SEROUT_NOFLOW)
         self.output_sequence()
@@ -1218,7 +1219,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
     def _st_debugin(self, e: Element) -> None:
         self.debug = True
         self.push_const(1)
-        self.push_const(oc.DEBUG_BAUD)
+        self.push_const(oc.DEBUG_BAUD_BY_MODULE[self.module])
         self.push_const(oc.DEBUG_PIN)
         self.op(oc.OP_SERIN_NOFLOW)
         self.input_sequence()

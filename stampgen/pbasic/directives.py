@@ -23,7 +23,7 @@ _DIRECTIVES = ("$STAMP", "$PORT", "$PBASIC")
 
 @dataclass(frozen=True)
 class Directives:
-    module: int  # 2 = BS2
+    module: int  # 2 = BS2, 3 = BS2e, 4 = BS2sx, 5 = BS2p, 6 = BS2pe
     lang250: bool
     port: int | None  # the number of COMn, if given
 
@@ -269,8 +269,4 @@ def read_directives(source: str) -> Directives:
                 raise fail(201, after(k + 1))
     if module is None or module_item is None:
         raise PBasicError(156, 0, 0)
-    if module != MODULES["BS2"]:
-        raise PBasicError(0, module_item.start, module_item.length,
-                          text=f"target module {module_item.value} is not supported yet "
-                               "(only BS2)")
     return Directives(module=module, lang250=bool(lang250), port=port)

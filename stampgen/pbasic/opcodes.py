@@ -122,3 +122,21 @@ def formatter_word(base: int, digits: int | None, signed: bool, indicated: bool)
         | (((16 - count) & 15) << 4)
         | ((16 - base) & 15)
     )
+
+# ---- the BS2 family (modules.md §4): module ids, the codes that move, the new commands --------
+MODULE_BS2, MODULE_BS2E, MODULE_BS2SX, MODULE_BS2P, MODULE_BS2PE = 2, 3, 4, 5, 6
+MODULE_NAMES = {2: "BS2", 3: "BS2e", 4: "BS2sx", 5: "BS2p", 6: "BS2pe"}
+#: the end code of ``var = expr``: the new commands push it up the table on later modules
+DONE_BY_MODULE = {2: OP_DONE, 3: 0x1D, 4: 0x1D, 5: 0x1F, 6: 0x1F}
+#: DEBUG/DEBUGIN's 9600-baud constant: the BS2sx and BS2p have a different baud-mode table
+DEBUG_BAUD_BY_MODULE = {2: DEBUG_BAUD, 3: DEBUG_BAUD, 4: 240, 5: 240, 6: DEBUG_BAUD}
+#: opcodes of the module-only commands (GET PUT RUN from the BS2e, the rest BS2p/pe only);
+#: a separate table because they reuse codes the BS2 gives to other instructions (0x1A).
+FAMILY_OPCODES: dict[str, int] = {
+    "GET": 0x1A, "PUT": 0x1B, "RUN": 0x1C, "MAINIO": 0x1D, "AUXIO": 0x1E,
+    "LCDIN": 0x2C, "LCDOUT": 0x2D, "LCDCMD": 0x2E,
+    "I2CIN_LOW": 0x2F, "I2CIN": 0x30, "I2COUT_LOW": 0x31, "I2COUT": 0x32,
+    "POLLRUN": 0x33, "POLLMODE": 0x34, "POLLIN": 0x35, "POLLOUT": 0x36, "POLLWAIT": 0x37,
+    "OWOUT": 0x38, "OWIN": 0x39, "IOTERM": 0x3A, "STORE": 0x3B,
+}
+SPSTR_MARK = 0x1000  # SERIN/input item: SPSTR, then the length expression
