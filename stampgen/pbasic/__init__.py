@@ -32,7 +32,7 @@ def _tokenize(source: str) -> Program:
     directives = read_directives(source)
     lang250 = directives.lang250
     elements = elementize(source, lang250)
-    symbols = sy.builtin_symbols(lang250)
+    symbols = sy.builtin_symbols(lang250, directives.module)
     symbols["$STAMP"] = (sy.DOLLAR, directives.module)
     symbols["$PBASIC"] = (sy.DOLLAR, 250 if lang250 else 200)
     symbols["$PORT"] = (sy.DOLLAR, 0xFFFF if directives.port is None else directives.port)

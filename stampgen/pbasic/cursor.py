@@ -23,6 +23,7 @@ class ElementCursor:
     last: Element  # the element read last (error position)
     symbols: dict[str, sy.Symbol]
     builtin_len: int  # how many of the symbols are built-ins
+    module: int  # 2 = BS2 ... 6 = BS2pe
     lang250: bool
 
     def get(self) -> Element:
@@ -84,5 +85,5 @@ class ElementCursor:
     def check_symbol_room(self) -> None:
         """Error 128 when Parallax's 1024-name symbol table (built-ins included) is full."""
         user = len(self.symbols) - self.builtin_len
-        if user + sy.BUILTIN_COUNT[self.lang250] >= sy.SYMBOL_TABLE_SIZE:
+        if user + sy.builtin_count(self.lang250, self.module) >= sy.SYMBOL_TABLE_SIZE:
             raise self.fail(128)

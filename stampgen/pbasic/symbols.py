@@ -46,6 +46,13 @@ _CONSTANTS_25 = {
     "CRSRXY": 2, "CRSRLF": 3, "CRSRRT": 4, "CRSRUP": 5, "CRSRDN": 6, "LF": 10, "CLREOL": 11,
     "CLRDN": 12, "CRSRX": 14, "CRSRY": 15,
 }
+#: module-only words (modules.md §3: 1.30's Targets bits 0xFC and 0xF0); on other modules they
+#: are ordinary identifiers
+_KEYWORDS_BS2E = ("GET", "PUT", "RUN")
+_KEYWORDS_BS2P = (
+    "LCDIN LCDOUT LCDCMD I2CIN I2COUT POLLIN POLLOUT OWIN OWOUT IOTERM STORE POLLWAIT POLLRUN "
+    "MAINIO AUXIO POLLMODE"
+).split()
 MODULES = {"BS2": 2, "BS2E": 3, "BS2SX": 4, "BS2P": 5, "BS2PE": 6}
 
 
@@ -130,6 +137,18 @@ def _build(lang250: bool) -> dict[str, Symbol]:
     return table
 
 
+def _module_words(module: int) -> dict[str, Symbol]:
+    """The words 1.30's AdjustSymbols adds for *module* (GET PUT RUN from the BS2e on; the rest,
+    and the SPSTR input formatter, on the BS2p and BS2pe)."""
+    table: dict[str, Symbol] = {}
+    if module >= MODULES["BS2E"]:
+        table.update((name, (KEYWORD, name)) for name in _KEYWORDS_BS2E)
+    if module >= MODULES["BS2P"]:
+        table.update((name, (KEYWORD, name)) for name in _KEYWORDS_BS2P)
+        table["SPSTR"] = (FORMATTER, ("SPSTR", 0))
+    return table
+
+
 _BUILTINS = {False: _build(False), True: _build(True)}
 
 
@@ -139,6 +158,13 @@ SYMBOL_TABLE_SIZE = 1024
 BUILTIN_COUNT = {False: 363, True: 396}
 
 
-def builtin_symbols(lang250: bool) -> dict[str, Symbol]:
-    """A fresh copy of the built-in table for PBASIC 2.5 (True) or 2.0 (False)."""
-    return dict(_BUILTINS[lang250])
+def builtin_symbols(lang250: bool, module: int = 2) -> dict[str, Symbol]:
+    """A fresh copy of the built-in table for PBASIC 2.5 (True) or 2.0 (False) on *module*."""
+    table = dict(_BUILTINS[lang250])
+    table.update(_module_words(module))
+    return table
+
+
+def builtin_count(lang250: bool, module: int) -> int:
+    """How many of the 1024 symbol-table entries 1.30's built-ins take on *module*."""
+    return BUILTIN_COUNT[lang250] + len(_module_words(module))
