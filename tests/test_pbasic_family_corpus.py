@@ -11,12 +11,9 @@ and must pass; :func:`test_family_class_counts` reports the pass count of every 
 a claimed class is below 100 % or a file falls in no known class, and fails too if an unclaimed
 class reaches 100 % (so the claim is updated rather than left stale).
 
-Unclaimed classes and their pass counts when this was last changed:
-    cmd_auxio 0/16, cmd_i2cin 0/22, cmd_i2cout 0/20, cmd_ioterm 0/16, cmd_lcdcmd 0/18,
-    cmd_lcdin 0/18, cmd_lcdout 0/18, cmd_mainio 0/14, cmd_owin 0/18, cmd_owout 0/18,
-    cmd_pollin 0/18, cmd_pollmode 0/16, cmd_pollout 0/16, cmd_pollrun 0/16, cmd_pollwait 0/16,
-    cmd_spstr 0/20, cmd_store 0/18, cmd_get 0/56, cmd_put 0/48, cmd_run 0/36, dir 38/46,
-    fam 11/72, res 39/85, wrong 109/113
+Every class is claimed: 1588/1588 (rt 764, cmd_* 438, wrong 113, res 85, fam 72, dir 46,
+unit 40, mem 30). Before the family work every class but a few error cases failed: the tokenizer
+refused every module but the BS2.
 """
 
 from __future__ import annotations
@@ -42,7 +39,8 @@ COMMANDS = ("get", "put", "run", "store", "i2cin", "i2cout", "lcdcmd", "lcdin", 
             "owout", "pollin", "pollout", "pollrun", "pollmode", "pollwait", "auxio", "mainio",
             "ioterm", "spstr")
 #: the classes this tokenizer reproduces in full
-CLAIMED = frozenset({"rt", "unit", "mem"})
+CLAIMED = frozenset({"rt", "unit", "mem", "res", "dir", "wrong", "fam"}
+                    | {f"cmd_{name}" for name in COMMANDS})
 
 _NAME = re.compile(r"^(?:bs2|bs2e|bs2sx|bs2p|bs2pe|bs2px)_([a-z]+)_(?:([a-z0-9]+)_)?")
 

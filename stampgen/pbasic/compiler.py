@@ -18,6 +18,7 @@ from stampgen.pbasic.conditional import ConditionalMixin
 from stampgen.pbasic.declarations import DeclarationMixin
 from stampgen.pbasic.errors import PBasicError
 from stampgen.pbasic.expr import COMPARISONS, Expr, Split, const_item, constant_expr
+from stampgen.pbasic.family import FamilyMixin
 from stampgen.pbasic.lexer import (
     DIRECTIVE,
     END,
@@ -73,7 +74,7 @@ def _with_op(e: Expr, value: int, op: int) -> Expr:
     return out
 
 
-class Compiler(DeclarationMixin, ConditionalMixin):
+class Compiler(DeclarationMixin, ConditionalMixin, FamilyMixin):
     """Compiles one program; use :func:`stampgen.pbasic.tokenize` rather than this class."""
 
     def __init__(self, source: str, elements: list[Element], lang250: bool,
@@ -1158,8 +1159,8 @@ class Compiler(DeclarationMixin, ConditionalMixin):
                     self.raw(constant_expr(addr))
                 self.push(length)
                 self.bit(0)
-            elif kind == "SKIP":
-                self.push_const(oc.SKIP_MARK)
+            elif kind in ("SKIP", "SPSTR"):  # SPSTR: BS2p/pe only (modules.md §4)
+                self.push_const(oc.SKIP_MARK if kind == "SKIP" else oc.SPSTR_MARK)
                 self.push(self.value(1))
                 self.bit(0)
             elif kind == "WAITSTR":
