@@ -11,6 +11,7 @@ from stampgen.pbasic import opcodes as oc
 from stampgen.pbasic.bitstream import BitStream, address_field
 from stampgen.pbasic.errors import line_col
 from stampgen.pbasic.expr import const_item
+from stampgen.pbasic.symbols import MODULES
 
 HEAD25 = "' {$STAMP BS2}\n' {$PBASIC 2.5}\n"
 
@@ -168,6 +169,27 @@ def test_family_modules_move_done_and_debug_baud(name: str, module: int, done: i
     want = "1" + _bits(*const_item(baud)) + "1" + _bits(*const_item(16))
     want += "0" + format(oc.OP_SEROUT_NOFLOW, "06b")
     assert _code_bits(debug, len(want)) == want
+
+
+@pytest.mark.parametrize(("name", "lang", "extra"),
+                         [("BS2", "", 0), ("BS2e", "", 3), ("BS2sx", "", 3), ("BS2p", "", 20),
+                          ("BS2pe", "", 20), ("BS2e", "' {$PBASIC 2.5}\n", 3),
+                          ("BS2pe", "' {$PBASIC 2.5}\n", 20)])
+def test_family_words_fill_the_symbol_table(name: str, lang: str, extra: int) -> None:
+    """1.30's 1024-name table holds the built-ins: 363 (+33 in PBASIC 2.5) on a BS2, plus GET PUT
+    RUN on the BS2e/sx and 20 module words on the BS2p/pe (modules.md §3), so error 128 comes
+    that many CONs earlier (BS2 2.0 fails at the 662nd CON, BS2e at the 659th, BS2p at the
+    642nd, BS2e 2.5 at the 626th: the counts tokenizer 1.30 gives)."""
+    room = 1024 - 363 - (33 if lang else 0) - extra  # user names that fit
+
+    def program(n: int) -> str:
+        cons = "".join(f"c{k} CON {k}\n" for k in range(n))
+        return f"' {{$STAMP {name}}}\n{lang}{cons}END\n"
+
+    assert tokenize(program(room)).module == MODULES[name.upper()]
+    with pytest.raises(PBasicError) as info:
+        tokenize(program(room + 1))
+    assert info.value.code == 128 and info.value.line == room + 2 + (1 if lang else 0)
 
 
 def test_nothing_to_tokenize() -> None:

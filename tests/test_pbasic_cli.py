@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from click.testing import CliRunner
 
 from stampgen.cli import main
@@ -103,6 +104,22 @@ def test_map_shows_where_the_variables_live(tmp_path: Path) -> None:
     assert "$000 *DD" + "d" * 14 + "  " + "d" * 6 + "." * 10 + " " in result.output
     totals = "Program: 6 bytes   Data: 2 bytes   Reserved data: 20 bytes   Free: 2020 bytes"
     assert totals in result.output
+
+
+@pytest.mark.parametrize(("name", "pad"), [("BS2e", "64 bytes, 0-62 free, 63 = running slot"),
+                                           ("BS2sx", "64 bytes, 0-62 free, 63 = running slot"),
+                                           ("BS2p", "136 bytes, 0-126 free, 127 = running slot"),
+                                           ("BS2pe", "136 bytes, 0-126 free, 127 = running slot")])
+def test_map_shows_the_module_memory(tmp_path: Path, name: str, pad: str) -> None:
+    """modules.md §1 (MAN22 Table 4.4): the scratchpad RAM and slots that the BS2 lacks."""
+    src = _write(tmp_path, "m.bs2", f"' {{$STAMP {name}}}\nGET 0, B0\nEND\n")
+    result = CliRunner().invoke(main, ["tokenize", str(src), "--map"])
+    assert result.exit_code == 0, result.output
+    assert f"EEPROM map ({name}, PBASIC 2.0)" in result.output
+    assert f"Scratchpad RAM (GET/PUT): {pad}" in result.output
+    assert "8 program slots of 2048 bytes" in result.output
+    bs2 = _write(tmp_path, "b.bs2", "' {$STAMP BS2}\nEND\n")
+    assert "Scratchpad" not in CliRunner().invoke(main, ["tokenize", str(bs2), "--map"]).output
 
 
 def test_unreadable_source_does_not_stop_the_others(tmp_path: Path) -> None:

@@ -97,7 +97,21 @@ def memory_map(program: Program) -> str:
                  "INS/OUTS/DIRS are the I/O pins")
     for name, row in zip(REGISTER_NAMES, ram_map(program.var_counts), strict=True):
         lines.append(f"  {name:<5} {row[:8]} {row[8:]}")
+    lines.extend(MODULE_MEMORY.get(program.module, ()))
     return "\n".join(lines)
+
+
+#: what the BS2e/sx/p/pe have beyond the BS2's memory (modules.md §1; MAN22 p.92-93 Table 4.4).
+#: The tokenizer's image is one 2 KB program slot on every module; which slot it goes to is the
+#: download's business (`flash`), not the image's.
+_SLOTS = "EEPROM: 8 program slots of 2048 bytes; this image is one of them"
+_PAD_E = ("Scratchpad RAM (GET/PUT): 64 bytes, 0-62 free, 63 = running slot (bits 0-3, "
+          "read-only)")
+_PAD_P = ("Scratchpad RAM (GET/PUT): 136 bytes, 0-126 free, 127 = running slot (bits 0-3) and "
+          "READ/WRITE slot (bits 4-7), 128-135 = polling registers")
+MODULE_MEMORY: dict[int, tuple[str, ...]] = {
+    3: (_PAD_E, _SLOTS), 4: (_PAD_E, _SLOTS), 5: (_PAD_P, _SLOTS), 6: (_PAD_P, _SLOTS),
+}
 
 
 REGISTER_NAMES = ("INS", "OUTS", "DIRS") + tuple(f"REG{k}" for k in range(13))
