@@ -11,6 +11,7 @@ from stampgen.pbasic import opcodes as oc
 from stampgen.pbasic.bitstream import BitStream, address_field
 from stampgen.pbasic.errors import line_col
 from stampgen.pbasic.expr import const_item
+from stampgen.pbasic.symbols import MODULES
 
 HEAD25 = "' {$STAMP BS2}\n' {$PBASIC 2.5}\n"
 
@@ -141,10 +142,54 @@ def test_missing_stamp_directive() -> None:
     assert (info.value.code, info.value.start, info.value.length) == (156, 0, 0)
 
 
-def test_other_targets_are_not_supported_yet() -> None:
+def _code_bits(program: Program, count: int) -> str:
+    """The first *count* bits after the 14-bit start address (no GOSUBs), read from 0x7FF down."""
+    stream = "".join(format(program.eeprom[0x7FF - k], "08b") for k in range(8))
+    return stream[14 : 14 + count]
+
+
+@pytest.mark.parametrize(("name", "module", "done", "baud"),
+                         [("BS2", 2, 0x1A, 84), ("bs2e", 3, 0x1D, 84), ("BS2sx", 4, 0x1D, 240),
+                          ("BS2P", 5, 0x1F, 240), ("BS2pe", 6, 0x1F, 84)])
+def test_family_modules_move_done_and_debug_baud(name: str, module: int, done: int,
+                                                 baud: int) -> None:
+    """modules.md §4: the module id, `var = expr`'s end code and DEBUG's 9600-baud constant.
+
+    ``B0 = 1`` is 1 P(1) 1 P(write B0) 0 Done, and ``DEBUG 65`` starts 1 P(baud) 1 P(16)
+    0 SEROUT, as on the BS2 (tokens.md §4.1, §4.2) but with the module's codes.
+    """
+    head = f"' {{$STAMP {name}}}\n"
+    let = tokenize(head + "B0 = 1\n")
+    assert let.module == module and not let.debug
+    want = "1" + _bits(*const_item(1)) + "1" + _bits(oc.ITEM_WRITE | oc.SIZE_BYTE, 6, 5)
+    want += "0" + format(done, "06b")
+    assert _code_bits(let, len(want)) == want
+    debug = tokenize(head + "DEBUG 65\n")
+    assert debug.debug and debug.module == module
+    want = "1" + _bits(*const_item(baud)) + "1" + _bits(*const_item(16))
+    want += "0" + format(oc.OP_SEROUT_NOFLOW, "06b")
+    assert _code_bits(debug, len(want)) == want
+
+
+@pytest.mark.parametrize(("name", "lang", "extra"),
+                         [("BS2", "", 0), ("BS2e", "", 3), ("BS2sx", "", 3), ("BS2p", "", 20),
+                          ("BS2pe", "", 20), ("BS2e", "' {$PBASIC 2.5}\n", 3),
+                          ("BS2pe", "' {$PBASIC 2.5}\n", 20)])
+def test_family_words_fill_the_symbol_table(name: str, lang: str, extra: int) -> None:
+    """1.30's 1024-name table holds the built-ins: 363 (+33 in PBASIC 2.5) on a BS2, plus GET PUT
+    RUN on the BS2e/sx and 20 module words on the BS2p/pe (modules.md §3), so error 128 comes
+    that many CONs earlier (BS2 2.0 fails at the 662nd CON, BS2e at the 659th, BS2p at the
+    642nd, BS2e 2.5 at the 626th: the counts tokenizer 1.30 gives)."""
+    room = 1024 - 363 - (33 if lang else 0) - extra  # user names that fit
+
+    def program(n: int) -> str:
+        cons = "".join(f"c{k} CON {k}\n" for k in range(n))
+        return f"' {{$STAMP {name}}}\n{lang}{cons}END\n"
+
+    assert tokenize(program(room)).module == MODULES[name.upper()]
     with pytest.raises(PBasicError) as info:
-        tokenize("' {$STAMP BS2SX}\nEND\n")
-    assert "not supported yet" in info.value.message and "BS2SX" in info.value.message
+        tokenize(program(room + 1))
+    assert info.value.code == 128 and info.value.line == room + 2 + (1 if lang else 0)
 
 
 def test_nothing_to_tokenize() -> None:

@@ -18,6 +18,7 @@ from stampgen.pbasic.conditional import ConditionalMixin
 from stampgen.pbasic.declarations import DeclarationMixin
 from stampgen.pbasic.errors import PBasicError
 from stampgen.pbasic.expr import COMPARISONS, Expr, Split, const_item, constant_expr
+from stampgen.pbasic.family import FamilyMixin
 from stampgen.pbasic.lexer import (
     DIRECTIVE,
     END,
@@ -73,12 +74,13 @@ def _with_op(e: Expr, value: int, op: int) -> Expr:
     return out
 
 
-class Compiler(DeclarationMixin, ConditionalMixin):
+class Compiler(DeclarationMixin, ConditionalMixin, FamilyMixin):
     """Compiles one program; use :func:`stampgen.pbasic.tokenize` rather than this class."""
 
     def __init__(self, source: str, elements: list[Element], lang250: bool,
-                 symbols: dict[str, sy.Symbol]) -> None:
+                 symbols: dict[str, sy.Symbol], module: int = oc.MODULE_BS2) -> None:
         self.source = source
+        self.module = module
         self.end = len(elements)
         last = elements[-1]
         self.elements = elements + [Element(END, END_HARD, last.start, last.length)] * 8
@@ -360,7 +362,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
             raise self.fail(150)
         self.push(self.value(0))
         self.push(write.expr)
-        self.op(oc.OP_DONE)
+        self.op(oc.DONE_BY_MODULE[self.module])
 
     # ---- simple instructions -------------------------------------------------------------------
     def _st_end(self, e: Element) -> None:
@@ -1106,7 +1108,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
 
     def _st_debug(self, e: Element) -> None:
         self.debug = True
-        self.push_const(oc.DEBUG_BAUD)
+        self.push_const(oc.DEBUG_BAUD_BY_MODULE[self.module])
         self.push_const(oc.DEBUG_PIN)
         self.op(oc.OP_SEROUT_NOFLOW)
         self.output_sequence()
@@ -1157,8 +1159,8 @@ class Compiler(DeclarationMixin, ConditionalMixin):
                     self.raw(constant_expr(addr))
                 self.push(length)
                 self.bit(0)
-            elif kind == "SKIP":
-                self.push_const(oc.SKIP_MARK)
+            elif kind in ("SKIP", "SPSTR"):  # SPSTR: BS2p/pe only (modules.md §4)
+                self.push_const(oc.SKIP_MARK if kind == "SKIP" else oc.SPSTR_MARK)
                 self.push(self.value(1))
                 self.bit(0)
             elif kind == "WAITSTR":
@@ -1218,7 +1220,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
     def _st_debugin(self, e: Element) -> None:
         self.debug = True
         self.push_const(1)
-        self.push_const(oc.DEBUG_BAUD)
+        self.push_const(oc.DEBUG_BAUD_BY_MODULE[self.module])
         self.push_const(oc.DEBUG_PIN)
         self.op(oc.OP_SERIN_NOFLOW)
         self.input_sequence()
