@@ -25,9 +25,11 @@ def expected_errors(fn: F) -> F:
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return fn(*args, **kwargs)
-        except StampgenError as exc:
-            click.echo(f"stampgen: error: {exc.message}", err=True)
-            sys.exit(exc.exit_code)
+        except StampgenError as exc:  # the library's words and classes -> options, exit codes
+            from stampgen import cli_errors
+
+            click.echo(f"stampgen: error: {cli_errors.message(exc)}", err=True)
+            sys.exit(cli_errors.exit_code(exc))
         except KeyboardInterrupt:
             click.echo("stampgen: interrupted", err=True)
             sys.exit(130)
@@ -125,8 +127,10 @@ def main(ctx: click.Context) -> None:
     try:
         ctx.default_map = project.project_defaults(main.commands)
     except StampgenError as exc:
-        click.echo(f"stampgen: error: {exc.message}", err=True)
-        sys.exit(exc.exit_code)
+        from stampgen import cli_errors
+
+        click.echo(f"stampgen: error: {cli_errors.message(exc)}", err=True)
+        sys.exit(cli_errors.exit_code(exc))
 
 
 # ---- commands are registered below, one section per sub-package -----------------------------
@@ -186,7 +190,7 @@ config_cmd.epilog = _project_format_epilog()
 
 
 # ---- bridge (issue 5): flash, identify, ports, monitor, virtual-stamp ------------------------
-from stampgen.bridge.errors import EXIT_CODES as _BRIDGE_EXIT_CODES  # noqa: E402 (tiny module)
+from stampgen.cli_errors import EXIT_CODES as _BRIDGE_EXIT_CODES  # noqa: E402 (tiny module)
 
 _BRIDGE_CODES_HELP = "\b\nExit codes:\n" + "\n".join(
     f"  {code:>3}  {text}" for code, text in _BRIDGE_EXIT_CODES)

@@ -1,28 +1,65 @@
 """The error types every part of stampgen raises for an *expected* failure.
 
-The CLI turns a StampgenError into one line on stderr and its exit code; anything else is a bug
-and is allowed to show a traceback.
+Library errors speak of values and names (`k1 = 0: must be in (0, 100]`), never of command-line
+options, and carry the name and value as fields. Each package has its own base class
+(PBasicError, VMError, BridgeError, DesignError, WorldError), all StampgenErrors, so a script can
+catch one package's failures or all of them. Exit codes and `--option` wording belong to the
+command line alone: :mod:`stampgen.cli_errors` maps a class (and its fields) to both.
+Anything that is not a StampgenError is a bug and is allowed to show a traceback.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 
 class StampgenError(Exception):
-    """An expected failure: bad input, a missing device, a program that does not compile."""
+    """An expected failure: bad input, a missing device, a program that does not compile.
 
-    exit_code: int = 1
+    `name` is the parameter or field the error is about (`k1`, `link`), when there is one, and
+    `value` what it held. The message either starts with the name, or, when it speaks of
+    several (`names`), is a `str.format` template with one `{name}` field each; the command
+    line spells them as options (`--k1`) through :meth:`worded`.
+    """
 
-    def __init__(self, message: str, *, exit_code: int | None = None) -> None:
-        super().__init__(message)
-        if exit_code is not None:
-            self.exit_code = exit_code
+    def __init__(self, message: str, *, name: str | None = None, value: Any = None,
+                 names: tuple[str, ...] = ()) -> None:
+        self.name = name
+        self.value = value
+        self.names: tuple[str, ...] = names or ((name,) if name else ())
+        self._template = message if names else None
+        super().__init__(message.format_map({n: n for n in names}) if names else message)
 
     @property
     def message(self) -> str:
         return str(self.args[0]) if self.args else ""
 
+    def worded(self, spell: Callable[[str], str]) -> str:
+        """The message with each name spelled by `spell` (the CLI: `k1` -> `--k1`)."""
+        template = getattr(self, "_template", None)
+        names = getattr(self, "names", ())
+        if template is not None:
+            return template.format_map({n: spell(n) for n in names})
+        name = getattr(self, "name", None)
+        message = self.message
+        if name and message.startswith(name) and message[len(name):][:1] in (" ", ":", ""):
+            return spell(name) + message[len(name):]
+        return message
 
-class UsageError(StampgenError):
-    """A bad option value or combination (exit code 2, like click's own usage errors)."""
 
-    exit_code = 2
+class InvalidValue(StampgenError):
+    """A value, or a combination of values, that the caller passed is refused.
+
+    It is the caller's mistake, not a failure of a file, a device or a run: the command line
+    reports it as a usage error (exit code 2). Package errors of this kind list it first among
+    their bases (`class DesignValueError(InvalidValue, DesignError)`).
+    """
+
+
+class UsageError(InvalidValue):
+    """A bad option value or combination, worded in the command line's own terms.
+
+    Raised by the command layer (the modules the CLI calls), which may speak of options.
+    """
+

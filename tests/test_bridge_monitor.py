@@ -12,7 +12,7 @@ from stampgen.bridge import errors
 from stampgen.bridge.monitor import DebugRenderer, EchoFilter, run_monitor
 from stampgen.bridge.ports import PortInfo, choose_port, describe, filter_ports, port_advice
 from stampgen.bridge.transport import open_error
-from stampgen.errors import UsageError
+from stampgen.cli_errors import exit_code, message
 
 # protocol.md 7: control codes 0..15 and what the Debug Terminal does with them.
 ANSI_CASES = [
@@ -102,10 +102,13 @@ def test_choose_port_rules() -> None:
     assert choose_port("COM7", [], {}) == "COM7"
     assert choose_port(None, [ftdi, other], {"STAMPGEN_PORT": "/dev/x"}) == "/dev/x"
     assert choose_port(None, [ftdi, other], {}) == "/dev/ttyUSB0"
-    with pytest.raises(UsageError, match="no Parallax/FTDI adapter found"):
+    with pytest.raises(errors.BridgeValueError, match="no Parallax/FTDI adapter found") as exc:
         choose_port(None, [other], {})
-    with pytest.raises(UsageError, match="several likely Stamp ports"):
+    assert "give port PORT" in exc.value.message and exit_code(exc.value) == 2
+    assert message(exc.value).endswith("give --port PORT or set STAMPGEN_PORT")  # the CLI's words
+    with pytest.raises(errors.BridgeValueError, match="several likely Stamp ports") as exc:
         choose_port(None, [ftdi, _port("/dev/ttyUSB1", 0x0403)], {})
+    assert message(exc.value).endswith("choose one with --port PORT or set STAMPGEN_PORT")
 
 
 def test_port_listing_marks_and_filters() -> None:
@@ -176,10 +179,10 @@ def test_open_errors_name_the_fix(exc: Exception, platform: str, error: type, ne
     assert (
         len(
             {
-                errors.PortPermission.exit_code,
-                errors.PortBusy.exit_code,
-                errors.PortNotFound.exit_code,
-                errors.PortLost.exit_code,
+                exit_code(errors.PortPermission),
+                exit_code(errors.PortBusy),
+                exit_code(errors.PortNotFound),
+                exit_code(errors.PortLost),
             }
         )
         == 4
@@ -199,7 +202,7 @@ def test_rfc2217_address_parsing() -> None:
     assert parse_host_port(":0") == ("127.0.0.1", 0)
     with pytest.raises(errors.BridgeError, match=r"expected \[HOST:\]PORT") as exc:
         parse_host_port("localhost:http")
-    assert exc.value.exit_code == 2
+    assert exit_code(exc.value) == 2
 
 
 def test_run_monitor_reraises_a_failed_keystroke_write() -> None:

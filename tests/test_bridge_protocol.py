@@ -10,6 +10,7 @@ import pytest
 from stampgen.bridge import errors, protocol
 from stampgen.bridge.image import checksum, make_packet
 from stampgen.bridge.testing import ScriptedLink
+from stampgen.cli_errors import exit_code
 
 CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
 
@@ -74,7 +75,7 @@ def test_no_echo_stops_after_first_model_and_retries() -> None:
     link = ScriptedLink([(b"B", b"")] * 3)
     with pytest.raises(errors.NoEcho) as exc:
         protocol.identify(link, attempts=3)
-    assert exc.value.exit_code == 20 and "nothing echoed" in exc.value.message
+    assert exit_code(exc.value) == 20 and "nothing echoed" in exc.value.message
     assert link.resets == 3  # one probe per round: no echo for one model means none for any
 
 
@@ -83,7 +84,7 @@ def test_echo_without_reply_probes_every_model() -> None:
     link = ScriptedLink(script)
     with pytest.raises(errors.NoReply) as exc:
         protocol.identify(link, attempts=1)
-    assert exc.value.exit_code == 21 and "power" in exc.value.message
+    assert exit_code(exc.value) == 21 and "power" in exc.value.message
     assert link.resets == len(protocol.MODELS) and link.finished
 
 
@@ -93,7 +94,7 @@ def test_wrong_replies_everywhere_is_unidentified() -> None:
     ]
     with pytest.raises(errors.Unidentified) as exc:
         protocol.identify(ScriptedLink(script), attempts=1)
-    assert exc.value.exit_code == 22
+    assert exit_code(exc.value) == 22
     assert "'B' (0x42) got reply 0x41" in exc.value.message
 
 
@@ -102,7 +103,7 @@ def test_bs2_version_not_bcd_is_unknown_firmware() -> None:
     script += [(m.id_bytes[:1], m.id_bytes[:1]) for m in protocol.MODELS[1:]]
     with pytest.raises(errors.UnknownFirmware) as exc:
         protocol.identify(ScriptedLink(script), attempts=1)
-    assert exc.value.exit_code == 24 and "0x1F" in exc.value.message
+    assert exit_code(exc.value) == 24 and "0x1F" in exc.value.message
 
 
 def _bs2() -> protocol.Identity:
@@ -125,7 +126,7 @@ def test_download_failures(reply, error, code, text) -> None:  # type: ignore[no
     link = ScriptedLink([(HI_PACKET, reply)])
     with pytest.raises(error) as exc:
         protocol.download(link, _bs2(), [HI_PACKET])
-    assert exc.value.exit_code == code and text in exc.value.message
+    assert exit_code(exc.value) == code and text in exc.value.message
     assert "EEPROM $7F0-$7FF" in exc.value.message
 
 
@@ -158,7 +159,7 @@ def test_reply_in_the_models_family_but_not_the_table_is_unknown_firmware() -> N
     script += [(m.id_bytes[:1], m.id_bytes[:1]) for m in protocol.MODELS[3:]]
     with pytest.raises(errors.UnknownFirmware) as exc:
         protocol.identify(ScriptedLink(script), attempts=1)
-    assert exc.value.exit_code == 24
+    assert exit_code(exc.value) == 24
     assert "'X' (0x58) with ']' (0x5D): a BS2sx" in exc.value.message
 
 
@@ -168,7 +169,7 @@ def test_more_bytes_than_one_reply_during_identification_is_a_failure() -> None:
     link = ScriptedLink([(b"B", b"B\xbe\xbe\x00")])
     with pytest.raises(errors.Unidentified) as exc:
         protocol.identify(link, models=[protocol.BS2], attempts=1)
-    assert exc.value.exit_code == 22
+    assert exit_code(exc.value) == 22
     assert "'B' (0x42) got more than one reply byte (BE then BE 00)" in exc.value.message
 
 
@@ -178,7 +179,7 @@ def test_bytes_after_the_ack_are_a_line_error_not_a_success(surplus: bytes) -> N
     link = ScriptedLink([(HI_PACKET, HI_PACKET + b"\x00" + surplus)])
     with pytest.raises(errors.LineError) as exc:
         protocol.download(link, _bs2(), [HI_PACKET])
-    assert exc.value.exit_code == 30
+    assert exit_code(exc.value) == 30
     assert f"{len(surplus)} unexpected byte(s) {protocol.hexb(surplus)} after the ACK" in (
         exc.value.message
     )

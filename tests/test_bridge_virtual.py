@@ -11,6 +11,7 @@ from stampgen.bridge import errors, protocol
 from stampgen.bridge.image import split_packets
 from stampgen.bridge.testing import MemLink
 from stampgen.bridge.virtual import EEPROM_WRITE_S, Faults, State, VirtualStamp
+from stampgen.cli_errors import exit_code
 
 CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
 GOLDEN = [
@@ -108,7 +109,7 @@ def test_faults_give_their_errors(spec: str, error: type, code: int) -> None:
     stamp = VirtualStamp(paced=False, faults=Faults.parse([spec]), runner_factory=lambda i: None)
     with pytest.raises(error) as exc:
         flash(stamp, packets)
-    assert exc.value.exit_code == code
+    assert exit_code(exc.value) == code
 
 
 def test_another_models_reply_is_identified_as_that_model() -> None:
@@ -146,7 +147,7 @@ def test_close_fault_closes_the_stamp() -> None:
 def test_bad_fault_specs_are_usage_errors(bad: str) -> None:
     with pytest.raises(errors.BridgeError) as exc:
         Faults.parse([bad])
-    assert exc.value.exit_code == 2
+    assert exit_code(exc.value) == 2
 
 
 def test_reset_without_break_boots_the_program_after_the_window() -> None:

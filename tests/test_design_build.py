@@ -15,9 +15,10 @@ from click.testing import CliRunner
 from stampgen import __version__
 from stampgen.cli import main
 from stampgen.design import plan
+from stampgen.design.errors import DesignValueError
 from stampgen.design.plan import BuildOptions, build
 from stampgen.design.render import list_templates
-from stampgen.errors import StampgenError, UsageError
+from stampgen.errors import StampgenError
 from stampgen.pbasic import tokenize
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
@@ -119,29 +120,61 @@ def test_utilities_use_the_textbook_loop() -> None:
 
 
 @pytest.mark.parametrize(
-    ("opts", "needle"),
+    ("opts", "name", "needle", "cli_needle"),
     [
-        (BuildOptions(k1=float("nan")), "--k1 = nan: must be a finite number in (0, 100]"),
-        (BuildOptions(k1=float("inf")), "--k1 = inf"),
-        (BuildOptions(k1=0), "--k1 = 0"),
-        (BuildOptions(k1=-1), "--k1 = -1"),
-        (BuildOptions(k2=-0.5), "--k2 = -0.5: must be a finite number in [0, 100]"),
-        (BuildOptions(k1=100, k2=100), "allowed --k2 up to"),
-        (BuildOptions(targets=((600.0, 0.0),)), "x = 600 cm is outside what 16-bit fixed point"),
-        (BuildOptions(targets=((0.0, float("nan")),)), "y = nan cm"),
-        (BuildOptions(targets=((1.0, 1.0),) * 17), "at most 16 fit"),
-        (BuildOptions(telemetry=300), "--telemetry = 300"),
-        (BuildOptions(stop_radius_cm=0.1), "--stop-radius = 0.1"),
-        (BuildOptions(template="nope"),
-         "unknown template 'nope' (choose from: calibration, ir_test,"),
-        (BuildOptions(name="../x"), "--name '../x'"),
+        (BuildOptions(k1=float("nan")), "k1", "k1 = nan: must be a finite number in (0, 100]",
+         "--k1 = nan: must be a finite number in (0, 100]"),
+        (BuildOptions(k1=float("inf")), "k1", "k1 = inf", "--k1 = inf"),
+        (BuildOptions(k1=0), "k1", "k1 = 0: must be a finite number in (0, 100]",
+         "--k1 = 0: must be a finite number in (0, 100]"),
+        (BuildOptions(k1=-1), "k1", "k1 = -1", "--k1 = -1"),
+        (BuildOptions(k2=-0.5), "k2", "k2 = -0.5: must be a finite number in [0, 100]",
+         "--k2 = -0.5: must be a finite number in [0, 100]"),
+        (BuildOptions(k1=100, k2=100), "k2", "k2 = 100 with k1 = 100: the turning term",
+         "--k2 = 100 with --k1 = 100: the turning term"),
+        (BuildOptions(k1=100, k2=100), "k2", "allowed k2 up to", "allowed --k2 up to"),
+        (BuildOptions(targets=((600.0, 0.0),)), "target",
+         "target: x = 600 cm is outside what 16-bit fixed point",
+         "--target: x = 600 cm is outside what 16-bit fixed point"),
+        (BuildOptions(targets=((0.0, float("nan")),)), "target", "y = nan cm", "y = nan cm"),
+        (BuildOptions(targets=((1.0, 1.0),) * 17), "waypoints", "waypoints: 17 goals, at most 16",
+         "--waypoints: 17 goals, at most 16 fit"),
+        (BuildOptions(targets=()), "targets", "targets: at least one goal",
+         "--target/--waypoints: at least one goal"),
+        (BuildOptions(telemetry=300), "telemetry", "telemetry = 300", "--telemetry = 300"),
+        (BuildOptions(stop_radius_cm=0.1), "stop_radius_cm", "stop_radius_cm = 0.1",
+         "--stop-radius = 0.1"),
+        (BuildOptions(hold_cycles=0), "hold_cycles", "hold_cycles = 0: must be 1..15 cycles",
+         "--hold = 0: must be 1..15 cycles"),
+        (BuildOptions(timing="fast"), "timing", "timing 'fast': choose", "--timing 'fast': choose"),
+        (BuildOptions(template="nope"), "template",
+         "template: unknown template 'nope' (choose from: calibration, ir_test,",
+         "--template: unknown template 'nope' (choose from: calibration, ir_test,"),
+        (BuildOptions(name="../x"), "name", "name '../x'", "--name '../x'"),
     ],
 )
-def test_bad_options_are_usage_errors(opts: BuildOptions, needle: str) -> None:
-    with pytest.raises(UsageError) as info:
+def test_bad_values_are_design_value_errors(opts: BuildOptions, name: str, needle: str,
+                                            cli_needle: str) -> None:
+    """The library speaks of fields and chooses no exit code; the CLI layer spells the field
+    as its option (the messages `stampgen build` has always printed) and exits 2."""
+    from stampgen import cli_errors
+    from stampgen.design.errors import DesignError, DesignValueError
+
+    with pytest.raises(DesignValueError) as info:
         build(opts)
-    assert needle in info.value.message
-    assert info.value.exit_code == 2
+    err = info.value
+    assert isinstance(err, DesignError) and isinstance(err, StampgenError)
+    assert not hasattr(err, "exit_code")
+    assert err.name == name and needle in err.message and "--" not in err.message
+    assert cli_needle in cli_errors.message(err)
+    assert cli_errors.exit_code(err) == 2
+
+
+def test_the_cli_still_says_the_option_and_exits_2(tmp_path: Path) -> None:
+    result = CliRunner().invoke(main, ["build", "--k1", "0", "-o", str(tmp_path)])
+    assert result.exit_code == 2
+    assert result.stderr == "stampgen: error: --k1 = 0: must be a finite number in (0, 100]\n"
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_ram_and_eeprom_limits_are_enforced() -> None:
@@ -469,7 +502,7 @@ def test_timing_measured_on_the_virtual_bs2_agrees_with_the_model() -> None:
 
 
 def test_avoidance_hold_is_validated_and_rendered() -> None:
-    with pytest.raises(UsageError, match=r"--hold = 0: must be 1..15 cycles"):
+    with pytest.raises(DesignValueError, match=r"hold_cycles = 0: must be 1..15 cycles"):
         build(BuildOptions(template="obstacle_avoidance", hold_cycles=0))
     b = build(BuildOptions(template="obstacle_avoidance", hold_cycles=9, timing="model"))
     assert "HoldCycles   CON 9" in b.source and "--hold 9" in b.source

@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from stampgen import cli_errors
 from stampgen.design import fixedpoint as fp
 from stampgen.design import tables, timing
+from stampgen.design.errors import DesignValueError
 from stampgen.design.robot import DEFAULT_ROBOT
-from stampgen.errors import UsageError
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 
@@ -67,10 +68,12 @@ def test_small_star_star_constants_are_scaled_up_then_shifted_back() -> None:
 
 @pytest.mark.parametrize("value", [float("nan"), float("inf"), -1.0, 0.0, 1e-6, 2100.0])
 def test_unrepresentable_multipliers_are_refused_with_the_range(value: float) -> None:
-    with pytest.raises(UsageError) as info:
-        fp.fixed_multiplier("Kv", "test", value * 0.125, param="--k1", per_param=0.125)
+    with pytest.raises(DesignValueError) as info:
+        fp.fixed_multiplier("Kv", "test", value * 0.125, param="k1", per_param=0.125)
     msg = info.value.message
-    assert msg.startswith("--k1 = ") and "holds --k1 from" in msg
+    assert msg.startswith("k1 = ") and "holds k1 from" in msg and info.value.name == "k1"
+    assert cli_errors.message(info.value).startswith("--k1 = ")  # the CLI names the option
+    assert "holds --k1 from" in cli_errors.message(info.value)
     # smallest: 0.5/0.01/65536/2^8 (K scaled up by 8 bits) / 0.125 = 2.384e-05;
     # largest: 65535/256 / 0.125 = 2048
     assert "2.384e-05 to 2048" in msg

@@ -14,6 +14,7 @@ import pytest
 from click.testing import CliRunner
 
 from stampgen.cli import main
+from stampgen.cli_errors import exit_code
 from stampgen.scenario.parse import KeyLines, ScenarioError, load_scenario, parse_scenario, unescape
 from stampgen.scenario.runner import run_scenario
 
@@ -144,7 +145,7 @@ def test_parse_a_full_scenario() -> None:
 def test_invalid_scenarios_name_line_and_key(text: str, message: str) -> None:
     with pytest.raises(ScenarioError) as err:
         parse_scenario(text, "t.toml")
-    assert err.value.message == message and err.value.exit_code == 2
+    assert err.value.message == message and exit_code(err.value) == 2
 
 
 def test_toml_syntax_error_names_line_and_column() -> None:

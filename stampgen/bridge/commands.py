@@ -122,7 +122,9 @@ def _load(program: str, stamp: str | None):  # type: ignore[no-untyped-def]
         except OSError:
             source = ""  # gone since: the first line alone
         click.echo(format_error(program, source, err), err=True)
-        sys.exit(err.exit_code)
+        from stampgen.cli_errors import exit_code
+
+        sys.exit(exit_code(err))
 
 
 def identify(port: str | None, retries: int, id_timeout: float, trace: bool,

@@ -107,9 +107,10 @@ def load(path: str | Path, stamp: Model | None = None) -> FlashImage:
     try:
         data = p.read_bytes()
     except FileNotFoundError:
-        raise errors.BridgeError(f"{p}: no such file", exit_code=2) from None
+        raise errors.BridgeValueError(f"{p}: no such file", value=str(p)) from None
     except OSError as exc:
-        raise errors.BridgeError(f"{p}: cannot read ({exc.strerror or exc})", exit_code=2) from None
+        raise errors.BridgeValueError(f"{p}: cannot read ({exc.strerror or exc})",
+                                      value=str(p)) from None
     name = p.name.lower()
     if any(name.endswith(s) for s in SOURCE_SUFFIXES):
         image = _from_source(p, data)

@@ -7,7 +7,7 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from stampgen.errors import UsageError
+from stampgen.bridge.errors import BridgeValueError
 
 ENV_PORT = "STAMPGEN_PORT"
 #: USB serial chips a Boe-Bot is usually connected through.  FTDI (0403) is what Parallax's own
@@ -95,13 +95,14 @@ def choose_port(
         return likely[0].device
     if not likely:
         seen = ", ".join(p.device for p in ports) or "none"
-        raise UsageError(
-            f"no Parallax/FTDI adapter found (serial ports: {seen}); give --port "
-            f"PORT or set {ENV_PORT}"
+        raise BridgeValueError(
+            f"no Parallax/FTDI adapter found (serial ports: {seen}); give {{port}} "
+            f"PORT or set {ENV_PORT}", name="port", names=("port",)
         )
     names = ", ".join(p.device for p in likely)
-    raise UsageError(
-        f"several likely Stamp ports ({names}); choose one with --port PORT or set {ENV_PORT}"
+    raise BridgeValueError(
+        f"several likely Stamp ports ({names}); choose one with {{port}} PORT or set "
+        f"{ENV_PORT}", name="port", names=("port",)
     )
 
 

@@ -78,7 +78,8 @@ def model_by_name(name: str) -> Model:
         if model.name.lower() == name.strip().lower():
             return model
     allowed = ", ".join(m.name for m in MODELS)
-    raise errors.BridgeError(f"unknown Stamp model {name!r} (allowed: {allowed})", exit_code=2)
+    raise errors.BridgeValueError(f"unknown Stamp model {name!r} (allowed: {allowed})",
+                                  value=name)
 
 
 def model_by_module(module: int | str) -> Model:
@@ -88,7 +89,7 @@ def model_by_module(module: int | str) -> Model:
     for model in MODELS:
         if model.module == module:
             return model
-    raise errors.BridgeError(f"unknown target module code {module}", exit_code=2)
+    raise errors.BridgeValueError(f"unknown target module code {module}", value=module)
 
 
 def bs2_challenge_reply(byte: int) -> int:
@@ -372,10 +373,10 @@ def download(
     total_bytes = len(packets) * PACKET_SIZE
     if identity.model.slots:
         if not 0 <= slot < identity.model.slots:
-            raise errors.BridgeError(
+            raise errors.BridgeValueError(
                 f"slot {slot} out of range for the {identity.model.name} "
                 f"(0..{identity.model.slots - 1})",
-                exit_code=2,
+                name="slot", value=slot,
             )
         link.write(bytes([slot]))
         echo = link.read(1, timeout)

@@ -27,7 +27,7 @@ from collections.abc import Callable
 from types import FrameType
 from typing import Any
 
-from stampgen.bridge.errors import BridgeError
+from stampgen.bridge.errors import BridgeError, BridgeValueError
 from stampgen.bridge.telnet import MAX_SUBNEG, ComPortServer, escape, refusal
 from stampgen.bridge.virtual import VirtualStamp
 
@@ -61,9 +61,9 @@ def serve_pty(
 ) -> None:
     """Create a pty pair, announce the slave's path, serve until a signal or the port closes."""
     if os.name != "posix":
-        raise BridgeError(
-            "--pty needs a POSIX system (Linux, macOS); use --rfc2217 on Windows", exit_code=2
-        )
+        raise BridgeValueError(
+            "{pty} needs a POSIX system (Linux, macOS); use {rfc2217} on Windows",
+            name="pty", names=("pty", "rfc2217"))
     import fcntl
     import pty
     import termios
@@ -142,7 +142,7 @@ def _make_link(link: str, target: str, force: bool) -> None:
     """`link` -> `target`; an existing path is refused unless `force` (then replaced
     atomically), a directory always."""
     if os.path.isdir(link) and not os.path.islink(link):
-        raise BridgeError(f"--link {link}: is a directory", exit_code=2)
+        raise BridgeValueError(f"link {link}: is a directory", name="link", value=link)
     try:
         if not force:
             os.symlink(target, link)  # fails if anything is there: no check-then-act race
@@ -156,12 +156,12 @@ def _make_link(link: str, target: str, force: bool) -> None:
             raise
     except FileExistsError:
         what = "a symlink" if os.path.islink(link) else "a file"
-        raise BridgeError(
-            f"--link {link}: {what} is already there; use --force to replace it", exit_code=2
-        ) from None
+        raise BridgeValueError(
+            f"{{link}} {link}: {what} is already there; use {{force}} to replace it",
+            name="link", value=link, names=("link", "force")) from None
     except OSError as exc:
-        raise BridgeError(
-            f"--link {link}: cannot create the link ({exc.strerror})", exit_code=2
+        raise BridgeValueError(
+            f"link {link}: cannot create the link ({exc.strerror})", name="link", value=link
         ) from None
 
 
@@ -219,11 +219,9 @@ def parse_host_port(text: str) -> tuple[str, int]:
     if host.startswith("[") and host.endswith("]"):
         host = host[1:-1]
     if not port.isdigit() or not 0 <= int(port) <= 65535 or "[" in host or "]" in host:
-        raise BridgeError(
-            f"--rfc2217 {text!r}: expected [HOST:]PORT with PORT 0..65535 "
-            "(IPv6: [::1]:PORT)",
-            exit_code=2,
-        )
+        raise BridgeValueError(
+            f"rfc2217 {text!r}: expected [HOST:]PORT with PORT 0..65535 (IPv6: [::1]:PORT)",
+            name="rfc2217", value=text)
     return host or "127.0.0.1", int(port)
 
 
@@ -245,10 +243,9 @@ def listen(address: tuple[str, int]) -> socket.socket:
             host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE
         )[0]
     except (socket.gaierror, UnicodeError) as exc:
-        raise BridgeError(
-            f"--rfc2217 {host}:{port}: cannot listen ({getattr(exc, 'strerror', exc)})",
-            exit_code=2,
-        ) from None
+        raise BridgeValueError(
+            f"rfc2217 {host}:{port}: cannot listen ({getattr(exc, 'strerror', exc)})",
+            name="rfc2217", value=address) from None
     server = socket.socket(family, kind, proto)
     server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
@@ -256,9 +253,9 @@ def listen(address: tuple[str, int]) -> socket.socket:
         server.listen(8)
     except OSError as exc:
         server.close()
-        raise BridgeError(
-            f"--rfc2217 {host}:{port}: cannot listen ({exc.strerror})", exit_code=2
-        ) from None
+        raise BridgeValueError(
+            f"rfc2217 {host}:{port}: cannot listen ({exc.strerror})", name="rfc2217",
+            value=address) from None
     server.setblocking(False)
     return server
 

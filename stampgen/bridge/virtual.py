@@ -78,8 +78,8 @@ def _parse_one(faults: Faults, spec: str) -> Faults:
         if not text:
             return default
         if not text.isdigit() or int(text) < 1:
-            raise errors.BridgeError(
-                f"fault {spec!r}: {what} must be a positive number", exit_code=2
+            raise errors.BridgeValueError(
+                f"fault {spec!r}: {what} must be a positive number", value=spec
             )
         return int(text)
 
@@ -97,7 +97,7 @@ def _parse_one(faults: Faults, spec: str) -> Faults:
         return replace(faults, garbage=number(value, 3, "the byte count"))
     if key == "close" and not value:
         return replace(faults, close_at=number(arg, 1, "the packet number"))
-    raise errors.BridgeError(f"unknown fault {spec!r}; allowed: {FAULT_HELP}", exit_code=2)
+    raise errors.BridgeValueError(f"unknown fault {spec!r}; allowed: {FAULT_HELP}", value=spec)
 
 
 class State(enum.Enum):

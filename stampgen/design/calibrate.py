@@ -39,7 +39,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from stampgen.errors import StampgenError
+from stampgen.design.errors import DesignError
 
 #: widths scanned for the dead band, and the offsets from its edges for the speed curve
 SCAN = range(730, 771)
@@ -52,7 +52,7 @@ NOMINAL_D = 6.7  # cm: the calibration's rpm are those of a 6.7 cm wheel with th
 MOVE_RPM = 0.2  # what a watching user notices in 3 s (assumption)
 
 
-class CalibrationFailed(StampgenError):
+class CalibrationFailed(DesignError):
     """A reading that makes no sense (exit code 1): the step is named."""
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from stampgen.errors import UsageError
+from stampgen.design.errors import DesignValueError
 
 #: The largest relative quantization error a gain may have before `build` refuses it.
 MAX_REL_ERROR = 0.01
@@ -108,21 +108,26 @@ class FixedGain:
 def fixed_multiplier(name: str, meaning: str, value: float, *, param: str = "",
                      per_param: float = 1.0,
                      max_rel_error: float = MAX_REL_ERROR) -> FixedGain:
-    """The BS2 form of multiplier `value` (= param * per_param), or a UsageError with the range.
+    """The BS2 form of multiplier `value` (= param * per_param), or a DesignValueError with
+    the range.
 
-    `param`/`per_param` let the error message speak in the user's units: for `--k1` the
+    `param`/`per_param` let the error message speak in the user's units: for `k1` the
     multiplier is k1 * per_param, so the allowed k1 range is the multiplier range / per_param.
     """
     # a small ** constant is scaled up by up to MAX_SHIFT bits (and the product shifted back)
     smallest = 0.5 / max_rel_error / 65536.0 / (1 << MAX_SHIFT)
     largest = 65535 / 256.0
 
-    def refuse(why: str) -> UsageError:
-        label = param or name
+    def refuse(why: str) -> DesignValueError:
         lo, hi = smallest / per_param, largest / per_param
         shown = value / per_param
-        return UsageError(f"{label} = {shown:g} {why}; the BS2's 16-bit fixed point holds "
-                          f"{label} from {lo:.4g} to {hi:.4g}")
+        field = param if param.isidentifier() else ""  # a parameter's name, not a phrase
+        label = "{" + field + "}" if field else (param or name)
+        text = (f"{label} = {shown:g} {why}; the BS2's 16-bit fixed point holds {label} from "
+                f"{lo:.4g} to {hi:.4g}")
+        if field:  # a template: the command line spells the name as its option
+            return DesignValueError(text, name=field, value=shown, names=(field,))
+        return DesignValueError(text, value=shown)
 
     if not math.isfinite(value):
         raise refuse("is not a finite number")

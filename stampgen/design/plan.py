@@ -41,12 +41,13 @@ import numpy as np
 
 from stampgen import __version__
 from stampgen.design import control, tables, timing
+from stampgen.design.errors import DesignError, DesignValueError
 from stampgen.design.fixedpoint import FixedGain, fixed_multiplier, to_brads
 from stampgen.design.inputs import load_json, read_text
 from stampgen.design.render import is_template_file, render, template_info, template_stem
 from stampgen.design.robot import DEFAULT_ROBOT, Robot
 from stampgen.design.vmtiming import measure_passes
-from stampgen.errors import StampgenError, UsageError
+from stampgen.errors import StampgenError
 from stampgen.files import refuse_same_file, write_atomic
 from stampgen.pbasic import PBasicError, Program, tokenize
 
@@ -103,45 +104,54 @@ class Build:
 
 # ---- input validation --------------------------------------------------------------------------
 
-def _check_range(option: str, value: float, lo: float, hi: float, *, lo_open: bool = False) -> None:
+def _check_range(name: str, value: float, lo: float, hi: float, *, lo_open: bool = False) -> None:
     bad = not math.isfinite(value) or value > hi or (value <= lo if lo_open else value < lo)
     if bad:
         left = "(" if lo_open else "["
-        raise UsageError(f"{option} = {value:g}: must be a finite number in {left}{lo:g}, {hi:g}]")
+        raise DesignValueError(f"{name} = {value:g}: must be a finite number in "
+                               f"{left}{lo:g}, {hi:g}]", name=name, value=value)
 
 
 def validate(opts: BuildOptions) -> None:
-    """Refuse bad option values with one line naming the option and the allowed values."""
-    _check_range("--k1", opts.k1, 0.0, K_MAX, lo_open=True)
-    _check_range("--k2", opts.k2, 0.0, K_MAX)
-    _check_range("--fr", opts.fr, 0.0, COORD_LIMIT_CM, lo_open=True)
-    _check_range("--d", opts.d, 0.0, COORD_LIMIT_CM)
-    _check_range("--stop-radius", opts.stop_radius_cm, 0.5, 50.0)
-    _check_range("--distance", opts.distance_cm, 1.0, 1000.0)
+    """Refuse bad values with one line naming the field (a DesignValueError's `name`) and the
+    allowed values; the command line says the field's option instead."""
+    _check_range("k1", opts.k1, 0.0, K_MAX, lo_open=True)
+    _check_range("k2", opts.k2, 0.0, K_MAX)
+    _check_range("fr", opts.fr, 0.0, COORD_LIMIT_CM, lo_open=True)
+    _check_range("d", opts.d, 0.0, COORD_LIMIT_CM)
+    _check_range("stop_radius_cm", opts.stop_radius_cm, 0.5, 50.0)
+    _check_range("distance_cm", opts.distance_cm, 1.0, 1000.0)
     if not 0 <= opts.telemetry <= 255:
-        raise UsageError(f"--telemetry = {opts.telemetry}: must be 0 (off) or 1..255 loops")
+        raise DesignValueError(f"telemetry = {opts.telemetry}: must be 0 (off) or 1..255 loops",
+                               name="telemetry", value=opts.telemetry)
     if not opts.targets:
-        raise UsageError("--target/--waypoints: at least one goal is needed")
-    # a bad --target is a usage error (exit 2); bad contents of a waypoint file are not (exit 1,
-    # like a calibration file's)
+        raise DesignValueError("targets: at least one goal is needed", name="targets", value=())
+    # a bad target is a refused value (the CLI: exit 2); bad contents of a waypoint file are
+    # not (exit 1, like a calibration file's)
     from_file = opts.waypoints_file is not None
-    bad_goal = StampgenError if from_file else UsageError
     if len(opts.targets) > MAX_WAYPOINTS:
-        raise bad_goal(f"{opts.waypoints_file or '--waypoints'}: {len(opts.targets)} goals, "
-                       f"at most {MAX_WAYPOINTS} fit")
+        if from_file:
+            raise DesignError(f"{opts.waypoints_file}: {len(opts.targets)} goals, "
+                              f"at most {MAX_WAYPOINTS} fit")
+        raise DesignValueError(f"waypoints: {len(opts.targets)} goals, at most {MAX_WAYPOINTS} "
+                               "fit", name="waypoints", value=opts.targets)
     for i, (x, y) in enumerate(opts.targets):
-        where = f"{opts.waypoints_file}: goal {i + 1}" if from_file else "--target"
         for axis, v in (("x", x), ("y", y)):
             if not math.isfinite(v) or abs(v) > COORD_LIMIT_CM:
-                raise bad_goal(
-                    f"{where}: {axis} = {v:g} cm is outside what 16-bit fixed point holds "
-                    f"at 1/{POS_PER_CM} cm (allowed -{COORD_LIMIT_CM:g}..{COORD_LIMIT_CM:g} cm)")
+                why = (f"{axis} = {v:g} cm is outside what 16-bit fixed point holds "
+                       f"at 1/{POS_PER_CM} cm (allowed -{COORD_LIMIT_CM:g}..{COORD_LIMIT_CM:g} cm)")
+                if from_file:
+                    raise DesignError(f"{opts.waypoints_file}: goal {i + 1}: {why}")
+                raise DesignValueError(f"target: {why}", name="target", value=(x, y))
     if not 1 <= opts.hold_cycles <= 15:
-        raise UsageError(f"--hold = {opts.hold_cycles}: must be 1..15 cycles")
+        raise DesignValueError(f"hold_cycles = {opts.hold_cycles}: must be 1..15 cycles",
+                               name="hold_cycles", value=opts.hold_cycles)
     if opts.timing not in ("model", "vm"):
-        raise UsageError(f"--timing {opts.timing!r}: choose 'model' or 'vm'")
+        raise DesignValueError(f"timing {opts.timing!r}: choose 'model' or 'vm'",
+                               name="timing", value=opts.timing)
     if opts.name is not None and not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", opts.name):
-        raise UsageError(f"--name {opts.name!r}: use letters, digits, '_', '-' and '.'")
+        raise DesignValueError(f"name {opts.name!r}: use letters, digits, '_', '-' and '.'",
+                               name="name", value=opts.name)
 
 
 #: short prefixes of the navigation templates in output names
@@ -201,13 +211,13 @@ def load_waypoints(path: str | Path) -> tuple[tuple[float, float], ...]:
     if p.suffix.lower() == ".json":
         data = load_json(p, text)
         if not isinstance(data, list) or not data:
-            raise StampgenError(f"{p}: must be a non-empty list of [x, y] pairs in cm")
+            raise DesignError(f"{p}: must be a non-empty list of [x, y] pairs in cm")
         out = []
         for i, pair in enumerate(data):
             ok = isinstance(pair, list) and len(pair) == 2 and all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in pair)
             if not ok:
-                raise StampgenError(f"{p}: item {i + 1}: expected [x, y] in cm, "
+                raise DesignError(f"{p}: item {i + 1}: expected [x, y] in cm, "
                                     f"got {json.dumps(pair)}")
             out.append((float(pair[0]), float(pair[1])))
         return tuple(out)
@@ -222,10 +232,10 @@ def load_waypoints(path: str | Path) -> tuple[tuple[float, float], ...]:
                 raise ValueError
             goals.append((float(fields[0]), float(fields[1])))
         except ValueError:
-            raise StampgenError(f"{p}:{lineno}: expected 'x y' in cm, got {raw.strip()!r}") \
+            raise DesignError(f"{p}:{lineno}: expected 'x y' in cm, got {raw.strip()!r}") \
                 from None
     if not goals:
-        raise StampgenError(f"{p}: no waypoints in the file")
+        raise DesignError(f"{p}: no waypoints in the file")
     return tuple(goals)
 
 
@@ -241,11 +251,11 @@ def _gains(opts: BuildOptions, period_ms: float,
     per_k1_w = half_l / SPEED_UNIT / 127**2
     t = period_ms / 1000.0
     kv = fixed_multiplier("Kv", "k1, levels per position unit", opts.k1 * per_k1_v,
-                          param="--k1", per_param=per_k1_v)
+                          param="k1", per_param=per_k1_v)
     ka = None if opts.k2 == 0 else fixed_multiplier(
-        "Ka", "k2 L/2, levels per brad", opts.k2 * per_k2, param="--k2", per_param=per_k2)
+        "Ka", "k2 L/2, levels per brad", opts.k2 * per_k2, param="k2", per_param=per_k2)
     kb = fixed_multiplier("Kb", "k1 L/2, levels per SIN*COS", opts.k1 * per_k1_w,
-                          param="--k1", per_param=per_k1_w)
+                          param="k1", per_param=per_k1_w)
     kth = fixed_multiplier("Kth", "heading change per pass per speed unit", dr_unit * t
                            / r.wheelbase_cm * 256 / (2 * math.pi) * 256,
                            param="wheel base / period")
@@ -254,8 +264,10 @@ def _gains(opts: BuildOptions, period_ms: float,
     w_peak = 128 * (ka.represented if ka else 0.0) + 127 * 127 * kb.represented
     if w_peak > V_CAP:
         limit = (V_CAP - 127 * 127 * kb.represented) / 128 / per_k2
-        raise UsageError(f"--k2 = {opts.k2:g} with --k1 = {opts.k1:g}: the turning term would "
-                         f"overflow 16 bits; allowed --k2 up to {max(limit, 0):.4g} for this k1")
+        raise DesignValueError(f"{{k2}} = {opts.k2:g} with {{k1}} = {opts.k1:g}: the turning "
+                               f"term would overflow 16 bits; allowed {{k2}} up to "
+                               f"{max(limit, 0):.4g} for this k1", name="k2", value=opts.k2,
+                               names=("k2", "k1"))
     return {"kv": kv, "ka": ka, "kb": kb, "kth": kth, "kxy": kxy}
 
 
@@ -277,19 +289,19 @@ def gain_grid(k1s: Any, k2s: Any,
     caps, kb_rep = np.full(k1a.shape, np.nan), np.full(k1a.shape, np.inf)
     for i, k1 in enumerate(k1a):
         try:
-            _check_range("--k1", float(k1), 0.0, K_MAX, lo_open=True)
+            _check_range("k1", float(k1), 0.0, K_MAX, lo_open=True)
             kv = fixed_multiplier("Kv", "", k1 * per_k1_v)
             kb = fixed_multiplier("Kb", "", k1 * per_k1_w)
-        except UsageError:
+        except DesignValueError:
             continue
         caps[i] = min(65535, int(V_CAP / kv.represented)) / POS_PER_CM
         kb_rep[i] = kb.represented
     ka_rep = np.full(k2a.shape, np.inf)
     for j, k2 in enumerate(k2a):
         try:
-            _check_range("--k2", float(k2), 0.0, K_MAX)
+            _check_range("k2", float(k2), 0.0, K_MAX)
             ka_rep[j] = 0.0 if k2 == 0 else fixed_multiplier("Ka", "", k2 * per_k2).represented
-        except UsageError:
+        except DesignValueError:
             continue
     with np.errstate(invalid="ignore"):
         peak = 128 * ka_rep[:, None] + 127 * 127 * kb_rep[None, :]
@@ -382,7 +394,7 @@ def _navigation(opts: BuildOptions, period_ms: float, pauses: dict[str, int],
     r = opts.robot
     vmax = int(math.floor(r.v_max_cm_s / SPEED_UNIT + 1e-9))
     if not 4 <= vmax <= 255:
-        raise StampgenError(f"{r.source}: top wheel speed {r.v_max_cm_s:.2f} cm/s gives {vmax} "
+        raise DesignError(f"{r.source}: top wheel speed {r.v_max_cm_s:.2f} cm/s gives {vmax} "
                             f"speed levels of {SPEED_UNIT} cm/s; 4..255 are supported")
     left = tables.speed_table(r, "left", SPEED_UNIT, vmax)
     right = tables.speed_table(r, "right", SPEED_UNIT, vmax)
@@ -401,10 +413,12 @@ def _navigation(opts: BuildOptions, period_ms: float, pauses: dict[str, int],
     beta_rad = control.avoidance_angle(opts.fr, opts.d)
     beta = to_brads(beta_rad)
     if not 1 <= beta <= 63:  # pragma: no cover - atan(f_r/d_r) lies in (0, 45] degrees
-        raise UsageError(f"--fr/--d: beta = {math.degrees(beta_rad):.1f} deg is not usable")
+        raise DesignValueError(f"{{fr}}/{{d}}: beta = {math.degrees(beta_rad):.1f} deg is "
+                               "not usable", name="fr", value=opts.fr, names=("fr", "d"))
     dr_pos = int(round(d_r * POS_PER_CM))
     if dr_pos > 65535:  # pragma: no cover - fr, d <= 500 cm
-        raise UsageError("--fr/--d: d_r does not fit 16 bits")
+        raise DesignValueError("{fr}/{d}: d_r does not fit 16 bits", name="fr", value=opts.fr,
+                               names=("fr", "d"))
     nav = {
         "pos_per_cm": POS_PER_CM, "speed_unit": SPEED_UNIT, "vmax": vmax, "dist_cap": dist_cap,
         "stop_radius": int(round(opts.stop_radius_cm * POS_PER_CM)),
@@ -484,10 +498,10 @@ def _usage(name: str, source: str) -> dict[str, Any]:
         program = _compile(source)
     except PBasicError as exc:
         if exc.code in (126, 127):  # Out of variable space / EEPROM full
-            raise StampgenError(f"{name}: does not fit the BS2 ({exc.message}): it has "
+            raise DesignError(f"{name}: does not fit the BS2 ({exc.message}): it has "
                                 f"{RAM_LIMIT} bytes of RAM and {EEPROM_LIMIT} of EEPROM; "
                                 "use fewer waypoints") from None
-        raise StampgenError(
+        raise DesignError(
             f"{name}.bs2:{exc.line}:{exc.column}: the generated program does not compile "
             f"({exc.message}); this is a stampgen template bug, please report it") from None
     flags = bytes(program.flags)
@@ -504,10 +518,10 @@ def _usage(name: str, source: str) -> dict[str, Any]:
 def check_fit(name: str, usage: dict[str, Any]) -> None:
     """Refuse a program whose RAM or EEPROM use exceeds the BS2's."""
     if usage["ram_bytes"] > RAM_LIMIT:
-        raise StampgenError(f"{name}: needs {usage['ram_bytes']} bytes of variable RAM, the BS2 "
+        raise DesignError(f"{name}: needs {usage['ram_bytes']} bytes of variable RAM, the BS2 "
                             f"has {RAM_LIMIT}")
     if usage["eeprom_bytes"] > EEPROM_LIMIT:
-        raise StampgenError(f"{name}: needs {usage['eeprom_bytes']} bytes of EEPROM, the BS2 has "
+        raise DesignError(f"{name}: needs {usage['eeprom_bytes']} bytes of EEPROM, the BS2 has "
                             f"{EEPROM_LIMIT}; use fewer waypoints")
 
 
@@ -518,7 +532,11 @@ def _pause_for(exe_ms: float, pulse_sum: float) -> int:
 
 
 def build(opts: BuildOptions) -> Build:
-    """Validate, design, render and check one program; raises StampgenError/UsageError."""
+    """Validate, design, render and check one program.
+
+    A value out of range is a DesignValueError naming the BuildOptions field; a program that
+    does not fit the BS2 a DesignError; a template that does not compile a PBasicError.
+    """
     validate(opts)
     info = template_info(opts.template)
     name = opts.name or default_name(opts)
@@ -550,7 +568,7 @@ def build(opts: BuildOptions) -> Build:
             if measured is None:
                 passes = timing.loop_passes(source)
                 if len(passes) != len(names):  # pragma: no cover - a template bug
-                    raise StampgenError(f"template {opts.template}: {len(passes)} passes, "
+                    raise DesignError(f"template {opts.template}: {len(passes)} passes, "
                                         f"expected {len(names)}")
                 new_exes = {n: round(t.exe_ms, 3) for n, t in zip(names, passes, strict=True)}
                 if r.t_exe_ms is not None:  # measured T_exe of the heavier pass A
@@ -578,7 +596,7 @@ def build(opts: BuildOptions) -> Build:
                     continue
             break
         else:  # pragma: no cover - the model converges in two or three passes
-            raise StampgenError("timing model did not converge")
+            raise DesignError("timing model did not converge")
         p_loop = max(periods.values())
         if p_loop > 25.0:
             warnings.append(f"a servo loop pass takes {p_loop:.1f} ms, more than the servos' "
@@ -753,9 +771,10 @@ def _utility(opts: BuildOptions, base: dict[str, Any]) -> tuple[str, dict[str, A
         try:
             new_exe = max(t.exe_ms for t in timing.loop_timing(source).values())
         except ValueError:  # a user's template without the loop eq. (3) times
-            raise UsageError(f"--template {opts.template}: a utility template needs a 'Main:' "
-                             "label right before its servo loop, a DO...LOOP or FOR...NEXT with "
-                             "no loop inside (eq. (3) times one pass of it)") from None
+            raise DesignValueError(
+                f"template {opts.template}: a utility template needs a 'Main:' label right "
+                "before its servo loop, a DO...LOOP or FOR...NEXT with no loop inside (eq. (3) "
+                "times one pass of it)", name="template", value=opts.template) from None
         if r.t_exe_ms is not None and opts.template == "straight_run":
             new_exe = r.t_exe_ms
         if new_exe == exe:

@@ -19,13 +19,14 @@ from typing import Any
 
 import jinja2
 
-from stampgen.errors import StampgenError, UsageError
+from stampgen.design.errors import DesignError, DesignValueError
+from stampgen.errors import StampgenError
 
 SUFFIX = ".bs2.j2"
 _SUMMARY = re.compile(r"^\{#-?\s*stampgen:\s*(\w+)\s*\|\s*(.*?)\s*-?#\}\s*$")
 
 
-class TemplateError(StampgenError):
+class TemplateError(DesignError):
     """A template is broken (a bug in stampgen, not bad input): exit code 1."""
 
 
@@ -88,19 +89,21 @@ def list_templates() -> list[TemplateInfo]:
 
 
 def template_info(name: str) -> TemplateInfo:
-    """The named template (or the user's template file), or a UsageError listing the ones that
-    exist."""
+    """The named template (or the user's template file), or a DesignValueError listing the
+    ones that exist."""
     if is_template_file(name):
         path = Path(name)
         if not path.is_file():
-            raise UsageError(f"--template {name}: no such template file")
-        return _read_info(name, path, UsageError)
+            raise DesignValueError(f"template {name}: no such template file", name="template",
+                                   value=name)
+        return _read_info(name, path, DesignValueError)
     templates = list_templates()
     for info in templates:
         if info.name == name:
             return info
     names = ", ".join(t.name for t in templates) or "(none found)"
-    raise UsageError(f"--template: unknown template {name!r} (choose from: {names})")
+    raise DesignValueError(f"template: unknown template {name!r} (choose from: {names})",
+                           name="template", value=name)
 
 
 def _int_filter(lo: int, hi: int, what: str) -> Any:
@@ -168,7 +171,8 @@ def render(name: str, context: dict[str, Any]) -> str:
     try:
         text = env.get_template(file_name).render(**context)
     except jinja2.TemplateNotFound:
-        raise UsageError(f"--template: unknown template {name!r}") from None
+        raise DesignValueError(f"template: unknown template {name!r}", name="template",
+                               value=name) from None
     except jinja2.UndefinedError as exc:
         raise TemplateError(f"template {name}: {exc.message}") from None
     except jinja2.TemplateSyntaxError as exc:

@@ -47,8 +47,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from stampgen.design.errors import DesignError
 from stampgen.design.inputs import load_json, read_text
-from stampgen.errors import StampgenError
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -64,7 +64,7 @@ PULSE_CENTER = 750
 PULSE_FLOOR, PULSE_CEILING = 600, 855
 
 
-class CalibrationError(StampgenError):
+class CalibrationError(DesignError):
     """A calibration file is missing, malformed or has a value out of range (exit code 1)."""
 
 

@@ -23,9 +23,8 @@ else:  # pragma: no cover - exercised on 3.10 only
 
 
 class ScenarioError(StampgenError):
-    """An invalid scenario file (exit code 2: the test could not even start)."""
-
-    exit_code = 2
+    """An invalid scenario file (the command line: exit code 2, the test could not even
+    start)."""
 
 
 #: step kinds and whether they wait (take a timeout)

@@ -73,8 +73,10 @@ def main(argv: list[str] | None = None) -> int:
         for line in make_figures(args[0] if args else "docs"):
             print(line)
     except StampgenError as exc:
-        print(f"stampgen: error: {exc.message}", file=sys.stderr)
-        return exc.exit_code
+        from stampgen import cli_errors
+
+        print(f"stampgen: error: {cli_errors.message(exc)}", file=sys.stderr)
+        return cli_errors.exit_code(exc)
     return 0
 
 
