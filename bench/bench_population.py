@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from stampgen.design.calibrate import SimRig, run_procedure  # noqa: E402
 from stampgen.design.robot import load_calibration  # noqa: E402
-from stampgen.sim.commands import build_firmware  # noqa: E402
+from stampgen.sim.firmware import build_firmware  # noqa: E402
 from stampgen.sim.loop import run_image  # noqa: E402
 from stampgen.sim.montecarlo import RobotRun  # noqa: E402
 from stampgen.sim.population import draw  # noqa: E402

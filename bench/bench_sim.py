@@ -29,7 +29,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from stampgen.sim.commands import build_firmware  # noqa: E402
+from stampgen.sim.firmware import build_firmware  # noqa: E402
 from stampgen.sim.geometry import Circle  # noqa: E402
 from stampgen.sim.loop import run_image  # noqa: E402
 from stampgen.sim.world import Bounds, Pose, World, load_world  # noqa: E402

@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from bench_sim import TOUR, WALLED_TOUR  # noqa: E402
 
-from stampgen.sim.commands import build_firmware  # noqa: E402
+from stampgen.sim.firmware import build_firmware  # noqa: E402
 from stampgen.sim.loop import SimResult, run_image  # noqa: E402
 from stampgen.sim.robot import RobotParams  # noqa: E402
 from stampgen.sim.world import World, load_world  # noqa: E402

@@ -21,7 +21,7 @@ from stampgen.design.calibrate import (
     step_period,
 )
 from stampgen.design.robot import load_calibration
-from stampgen.sim.commands import build_firmware
+from stampgen.sim.firmware import build_firmware
 from stampgen.sim.loop import run_image
 from stampgen.sim.population import draw
 from stampgen.sim.world import load_world

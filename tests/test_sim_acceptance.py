@@ -14,7 +14,7 @@ import pytest
 
 from stampgen.design.reference import simulate
 from stampgen.design.robot import DEFAULT_ROBOT
-from stampgen.sim.commands import build_firmware, control_period_s
+from stampgen.sim.firmware import build_firmware, control_period_s
 from stampgen.sim.loop import SimResult, run_image
 from stampgen.sim.metrics import path_deviation
 from stampgen.sim.robot import RobotParams

@@ -15,7 +15,7 @@ from stampgen.cli import main
 from stampgen.design.plan import gain_grid
 from stampgen.design.reference import simulate
 from stampgen.design.robot import DEFAULT_ROBOT
-from stampgen.sim.commands import build_firmware, control_period_s
+from stampgen.sim.firmware import build_firmware, control_period_s
 from stampgen.sim.geometry import Circle, Polygon
 from stampgen.sim.loop import run_image
 from stampgen.sim.metrics import path_deviation

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import pytest
 
-from stampgen.sim.commands import build_firmware
+from stampgen.sim.firmware import build_firmware
 from stampgen.sim.loop import measure_loop_period
 from stampgen.sim.world import load_world
 

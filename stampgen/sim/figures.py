@@ -16,7 +16,8 @@ from pathlib import Path
 
 from stampgen.design.robot import DEFAULT_ROBOT
 from stampgen.errors import StampgenError
-from stampgen.sim.commands import build_firmware, plot_run, report
+from stampgen.sim.commands import plot_run, report
+from stampgen.sim.firmware import build_firmware
 from stampgen.sim.loop import run_image
 from stampgen.sim.robot import RobotParams
 from stampgen.sim.world import load_world
