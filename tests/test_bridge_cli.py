@@ -44,7 +44,7 @@ def test_flash_source_sends_the_golden_packets(name: str) -> None:
     code, _, err = run("flash", str(CORPUS / f"{name}.bs2"), "--port", url, *FAST)
     assert code == 0, err
     assert "every packet acknowledged" in err
-    assert protocol_bs2sim._SHARED[f"golden-{name}"].packets_received == golden_packets(name)
+    assert protocol_bs2sim.stamps.get(f"golden-{name}").packets_received == golden_packets(name)
 
 
 def test_flash_packets_file_and_eeprom_image(tmp_path: Path) -> None:
@@ -53,13 +53,13 @@ def test_flash_packets_file_and_eeprom_image(tmp_path: Path) -> None:
     pk.write_bytes(b"".join(packets))
     code, _, err = run("flash", str(pk), "--port", "bs2sim://pk?instant", *FAST)
     assert code == 0, err
-    assert protocol_bs2sim._SHARED["pk"].packets_received == packets
+    assert protocol_bs2sim.stamps.get("pk").packets_received == packets
     doc = json.loads((CORPUS / "boebot_maneuvers.json").read_text())
     binf = tmp_path / "prog.bin"
     binf.write_bytes(bytes.fromhex(doc["eeprom"]))
     code, _, err = run("flash", str(binf), "--port", "bs2sim://bin?instant", *FAST)
     assert code == 0, err
-    stamp = protocol_bs2sim._SHARED["bin"]
+    stamp = protocol_bs2sim.stamps.get("bin")
     assert len(stamp.packets_received) == 128  # a bare image is sent whole
     assert bytes(stamp.eeprom) == bytes.fromhex(doc["eeprom"])
 
@@ -192,7 +192,7 @@ def test_an_image_the_vm_cannot_decode_is_flashed_with_a_warning(tmp_path: Path)
         f"stampgen: warning: {rnd}: the virtual BS2 cannot decode this image (cannot decode "
         "the program at bit address 0: start address "
     ) and warnings[0].endswith("); flashing it anyway"), err
-    assert len(protocol_bs2sim._SHARED["rnd"].packets_received) == 128
+    assert len(protocol_bs2sim.stamps.get("rnd").packets_received) == 128
     good = tmp_path / "good.bin"
     doc = json.loads((CORPUS / "boebot_maneuvers.json").read_text())
     good.write_bytes(bytes.fromhex(doc["eeprom"]))
@@ -290,7 +290,7 @@ def test_multi_slot_model_download_goes_to_the_slot() -> None:
         *FAST,
     )
     assert code == 0, err
-    stamp = protocol_bs2sim._SHARED["sx"]
+    stamp = protocol_bs2sim.stamps.get("sx")
     packets = golden_packets("debug_20")
     assert stamp.packets_received == packets
     last = packets[-1]  # block 0x7F of slot 2 lives at 2 * 2048 + 0x7F0
@@ -418,7 +418,7 @@ def test_flash_source_refuses_a_stamp_that_is_not_its_target() -> None:
     assert (
         code == 23 and "is a BS2e firmware 1.0, but" in err and "debug_20.bs2 is for the BS2" in err
     )
-    assert protocol_bs2sim._SHARED["e"].packets_received == []
+    assert protocol_bs2sim.stamps.get("e").packets_received == []
 
 
 def test_no_echo_adds_the_missing_dsr_rts_loopback(monkeypatch: pytest.MonkeyPatch) -> None:

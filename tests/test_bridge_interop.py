@@ -183,7 +183,7 @@ def test_ide_style_host_against_bs2sim() -> None:
         assert _ide_style_session(port, raw, sign_off=True) == b"\x00\x10"
     finally:
         port.close()
-    assert protocol_bs2sim._SHARED["ide"].packets_received == split_packets(raw)
+    assert protocol_bs2sim.stamps.get("ide").packets_received == split_packets(raw)
 
 
 def test_stampbc_style_host_without_sign_off() -> None:
@@ -193,7 +193,7 @@ def test_stampbc_style_host_without_sign_off() -> None:
     port = serial.serial_for_url("bs2sim://sbl?instant", timeout=1)
     try:
         _ide_style_session(port, raw, sign_off=False)
-        stamp = protocol_bs2sim._SHARED["sbl"]
+        stamp = protocol_bs2sim.stamps.get("sbl")
         assert stamp.state.name == "WAIT_PKT"
         time.sleep(2.2)
         port.in_waiting  # noqa: B018 - polling lets the virtual Stamp's clock act
@@ -232,3 +232,27 @@ def test_ide_style_host_against_our_pty_server() -> None:
     finally:
         done.set()
         server.join(2)
+
+
+def test_named_bs2sim_ports_share_one_stamp_through_the_registry() -> None:
+    """`bs2sim://NAME` opens the registry's Stamp of that name; `forget` starts afresh and an
+    unnamed port is never kept."""
+    register_url_handlers()
+    registry = protocol_bs2sim.stamps
+    registry.forget("reg")
+    first = serial.serial_for_url("bs2sim://reg?instant", timeout=0)
+    second = serial.serial_for_url("bs2sim://reg?instant", timeout=0)
+    try:
+        assert first.stamp is second.stamp is registry.get("reg")
+        registry.forget("reg")
+        assert registry.get("reg") is None
+        third = serial.serial_for_url("bs2sim://reg?instant", timeout=0)
+        assert third.stamp is not first.stamp and registry.get("reg") is third.stamp
+        third.close()
+        unnamed = serial.serial_for_url("bs2sim://?instant", timeout=0)
+        assert registry.get("") is None and unnamed.stamp is not first.stamp
+        unnamed.close()
+    finally:
+        first.close()
+        second.close()
+        registry.forget("reg")

@@ -41,6 +41,7 @@ from stampgen.bridge.telnet import (
     TelnetParser,
 )
 from stampgen.bridge.transport import SerialLink, open_error, register_url_handlers
+from stampgen.cli_errors import exit_code
 
 CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
 CLI = [sys.executable, "-c", "from stampgen.cli import main; main()"]
@@ -339,7 +340,7 @@ def test_second_client_is_told_busy_at_once_and_the_server_survives() -> None:
             # Our flasher: the exit code and the words of a busy local port.
             result = stampgen("flash", str(CORPUS / "debug_20.bs2"), "--port", server.url)
             local_busy = open_error(OSError(errno.EBUSY, "Device or resource busy"), server.url)
-            assert result.returncode == errors.PortBusy.exit_code == 11
+            assert result.returncode == exit_code(errors.PortBusy) == 11
             assert result.stderr.decode() == f"stampgen: error: {local_busy.message}\n"
             # At once: PortBusy comes only from the server's refusal; pyserial's own path would
             # be its 3 s negotiation timeout and "does not support RFC2217" (PortNotFound).

@@ -301,7 +301,7 @@ def virtual_stamp(
     else:
         # The RFC 2217 server talks to the Stamp through a bs2sim:// port object (DTR, BREAK).
         name = f"rfc2217-server-{os.getpid()}"
-        protocol_bs2sim._SHARED[name] = stamp
+        protocol_bs2sim.stamps.register(name, stamp)
         servers.serve_rfc2217(
             f"bs2sim://{name}",
             address,

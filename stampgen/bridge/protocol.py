@@ -265,22 +265,32 @@ def identify(
     models: Sequence[Model] = MODELS,
     on_retry: Callable[[int, BridgeFailure], None] | None = None,
 ) -> Identity:
-    """Probe every model (each after its own reset), `attempts` rounds; raise the diagnosis."""
-    failure: BridgeFailure | None = None
-    for attempt in range(1, max(1, attempts) + 1):
-        probes: list[Probe] = []
-        for model in probe_order(target, models):
-            result = probe(link, model, timeout)
-            if result.identity is not None:
-                return result.identity
-            probes.append(result)
-            if result.status is ProbeStatus.NO_ECHO and not result.junk:
-                break  # the echo is a resistor: no echo for one model means none for any
-        failure = diagnose(probes)
-        if on_retry is not None and attempt < attempts:
-            on_retry(attempt, failure)
-    assert failure is not None
-    raise failure.error
+    """Probe every model (each after its own reset), `attempts` rounds (at least one); raise
+    the last round's diagnosis."""
+    outcome = _probe_round(link, target, models, timeout)
+    for attempt in range(1, attempts):
+        if isinstance(outcome, Identity):
+            return outcome
+        if on_retry is not None:
+            on_retry(attempt, outcome)
+        outcome = _probe_round(link, target, models, timeout)
+    if isinstance(outcome, Identity):
+        return outcome
+    raise outcome.error
+
+
+def _probe_round(link: Link, target: Model | None, models: Sequence[Model],
+                 timeout: float) -> Identity | BridgeFailure:
+    """One round: each model in turn until one answers (its identity), else the diagnosis."""
+    probes: list[Probe] = []
+    for model in probe_order(target, models):
+        result = probe(link, model, timeout)
+        if result.identity is not None:
+            return result.identity
+        probes.append(result)
+        if result.status is ProbeStatus.NO_ECHO and not result.junk:
+            break  # the echo is a resistor: no echo for one model means none for any
+    return diagnose(probes)
 
 
 @dataclass(frozen=True)

@@ -93,7 +93,7 @@ def serve_pty(
             wake = stamp.next_wakeup(now)
             timeout = 0.2 if wake is None else min(0.2, max(0.0, wake - now))
             try:
-                readable, writable, _ = select.select(
+                readable, _, _ = select.select(
                     [master], [master] if pending else [], [], timeout
                 )
             except InterruptedError:

@@ -66,7 +66,6 @@ MAX_WAYPOINTS = 16  # wp is a Nib
 #: slight turn, as the two wheels' rounding errors differ
 DR_PEAK = 2032
 K_MAX = 100.0
-NAVIGATION = ("navigation",)
 
 
 @dataclass(frozen=True)

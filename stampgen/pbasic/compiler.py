@@ -26,7 +26,7 @@ from stampgen.pbasic.lexer import (
     PUNCT,
     SYMBOL,
     Element,
-    _char_value,
+    char_value,
 )
 
 MAX_NESTING = 16
@@ -1000,7 +1000,7 @@ class Compiler(DeclarationMixin, ConditionalMixin):
         self.pos = saved
         text = self.source[first.start : last.start + last.length]
         text = "".join("\x03" if ord(c) < 32 and c != "\t" else c for c in text)
-        return [constant_expr(_char_value(c)) for c in text + (' = "' if asc else " = ")]
+        return [constant_expr(char_value(c)) for c in text + (' = "' if asc else " = ")]
 
     def output_sequence(self) -> None:
         """DEBUG/SEROUT items (tokens.md §4.2): each ``X 0``, joined by 1 and closed by 0."""

@@ -59,16 +59,12 @@ _HEX = frozenset("0123456789ABCDEFabcdef")
 _BIN = frozenset("01")
 
 
-def _is_line_end(ch: str) -> bool:
-    """Characters 0-8 and 10-31 (CR and LF among them) end a line; TAB (9) is a blank."""
-    o = ord(ch)
-    return o < 32 and o != 9
-
-
+#: characters 0-8 and 10-31 (CR and LF among them) end a line (TAB, 9, is a blank): all
+#: become ETX (3) before scanning
 _TO_ETX = {c: 3 for c in list(range(0, 9)) + list(range(10, 32))}
 
 
-def _char_value(ch: str) -> int:
+def char_value(ch: str) -> int:
     """A string character's constant: bytes >= 0x80 are sign-extended, as tokenizer 1.30 does."""
     o = ord(ch) & 0xFF
     return o | 0xFF00 if o >= 0x80 else o
@@ -234,7 +230,7 @@ class _Lexer:
                 self.i = k
                 raise self.error(102)
             self.i = k + 1
-            self.enter(CONST, _char_value(self.src[k]))
+            self.enter(CONST, char_value(self.src[k]))
             k += 1
             if self.char(k) == '"':
                 break

@@ -68,8 +68,6 @@ OPERATOR_NAMES: dict[int, str] = {
     SUB: "-", MULMID: "*/", MUL: "*", MULHIGH: "**", MOD: "//", DIV: "/", DIG: "DIG",
     SHL: "<<", SHR: ">>", REV: "REV", GE: ">=", LE: "<=", EQ: "=", NE: "<>", GT: ">", LT: "<",
 }
-UNARY_CODES = frozenset(range(8))
-COMPARISON_CODES = frozenset(range(GE, LT + 1))
 
 # ---- expression items: 6-bit codes (tokens.md §2.1) -------------------------------------------
 ITEM_CONST = 0x20  # | n (bit count - 1), then 1 or n+1 payload bits

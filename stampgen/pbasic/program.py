@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 from stampgen.pbasic.bitstream import EEPROM_SIZE
 
-FLAG_EMPTY = 0
+# per-byte flags of the image (0: empty, never written)
 FLAG_UNDEFINED_DATA = 1
 FLAG_DATA = 2
 FLAG_PROGRAM = 3

@@ -150,8 +150,6 @@ class LoopPeriod:
 
     median_ms: float
     mean_ms: float
-    min_ms: float
-    max_ms: float
     loops: int
 
 
@@ -184,7 +182,5 @@ def measure_loop_period(
     return LoopPeriod(
         median_ms=statistics.median(gaps),
         mean_ms=statistics.fmean(gaps),
-        min_ms=min(gaps),
-        max_ms=max(gaps),
         loops=len(gaps),
     )

@@ -29,9 +29,6 @@ from stampgen.bridge import protocol
 from stampgen.bridge.virtual import BOOT_WINDOW_S, Faults, VirtualStamp, eeprom_from_packets
 from stampgen.errors import StampgenError
 
-_SHARED: dict[str, VirtualStamp] = {}
-_SHARED_LOCK = threading.Lock()
-
 
 def parse_url(url: str) -> tuple[str, dict[str, list[str]]]:
     """Split a bs2sim URL into (name, options); raise SerialException on unknown options."""
@@ -90,6 +87,52 @@ def make_stamp(
     )
 
 
+class StampRegistry:
+    """The named virtual Stamps of this process: `bs2sim://NAME` opens the same one each time.
+
+    pyserial builds a port from its URL alone, so what two opens of one name share has to live
+    in the process; this object is that place, made explicit (one lock, a documented instance
+    `stamps`) rather than a bare dict: scripts and tests look a Stamp up with `get` and start
+    afresh with `forget` or `clear`. Unnamed ports (`bs2sim://`) are never kept.
+    """
+
+    def __init__(self) -> None:
+        self._stamps: dict[str, VirtualStamp] = {}
+        self._lock = threading.Lock()
+
+    def open(self, name: str, options: dict[str, list[str]]) -> VirtualStamp:
+        """The live Stamp called `name` (made from `options` if none is, or it was closed)."""
+        with self._lock:
+            stamp = self._stamps.get(name) if name else None
+            if stamp is None or stamp.closed:
+                stamp = make_stamp(options)
+                if name:
+                    self._stamps[name] = stamp
+            return stamp
+
+    def register(self, name: str, stamp: VirtualStamp) -> None:
+        """Make `bs2sim://NAME` open `stamp` (a server hands its own Stamp to a port)."""
+        with self._lock:
+            self._stamps[name] = stamp
+
+    def get(self, name: str) -> VirtualStamp | None:
+        with self._lock:
+            return self._stamps.get(name)
+
+    def forget(self, name: str) -> None:
+        """The next open of `name` makes a new Stamp (ports still open keep the old one)."""
+        with self._lock:
+            self._stamps.pop(name, None)
+
+    def clear(self) -> None:
+        with self._lock:
+            self._stamps.clear()
+
+
+#: the process's named virtual Stamps (see StampRegistry)
+stamps = StampRegistry()
+
+
 class Serial(SerialBase):
     """pyserial port object; its bytes go to and come from a VirtualStamp."""
 
@@ -100,12 +143,7 @@ class Serial(SerialBase):
             raise SerialException("Port must be configured before it can be used.")
         try:
             name, options = parse_url(self._port)
-            with _SHARED_LOCK:
-                stamp = _SHARED.get(name) if name else None
-                if stamp is None or stamp.closed:
-                    stamp = make_stamp(options)
-                    if name:
-                        _SHARED[name] = stamp
+            stamp = stamps.open(name, options)
         except StampgenError as exc:
             raise SerialException(f"{self._port}: {exc.message}") from None
         self.stamp = stamp
