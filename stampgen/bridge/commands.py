@@ -17,14 +17,15 @@ from stampgen.bridge import protocol
 from stampgen.bridge.session import ProgressBar, Timeouts
 from stampgen.errors import StampgenError, UsageError
 from stampgen.files import refuse_same_file
+from stampgen.report import Reporter
 
 
 def _note(text: str) -> None:
-    click.echo(f"stampgen: {text}", err=True)
+    Reporter.click().status(text)
 
 
 def _trace(enabled: bool):  # type: ignore[no-untyped-def]
-    return (lambda text: click.echo(text, err=True)) if enabled else None
+    return Reporter.click(tracing=True).trace if enabled else None
 
 
 def _device(port: str | None, directive: str | None = None) -> str:

@@ -8,6 +8,7 @@ from collections.abc import Callable
 from stampgen.design import robot as robot_mod
 from stampgen.design.plan import BuildOptions, build, load_waypoints, write_build
 from stampgen.errors import UsageError
+from stampgen.report import Reporter
 
 
 def calibration_help() -> str:
@@ -44,26 +45,27 @@ def build_command(*, k1: float, k2: float, fr: float, d: float, hold: int = 4,
     from stampgen.design.render import template_info
 
     result = build(opts)  # validates first: a bad value is an error, not an "unused" warning
+    report = Reporter(out=echo, err=echo_err)
     ignored = [o for o in unused_options(template, template_info(template).kind) if o in given]
     if ignored:
         flags = ", ".join("--" + o.replace("_", "-") for o in ignored)
-        echo_err(f"stampgen: warning: {flags}: not used by the {template} template (ignored)")
+        report.warning(f"{flags}: not used by the {template} template (ignored)")
     bs2_path, json_path = write_build(result, output, inputs=(waypoints, calibration))
     for warning in result.record["warnings"]:
-        echo_err(f"stampgen: warning: {warning}")
+        report.warning(warning)
     for note in result.record.get("notes", []):
-        echo_err(f"stampgen: note: {note}")
+        report.note(note)
     if as_json:
-        echo(json.dumps(result.record, indent=2))
+        report.result(json.dumps(result.record, indent=2))
         return
     usage = result.record["usage"]
     t = result.record["timing"]
-    echo(f"wrote {bs2_path} and {json_path}")
-    echo(f"  EEPROM {usage['eeprom_bytes']} of {usage['eeprom_limit']} bytes, RAM "
-         f"{usage['ram_bytes']} of {usage['ram_limit']} bytes ({usage['source']})")
-    echo(f"  loop period {t['period_ms']:.2f} ms ({t['pulses_per_s']:.2f} loops/s), "
-         f"T_exe {t['t_exe_ms']:.2f} ms")
+    report.result(f"wrote {bs2_path} and {json_path}")
+    report.result(f"  EEPROM {usage['eeprom_bytes']} of {usage['eeprom_limit']} bytes, RAM "
+                  f"{usage['ram_bytes']} of {usage['ram_limit']} bytes ({usage['source']})")
+    report.result(f"  loop period {t['period_ms']:.2f} ms ({t['pulses_per_s']:.2f} loops/s), "
+                  f"T_exe {t['t_exe_ms']:.2f} ms")
     for g in result.record.get("gains", []):
         operation = f"{g['op']} {g['constant']}" + (f" >> {g['shift']}" if g["shift"] else "")
-        echo(f"  {g['name']:4s} {operation:<14s} = {g['represented']:.6g} "
-             f"(wanted {g['value']:.6g}, error {100 * g['rel_error']:.3f} %)")
+        report.result(f"  {g['name']:4s} {operation:<14s} = {g['represented']:.6g} "
+                      f"(wanted {g['value']:.6g}, error {100 * g['rel_error']:.3f} %)")
