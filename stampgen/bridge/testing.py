@@ -1,5 +1,8 @@
 """Links for testing the protocol without a port: scripted bytes, and a virtual Stamp in memory.
 
+A documented testing API (docs/api.md, "Testing API"): shipped with the package so that code
+built on stampgen can test its Stamp sessions without hardware or wall-clock waits.
+
 `MemLink` runs on *virtual* time: a read that would wait jumps the clock to the moment the
 Stamp's byte is due (or to the deadline), so paced sessions are exact and take no wall time.
 """
