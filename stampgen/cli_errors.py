@@ -44,6 +44,7 @@ OPTION_NAMES: dict[str, str] = {
     "distance_cm": "--distance",
     "hold_cycles": "--hold",
     "targets": "--target/--waypoints",
+    "duration_s": "--max-time",
 }
 
 

@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from stampgen.cli_errors import message
 from stampgen.design.reference import Avoidance
-from stampgen.errors import UsageError
+from stampgen.sim.errors import SimValueError
 from stampgen.sim.geometry import Circle
 from stampgen.sim.metrics import summarize
 from stampgen.sim.sweep import PROGRESS_PAIRS, host_trajectory, parse_range, sweep
@@ -73,11 +74,12 @@ def test_target_counts_only_after_the_waypoints() -> None:
 
 
 def test_parse_range() -> None:
-    np.testing.assert_allclose(parse_range("0:10:3", "--k1"), [0.0, 5.0, 10.0])
-    np.testing.assert_allclose(parse_range("2.5", "--k2"), [2.5])
+    np.testing.assert_allclose(parse_range("0:10:3", "k1"), [0.0, 5.0, 10.0])
+    np.testing.assert_allclose(parse_range("2.5", "k2"), [2.5])
     for bad in ("1:2", "a:b:3", "1:2:0", "-1:2:3", "nan"):
-        with pytest.raises(UsageError, match="--k1"):
-            parse_range(bad, "--k1")
+        with pytest.raises(SimValueError, match=f"^k1 {bad!r}: ") as err:
+            parse_range(bad, "k1")
+        assert err.value.name == "k1" and message(err.value).startswith(f"--k1 {bad!r}: ")
 
 
 def test_sweep_grid_orientation_and_k1_zero() -> None:

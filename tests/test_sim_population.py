@@ -13,8 +13,9 @@ import pytest
 from click.testing import CliRunner
 
 from stampgen.cli import main
+from stampgen.cli_errors import exit_code, message
 from stampgen.design.robot import DEFAULT_ROBOT
-from stampgen.errors import UsageError
+from stampgen.sim.errors import SimValueError
 from stampgen.sim.population import (
     ServoTruth,
     Truth,
@@ -112,14 +113,15 @@ def test_truth_file_round_trip_and_errors(tmp_path: Path) -> None:
     assert got is not None and got.wheelbase_cm == 10.2 and got.left.center == 760
     assert got.right == ServoTruth()
     f.write_text("[left]\ncentre = 760\n")
-    with pytest.raises(UsageError, match=r"left.centre: unknown key"):
+    with pytest.raises(SimValueError, match=r"left.centre: unknown key"):
         parse_robot_spec(str(f))
     f.write_text("wheelbase_cm = 40\n")
-    with pytest.raises(UsageError, match=r"wheelbase_cm: must be a number in \[8, 14\]"):
+    with pytest.raises(SimValueError, match=r"wheelbase_cm: must be a number in \[8, 14\]"):
         parse_robot_spec(str(f))
     for bad in ("random:", "random:x", "random:1:raw", "nonesuch.toml"):
-        with pytest.raises(UsageError, match="--robot"):
+        with pytest.raises(SimValueError, match=f"^robot {bad!r}: ") as err:
             parse_robot_spec(bad)
+        assert message(err.value).startswith(f"--robot {bad!r}: ") and exit_code(err.value) == 2
     assert parse_robot_spec("ideal") is None
     assert parse_robot_spec("random:4:uncentred") == draw(4, centred=False)
 

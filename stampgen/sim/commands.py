@@ -418,7 +418,7 @@ def sweep_command(
     if csv_path and plot and same_path(csv_path, plot):
         raise UsageError(f"--csv and --plot both name {csv_path}; give each its own file")
     world = load_world(world_spec)
-    k1s, k2s = parse_range(k1_spec, "--k1"), parse_range(k2_spec, "--k2")
+    k1s, k2s = parse_range(k1_spec, "k1"), parse_range(k2_spec, "k2")
     if stop_radius is None:
         from stampgen.design.plan import BuildOptions
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from stampgen.errors import UsageError
+from stampgen.sim.errors import SimValueError
 from stampgen.sim.loop import SimResult, run_image
 from stampgen.sim.population import draw
 from stampgen.sim.world import World
@@ -41,7 +41,7 @@ def run_population(
 ) -> list[RobotRun]:
     """Run `image` on robots random:seed .. random:seed+n-1 in `world`."""
     if not 1 <= n <= 100_000:
-        raise UsageError(f"--robots must be in [1, 100000], got {n}")
+        raise SimValueError(f"robots must be in [1, 100000], got {n}", name="robots", value=n)
     runs = []
     for i in range(n):
         truth = draw(seed + i, centred=centred)
@@ -105,7 +105,8 @@ def verdict(out: dict[str, Any], min_success: float | None) -> tuple[int, str]:
             return 0, f"ok: all {n} robots reached the target with no collision"
         return 1, f"FAILED: {n - k} of {n} robots did not reach the target with no collision"
     if not (math.isfinite(min_success) and 0.0 <= min_success <= 1.0):
-        raise UsageError(f"--min-success must be a fraction in [0, 1], got {min_success:g}")
+        raise SimValueError(f"min_success must be a fraction in [0, 1], got {min_success:g}",
+                            name="min_success", value=min_success)
     if k >= min_success * n - 1e-9:
         return 0, f"ok: {k} of {n} robots succeeded (at least {min_success:g} of them needed)"
     return 1, (f"FAILED: only {k} of {n} robots succeeded ({k / n:.2f}; --min-success "

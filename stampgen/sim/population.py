@@ -86,7 +86,7 @@ import numpy as np
 
 from stampgen.design.inputs import read_text
 from stampgen.design.robot import PULSE_CENTER, Robot, ServoCurve
-from stampgen.errors import UsageError
+from stampgen.sim.errors import SimValueError
 from stampgen.sim.robot import RobotParams
 
 if sys.version_info >= (3, 11):
@@ -236,7 +236,7 @@ def _num(where: str, value: Any, lo: float, hi: float) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
         math.isfinite(value) and lo <= value <= hi
     ):
-        raise UsageError(f"{where}: must be a number in [{lo:g}, {hi:g}], got {value!r}")
+        raise SimValueError(f"{where}: must be a number in [{lo:g}, {hi:g}], got {value!r}")
     return float(value)
 
 
@@ -249,24 +249,24 @@ def truth_from_mapping(data: dict[str, Any], source: str) -> Truth:
             kw[key] = _num(f"{source}: {key}", value, *_TOP_KEYS[key])
         elif key == "name":
             if not isinstance(value, str):
-                raise UsageError(f"{source}: name: must be a string, got {value!r}")
+                raise SimValueError(f"{source}: name: must be a string, got {value!r}")
             kw[key] = value
         elif key == "seed":
             if isinstance(value, bool) or not isinstance(value, int):
-                raise UsageError(f"{source}: seed: must be an integer, got {value!r}")
+                raise SimValueError(f"{source}: seed: must be an integer, got {value!r}")
             kw[key] = value
         elif key in ("left", "right"):
             if not isinstance(value, dict):
-                raise UsageError(f"{source}: {key}: must be a table")
+                raise SimValueError(f"{source}: {key}: must be a table")
             skw = {}
             for k, v in value.items():
                 if k not in _SERVO_KEYS:
-                    raise UsageError(f"{source}: {key}.{k}: unknown key (allowed: "
-                                     f"{', '.join(sorted(_SERVO_KEYS))})")
+                    raise SimValueError(f"{source}: {key}.{k}: unknown key (allowed: "
+                                        f"{', '.join(sorted(_SERVO_KEYS))})")
                 skw[k] = _num(f"{source}: {key}.{k}", v, *_SERVO_KEYS[k])
             kw[key] = ServoTruth(**skw)
         else:
-            raise UsageError(f"{source}: unknown key {key!r} (allowed: {', '.join(allowed)})")
+            raise SimValueError(f"{source}: unknown key {key!r} (allowed: {', '.join(allowed)})")
     kw.setdefault("name", Path(source).name)
     return Truth(**kw)
 
@@ -274,11 +274,11 @@ def truth_from_mapping(data: dict[str, Any], source: str) -> Truth:
 def load_truth(path: str | Path) -> Truth:
     """Read a truth file (TOML)."""
     p = Path(path)
-    text = read_text(p, "robot file", UsageError)
+    text = read_text(p, "robot file", SimValueError)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise UsageError(f"{p}: not valid TOML: {exc}") from None
+        raise SimValueError(f"{p}: not valid TOML: {exc}") from None
     return truth_from_mapping(data, str(p))
 
 
@@ -308,12 +308,12 @@ def parse_robot_spec(spec: str) -> Truth | None:
         except ValueError:
             seed = None
         if seed is None or seed < 0:
-            raise UsageError(f"--robot {spec!r}: use random:SEED or random:SEED:uncentred "
-                             "with SEED a whole number >= 0")
+            raise SimValueError(f"robot {spec!r}: use random:SEED or random:SEED:uncentred "
+                                "with SEED a whole number >= 0", name="robot", value=spec)
         return draw(seed, centred=len(parts) == 2)
     if not Path(spec).is_file():
-        raise UsageError(f"--robot {spec!r}: not 'ideal', 'random:SEED' or an existing "
-                         "TOML file")
+        raise SimValueError(f"robot {spec!r}: not 'ideal', 'random:SEED' or an existing "
+                            "TOML file", name="robot", value=spec)
     return load_truth(spec)
 
 

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from stampgen.design.reference import Avoidance, simulate
 from stampgen.design.robot import DEFAULT_ROBOT, Robot
-from stampgen.errors import UsageError
+from stampgen.sim.errors import SimValueError
 from stampgen.sim.geometry import clearance
 from stampgen.sim.world import World
 
@@ -42,8 +42,10 @@ _RECORD_EVERY = 4
 _RECORD_EVERY_BOUNDS = 8
 
 
-def parse_range(text: str, option: str) -> NDArray[np.float64]:
-    """'A:B:N' → N evenly spaced values from A to B; 'A' → just A. Gains must be finite and ≥ 0."""
+def parse_range(text: str, name: str) -> NDArray[np.float64]:
+    """'A:B:N' → N evenly spaced values from A to B; 'A' → just A. Gains must be finite and ≥ 0.
+
+    `name` is the gain's (`k1`), for the error's message."""
     parts = text.split(":")
     try:
         if len(parts) == 1:
@@ -56,11 +58,12 @@ def parse_range(text: str, option: str) -> NDArray[np.float64]:
         else:
             raise ValueError
     except ValueError:
-        raise UsageError(
-            f"{option} {text!r}: expected A:B:N (N ≥ 1 values from A to B) or a single value"
-        ) from None
+        raise SimValueError(
+            f"{name} {text!r}: expected A:B:N (N ≥ 1 values from A to B) or a single value",
+            name=name, value=text) from None
     if not np.all(np.isfinite(values)) or np.any(values < 0):
-        raise UsageError(f"{option} {text!r}: gains must be finite and ≥ 0")
+        raise SimValueError(f"{name} {text!r}: gains must be finite and ≥ 0", name=name,
+                            value=text)
     return values
 
 
@@ -117,9 +120,11 @@ def sweep(
     """
     n = len(k1s) * len(k2s)
     if n > MAX_PAIRS:
-        raise UsageError(f"the sweep has {n} pairs; at most {MAX_PAIRS} are allowed")
+        raise SimValueError(f"the sweep has {n} pairs; at most {MAX_PAIRS} are allowed",
+                            value=n)
     if not (math.isfinite(duration_s) and duration_s > 0):
-        raise UsageError(f"--max-time must be a positive number of seconds, got {duration_s:g}")
+        raise SimValueError(f"duration_s must be a positive number of seconds, got "
+                            f"{duration_s:g}", name="duration_s", value=duration_s)
     k1g, k2g = np.meshgrid(k1s, k2s)  # (len(k2), len(k1))
     from stampgen.design.plan import gain_grid
 
