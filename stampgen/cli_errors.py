@@ -45,6 +45,7 @@ OPTION_NAMES: dict[str, str] = {
     "hold_cycles": "--hold",
     "targets": "--target/--waypoints",
     "duration_s": "--max-time",
+    "out_dir": "-o/--output",
 }
 
 

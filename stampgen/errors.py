@@ -10,6 +10,7 @@ Anything that is not a StampgenError is a bug and is allowed to show a traceback
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from typing import Any
 
@@ -19,8 +20,9 @@ class StampgenError(Exception):
 
     `name` is the parameter or field the error is about (`k1`, `link`), when there is one, and
     `value` what it held. The message either starts with the name, or, when it speaks of
-    several (`names`), is a `str.format` template with one `{name}` field each; the command
-    line spells them as options (`--k1`) through :meth:`worded`.
+    several (`names`), is a template with a `{name}` marker for each (values in it go through
+    :func:`literal`, `{{` and `}}` being single braces); the command line spells the names as
+    options (`--k1`) through :meth:`worded`.
     """
 
     def __init__(self, message: str, *, name: str | None = None, value: Any = None,
@@ -29,7 +31,7 @@ class StampgenError(Exception):
         self.value = value
         self.names: tuple[str, ...] = names or ((name,) if name else ())
         self._template = message if names else None
-        super().__init__(message.format_map({n: n for n in names}) if names else message)
+        super().__init__(_fill(message, names, str) if names else message)
 
     @property
     def message(self) -> str:
@@ -40,12 +42,33 @@ class StampgenError(Exception):
         template = getattr(self, "_template", None)
         names = getattr(self, "names", ())
         if template is not None:
-            return template.format_map({n: spell(n) for n in names})
+            return _fill(template, names, spell)
         name = getattr(self, "name", None)
         message = self.message
         if name and message.startswith(name) and message[len(name):][:1] in (" ", ":", ""):
             return spell(name) + message[len(name):]
         return message
+
+
+def literal(text: object) -> str:
+    """`text` for a template message: its braces doubled, so no `{name}` in a value (a path
+    such as `a{link}`) is taken for a marker."""
+    return str(text).replace("{", "{{").replace("}", "}}")
+
+
+_MARKER = re.compile(r"\{\{|\}\}|\{(\w+)\}")
+
+
+def _fill(template: str, names: tuple[str, ...], spell: Callable[[str], str]) -> str:
+    """`{name}` -> spell(name) for the listed names, `{{` / `}}` -> one brace, all else kept."""
+
+    def one(m: re.Match[str]) -> str:
+        token, name = m.group(0), m.group(1)
+        if name is None:
+            return token[0]
+        return spell(name) if name in names else token
+
+    return _MARKER.sub(one, template)
 
 
 class InvalidValue(StampgenError):

@@ -102,3 +102,36 @@ def test_bridge_value_errors_keep_their_cli_wording(tmp_path) -> None:  # type: 
     assert exc.value.name == "link" and "use force to replace it" in exc.value.message
     assert cli_errors.message(exc.value) == (
         f"--link {tmp_path / 'taken'}: a file is already there; use --force to replace it")
+
+
+def test_values_with_braces_do_not_break_a_template(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Only the `{name}` markers are filled in: a path such as `a{b}` stays as it is (with
+    str.format it raised KeyError, a traceback instead of the one-line error)."""
+    from stampgen.bridge.servers import _make_link
+
+    taken = tmp_path / "a{b}{link}"
+    taken.write_text("")
+    with pytest.raises(bridge.BridgeValueError) as exc:
+        _make_link(str(taken), "/dev/null", force=False)
+    assert cli_errors.message(exc.value) == (
+        f"--link {tmp_path}/a{{b}}{{link}}: a file is already there; use --force to replace it")
+
+
+def test_write_build_names_its_parameters(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from stampgen.design.plan import BuildOptions, build, write_build
+
+    result = build(BuildOptions(timing="model"))
+    (tmp_path / f"{result.name}.bs2").mkdir()
+    with pytest.raises(DesignError) as exc:
+        write_build(result, tmp_path)
+    assert exc.value.message.endswith("exists and is not a file; choose another name or out_dir")
+    assert cli_errors.message(exc.value).endswith("choose another --name or -o/--output")
+    assert cli_errors.exit_code(exc.value) == 1
+
+
+def test_literal_braces_in_a_template() -> None:
+    from stampgen.errors import literal
+
+    err = DesignError(f"{literal('x{k1}y{{')}: {{k1}} and {{z}}", names=("k1",))
+    assert err.message == "x{k1}y{{: k1 and {z}"
+    assert cli_errors.message(err) == "x{k1}y{{: --k1 and {z}"

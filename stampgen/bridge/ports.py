@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from stampgen.bridge.errors import BridgeValueError
+from stampgen.errors import literal
 
 ENV_PORT = "STAMPGEN_PORT"
 #: USB serial chips a Boe-Bot is usually connected through.  FTDI (0403) is what Parallax's own
@@ -96,12 +97,12 @@ def choose_port(
     if not likely:
         seen = ", ".join(p.device for p in ports) or "none"
         raise BridgeValueError(
-            f"no Parallax/FTDI adapter found (serial ports: {seen}); give {{port}} "
+            f"no Parallax/FTDI adapter found (serial ports: {literal(seen)}); give {{port}} "
             f"PORT or set {ENV_PORT}", name="port", names=("port",)
         )
     names = ", ".join(p.device for p in likely)
     raise BridgeValueError(
-        f"several likely Stamp ports ({names}); choose one with {{port}} PORT or set "
+        f"several likely Stamp ports ({literal(names)}); choose one with {{port}} PORT or set "
         f"{ENV_PORT}", name="port", names=("port",)
     )
 

@@ -30,6 +30,7 @@ from typing import Any
 from stampgen.bridge.errors import BridgeError, BridgeValueError
 from stampgen.bridge.telnet import MAX_SUBNEG, ComPortServer, escape, refusal
 from stampgen.bridge.virtual import VirtualStamp
+from stampgen.errors import literal
 
 Say = Callable[[str], None]
 #: Bytes kept for a host that is not reading before the oldest are dropped.
@@ -157,7 +158,7 @@ def _make_link(link: str, target: str, force: bool) -> None:
     except FileExistsError:
         what = "a symlink" if os.path.islink(link) else "a file"
         raise BridgeValueError(
-            f"{{link}} {link}: {what} is already there; use {{force}} to replace it",
+            f"{{link}} {literal(link)}: {what} is already there; use {{force}} to replace it",
             name="link", value=link, names=("link", "force")) from None
     except OSError as exc:
         raise BridgeValueError(

@@ -47,7 +47,7 @@ from stampgen.design.inputs import load_json, read_text
 from stampgen.design.render import is_template_file, render, template_info, template_stem
 from stampgen.design.robot import DEFAULT_ROBOT, Robot
 from stampgen.design.vmtiming import measure_passes
-from stampgen.errors import StampgenError
+from stampgen.errors import StampgenError, literal
 from stampgen.files import refuse_same_file, write_atomic
 from stampgen.pbasic import PBasicError, Program, tokenize
 
@@ -803,13 +803,15 @@ def write_build(result: Build, out_dir: str | Path,
     """
     folder = Path(out_dir)
     if folder.exists() and not folder.is_dir():
-        raise StampgenError(f"{folder}: not a folder (-o/--output names the folder to write "
-                            "NAME.bs2 and NAME.json into; it is created if missing)")
+        raise DesignError(f"{literal(folder)}: not a folder ({{out_dir}} names the folder to write "
+                          "NAME.bs2 and NAME.json into; it is created if missing)",
+                          name="out_dir", value=str(folder), names=("out_dir",))
     json_path, bs2_path = folder / f"{result.name}.json", folder / f"{result.name}.bs2"
     refuse_same_file([("build output", json_path), ("build output", bs2_path)], inputs)
     for target in (json_path, bs2_path):
         if target.exists() and not target.is_file():
-            raise StampgenError(f"{target}: exists and is not a file; choose another --name or -o")
+            raise DesignError(f"{literal(target)}: exists and is not a file; choose another "
+                              "{name} or {out_dir}", value=str(target), names=("name", "out_dir"))
     old_json = json_path.read_bytes() if json_path.is_file() else None
     write_atomic(json_path, json.dumps(result.record, indent=2) + "\n")
     try:
