@@ -137,7 +137,10 @@ def load_project(path: Path, commands: dict[str, Any]) -> Project:
         for command, pname in targets.items():
             if command not in commands:
                 continue
-            param = next(p for p in commands[command].params if p.name == pname)
+            param = next((p for p in commands[command].params if p.name == pname), None) \
+                or _param(commands[command], pname)  # by its option name (sweep's --world)
+            if param is None:  # pragma: no cover - SHARED_KEYS names an option that is gone
+                continue
             project.settings.append(_setting(path, command, param, value, lines.key(key, None),
                                              key))
     # a [command] table is more specific than a shared key: it wins, whatever the order
@@ -179,6 +182,11 @@ def _setting(path: Path, command: str, param: Any, value: Any, line: int, key: s
                                    and not param.multiple):
         raise UsageError(f"{where}: must be a single value, got {type(value).__name__}")
     try:
+        if param.multiple:  # a repeatable option (sweep --world): one value or a list of them
+            items = value if isinstance(value, list) else [value]
+            converted = tuple(_anchor(path, param, param.type.convert(v, param, None))
+                              for v in items)
+            return Setting(command, param.name, converted, line, key)
         if param.nargs != 1 and not param.multiple:
             if not isinstance(value, list) or len(value) != param.nargs:
                 raise click.BadParameter(f"must be a list of {param.nargs} values")
@@ -189,14 +197,21 @@ def _setting(path: Path, command: str, param: Any, value: Any, line: int, key: s
             converted = param.type.convert(value, param, None)
     except click.BadParameter as exc:
         raise UsageError(f"{where} = {value!r}: {exc.message}") from None
+    return Setting(command, param.name, _anchor(path, param, converted), line, key)
+
+
+def _anchor(path: Path, param: Any, converted: Any) -> Any:
+    """A relative path in the project file is relative to the file's folder."""
+    import click
+
     if isinstance(param.type, click.Path) and isinstance(converted, str):
         if not Path(converted).is_absolute():
             converted = str(path.parent / converted)
-    elif param.name in ("world", "calibration") and isinstance(converted, str):
+    elif param.name in ("world", "worlds", "calibration") and isinstance(converted, str):
         local = path.parent / converted  # a world may be a bundled name or a file
         if not Path(converted).is_absolute() and local.exists():
             converted = str(local)
-    return Setting(command, param.name, converted, line, key)
+    return converted
 
 
 class _KeyLines:

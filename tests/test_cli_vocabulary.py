@@ -68,7 +68,9 @@ def test_read_input_tells_missing_from_unreadable(tmp_path: Path,
     monkeypatch.setattr(Path, "read_bytes", denied)
     with pytest.raises(StampgenError) as info:
         read_input(tmp_path / "f")
-    assert info.value.exit_code == 1
+    from stampgen.cli_errors import exit_code
+
+    assert exit_code(info.value) == 1
     assert info.value.message == f"{tmp_path / 'f'}: cannot read (Permission denied)"
 
 

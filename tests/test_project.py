@@ -49,7 +49,7 @@ def test_a_command_table_wins_over_a_shared_key_whatever_the_order(project: Path
     rows = {(r["command"], r["option"]): r for r in json.loads(out)["settings"]}
     assert rows["simulate", "--world"]["value"] == "square_obstacle"
     assert rows["simulate", "--world"]["source"] == f"{project.resolve()}:3"  # after line 1
-    assert rows["sweep", "--world"]["value"] == "square"
+    assert rows["sweep", "--world"]["value"] == ["square"]  # sweep takes several worlds
     assert rows["sweep", "--world"]["source"] == f"{project.resolve()}:1"
 
 

@@ -17,6 +17,7 @@ from stampgen.bridge import protocol
 from stampgen.bridge.session import ProgressBar, Timeouts
 from stampgen.errors import StampgenError, UsageError
 from stampgen.files import read_input, refuse_same_file
+from stampgen.report import Reporter
 from stampgen.verbosity import detail, quiet, say, verbose
 
 
@@ -25,7 +26,7 @@ def _note(text: str) -> None:
 
 
 def _trace(enabled: bool):  # type: ignore[no-untyped-def]
-    return (lambda text: click.echo(text, err=True)) if enabled else None
+    return Reporter.click(tracing=True).trace if enabled else None
 
 
 def _device(port: str | None, directive: str | None = None) -> str:
@@ -151,7 +152,9 @@ def _load(program: str, stamp: str | None):  # type: ignore[no-untyped-def]
         except OSError:
             source = ""  # gone since: the first line alone
         click.echo(format_error(program, source, err), err=True)
-        sys.exit(err.exit_code)
+        from stampgen.cli_errors import exit_code
+
+        sys.exit(exit_code(err))
 
 
 def identify(port: str | None, retries: int, id_timeout: float, trace: bool,
@@ -344,7 +347,7 @@ def virtual_stamp(
     else:
         # The RFC 2217 server talks to the Stamp through a bs2sim:// port object (DTR, BREAK).
         name = f"rfc2217-server-{os.getpid()}"
-        protocol_bs2sim._SHARED[name] = stamp
+        protocol_bs2sim.stamps.register(name, stamp)
         servers.serve_rfc2217(
             f"bs2sim://{name}",
             address,

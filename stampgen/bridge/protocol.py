@@ -78,7 +78,8 @@ def model_by_name(name: str) -> Model:
         if model.name.lower() == name.strip().lower():
             return model
     allowed = ", ".join(m.name for m in MODELS)
-    raise errors.BridgeError(f"unknown Stamp model {name!r} (allowed: {allowed})", exit_code=2)
+    raise errors.BridgeValueError(f"unknown Stamp model {name!r} (allowed: {allowed})",
+                                  value=name)
 
 
 def model_by_module(module: int | str) -> Model:
@@ -88,7 +89,7 @@ def model_by_module(module: int | str) -> Model:
     for model in MODELS:
         if model.module == module:
             return model
-    raise errors.BridgeError(f"unknown target module code {module}", exit_code=2)
+    raise errors.BridgeValueError(f"unknown target module code {module}", value=module)
 
 
 def bs2_challenge_reply(byte: int) -> int:
@@ -280,22 +281,32 @@ def identify(
     models: Sequence[Model] = MODELS,
     on_retry: Callable[[int, BridgeFailure], None] | None = None,
 ) -> Identity:
-    """Probe every model (each after its own reset), `attempts` rounds; raise the diagnosis."""
-    failure: BridgeFailure | None = None
-    for attempt in range(1, max(1, attempts) + 1):
-        probes: list[Probe] = []
-        for model in probe_order(target, models):
-            result = probe(link, model, timeout)
-            if result.identity is not None:
-                return result.identity
-            probes.append(result)
-            if result.status is ProbeStatus.NO_ECHO and not result.junk:
-                break  # the echo is a resistor: no echo for one model means none for any
-        failure = diagnose(probes)
-        if on_retry is not None and attempt < attempts:
-            on_retry(attempt, failure)
-    assert failure is not None
-    raise failure.error
+    """Probe every model (each after its own reset), `attempts` rounds (at least one); raise
+    the last round's diagnosis."""
+    outcome = _probe_round(link, target, models, timeout)
+    for attempt in range(1, attempts):
+        if isinstance(outcome, Identity):
+            return outcome
+        if on_retry is not None:
+            on_retry(attempt, outcome)
+        outcome = _probe_round(link, target, models, timeout)
+    if isinstance(outcome, Identity):
+        return outcome
+    raise outcome.error
+
+
+def _probe_round(link: Link, target: Model | None, models: Sequence[Model],
+                 timeout: float) -> Identity | BridgeFailure:
+    """One round: each model in turn until one answers (its identity), else the diagnosis."""
+    probes: list[Probe] = []
+    for model in probe_order(target, models):
+        result = probe(link, model, timeout)
+        if result.identity is not None:
+            return result.identity
+        probes.append(result)
+        if result.status is ProbeStatus.NO_ECHO and not result.junk:
+            break  # the echo is a resistor: no echo for one model means none for any
+    return diagnose(probes)
 
 
 @dataclass(frozen=True)
@@ -389,10 +400,10 @@ def download(
     total_bytes = len(packets) * PACKET_SIZE
     if identity.model.slots:
         if not 0 <= slot < identity.model.slots:
-            raise errors.BridgeError(
+            raise errors.BridgeValueError(
                 f"slot {slot} out of range for the {identity.model.name} "
                 f"(0..{identity.model.slots - 1})",
-                exit_code=2,
+                name="slot", value=slot,
             )
         link.write(bytes([slot]))
         echo = link.read(1, timeout)

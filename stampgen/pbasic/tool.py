@@ -11,7 +11,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from stampgen.errors import StampgenError, UsageError
+from stampgen.errors import InvalidValue, StampgenError, UsageError
 from stampgen.files import read_input, refuse_same_file, same_path, write_atomic
 from stampgen.pbasic import PBasicError, Program, tokenize
 from stampgen.pbasic.program import (
@@ -173,7 +173,7 @@ def run_tokenize(
                                row if as_json else None, inputs=sources)
         except StampgenError as exc:  # unreadable source, unwritable output: go on with the rest
             echo_err(f"stampgen: error: {exc.message}")
-            code = max(code, exc.exit_code)
+            code = max(code, 2 if isinstance(exc, InvalidValue) else 1)  # as the CLI maps it
             row["error"] = {"message": exc.message}
             ok = True  # counted already
         if not ok:

@@ -16,7 +16,8 @@ from pathlib import Path
 
 from stampgen.design.robot import DEFAULT_ROBOT
 from stampgen.errors import StampgenError
-from stampgen.sim.commands import build_firmware, plot_run, report
+from stampgen.sim.commands import plot_run, report
+from stampgen.sim.firmware import build_firmware
 from stampgen.sim.loop import run_image
 from stampgen.sim.robot import RobotParams
 from stampgen.sim.world import load_world
@@ -73,8 +74,10 @@ def main(argv: list[str] | None = None) -> int:
         for line in make_figures(args[0] if args else "docs"):
             print(line)
     except StampgenError as exc:
-        print(f"stampgen: error: {exc.message}", file=sys.stderr)
-        return exc.exit_code
+        from stampgen import cli_errors
+
+        print(f"stampgen: error: {cli_errors.message(exc)}", file=sys.stderr)
+        return cli_errors.exit_code(exc)
     return 0
 
 

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from stampgen.design.robot import DEFAULT_ROBOT, Robot
-from stampgen.errors import StampgenError, UsageError
+from stampgen.errors import Interrupted, StampgenError, UsageError
 from stampgen.files import write_atomic
 from stampgen.sim.executor import Executor
 from stampgen.sim.world import World
@@ -576,7 +576,7 @@ def fleet_command(
     except KeyboardInterrupt:
         saved = f"finished runs are saved in {csv_path}: continue with --resume" if csv_path \
             else "nothing saved (no --csv)"
-        raise StampgenError(f"interrupted; {saved}", exit_code=130) from None
+        raise Interrupted(f"interrupted; {saved}") from None
     if plot:
         plot_success(plot, result)
     out = summary(result, top)

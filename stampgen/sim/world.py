@@ -46,7 +46,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from stampgen.errors import StampgenError
+from stampgen.errors import InvalidValue, StampgenError
 from stampgen.sim.geometry import (
     Circle,
     Point,
@@ -65,6 +65,11 @@ else:  # pragma: no cover - exercised on 3.10 only
 
 class WorldError(StampgenError):
     """A world file that cannot be read or does not describe a usable world."""
+
+
+class MissingWorld(InvalidValue, WorldError):
+    """A world that is neither a file nor a bundled world: a bad argument, as a missing file is
+    for every command."""
 
 
 @dataclass(frozen=True)
@@ -166,10 +171,9 @@ def load_world(spec: str | Path) -> World:
         candidate = folder / f"{name}{ext}"
         if candidate.is_file():
             return parse_world(candidate.read_bytes(), f"{name}{ext}", json_format=ext == ".json")
-    raise WorldError(  # a missing input file: exit 2, as for every command
+    raise MissingWorld(  # a missing input file: exit 2, as for every command
         f"{spec}: no such file, and not a bundled world "
-        f"(bundled: {', '.join(bundled_worlds())})",
-        exit_code=2,
+        f"(bundled: {', '.join(bundled_worlds())})"
     )
 
 
