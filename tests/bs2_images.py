@@ -416,6 +416,6 @@ def oc_known() -> frozenset[int]:
 
 def _arity(op: int) -> int:
     """Values the opcode takes from the stack (the smallest layout the decoder accepts)."""
-    from stampgen.vm.decode import _ARITY
+    from stampgen.vm.instructions import BS2
 
-    return _ARITY[op][0]
+    return BS2[op].arity[0]

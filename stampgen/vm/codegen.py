@@ -26,8 +26,8 @@ from stampgen.vm.decode import (
     Instr,
     Item,
     Stream,
-    _static_values,
     decode_at,
+    static_values,
 )
 from stampgen.vm.timing import instruction_cost
 
@@ -502,7 +502,7 @@ class BlockCompiler:
         parts: list[str] = []  # Python expressions of bytes-like pieces
         lit = bytearray()
         for e in ins.fields[0]:
-            vals = _static_values(e)
+            vals = static_values(e)
             nodes = self.inline(e, lines)
             if len(nodes) == 1:
                 if nodes[0][0] == "c":

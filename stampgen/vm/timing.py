@@ -16,55 +16,31 @@ The numbers are fitted to the published measurements (semantics.md §6.1):
 * Serial output adds 10 bit periods per byte (1.04 ms at 9600 baud) on top of the per-item cost.
 
 Durations that an instruction's arguments select (PAUSE ms, PULSOUT 2 µs units, FREQOUT ms, NAP,
-SLEEP, PWM cycles, serial bytes) are added by the executor at run time.
+SLEEP, PWM cycles, serial bytes) are added by the executor at run time. The per-opcode numbers
+are the `base_us` of each entry in stampgen.vm.instructions.
 """
 
 from __future__ import annotations
 
-from stampgen.pbasic import opcodes as oc
+from stampgen.vm.instructions import BS2, DEFAULT_US, InstructionSet
 
 #: µs per expression item read from the EEPROM (pushed or inline)
 ITEM_US = 40
 
-#: fixed µs per opcode; instructions not listed cost DEFAULT_US
-BASE_US: dict[int, int] = {
-    oc.OP_END: 100,
-    oc.OP_STOP: 100,
-    oc.OP_DONE: 100,
-    oc.OP_HIGH: 100,
-    oc.OP_LOW: 100,
-    oc.OP_TOGGLE: 100,
-    oc.OP_INPUT: 100,
-    oc.OP_OUTPUT: 100,
-    oc.OP_REVERSE: 100,
-    oc.OP_GOTO: 320,
-    oc.OP_GOSUB: 360,
-    oc.OP_RETURN: 300,
-    oc.OP_IF: 250,
-    oc.OP_NEXT: 380,
-    oc.OP_BRANCH: 300,
-    oc.OP_LOOKUP: 250,
-    oc.OP_LOOKDOWN: 250,
-    oc.OP_RANDOM: 200,
-    oc.OP_READ: 470,
-    oc.OP_WRITE: 5920,
-    oc.OP_PAUSE: 380,
-    oc.OP_PULSOUT: 220,
-    oc.OP_PULSIN: 250,
-    oc.OP_RCTIME: 250,
-    oc.OP_COUNT: 250,
-    oc.OP_FREQOUT1: 260,
-    oc.OP_FREQOUT2: 260,
-    oc.OP_SEROUT_NOFLOW: 200,
-    oc.OP_SEROUT_FLOW: 200,
-    oc.OP_SERIN_NOFLOW: 300,
-    oc.OP_SERIN_FLOW: 300,
-    oc.OP_NAP: 200,
-    oc.OP_SLEEP: 200,
-}
-DEFAULT_US = 300
+#: fixed µs per opcode: each instruction's `base_us` in the instruction table (DEFAULT_US where
+#: it gives none)
+BASE_US: dict[int, int] = {op: spec.base_us for op, spec in BS2.items()}
 
 
 def instruction_cost(op: int, nitems: int) -> int:
     """Fetch-and-dispatch time of one instruction, without its argument-selected duration."""
     return BASE_US.get(op, DEFAULT_US) + ITEM_US * nitems
+
+
+def table_cost(table: InstructionSet, op: int, nitems: int) -> int:
+    """`instruction_cost` in a variant's instruction table."""
+    spec = table.get(op)
+    return (DEFAULT_US if spec is None else spec.base_us) + ITEM_US * nitems
+
+
+__all__ = ["BASE_US", "DEFAULT_US", "ITEM_US", "instruction_cost", "table_cost"]
