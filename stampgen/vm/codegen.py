@@ -29,12 +29,19 @@ from stampgen.vm.decode import (
     decode_at,
     static_values,
 )
-from stampgen.vm.timing import instruction_cost
+from stampgen.vm.instructions import (
+    BS2,
+    CRASH_PC,
+    END_PC,
+    MAX_ELIF,
+    PYCMP,
+    STOP_PC,
+    WAIT_PC,
+    Args,
+    InstructionSet,
+)
+from stampgen.vm.timing import table_cost
 
-END_PC = 16384  # END reached
-STOP_PC = 16385  # STOP reached
-WAIT_PC = 16386  # waiting for serial input
-CRASH_PC = 16387  # reached code that a WRITE made undecodable
 N_PCS = 16388
 N_ADDRESSES = 16384  # real code addresses: 0 .. N_ADDRESSES - 1
 
@@ -45,8 +52,6 @@ SERIN_OPS = (oc.OP_SERIN_NOFLOW, oc.OP_SERIN_FLOW)
 #: retried from their own address: each starts a block and leaves it through its helper
 WAITING_OPS = (*SERIN_OPS, oc.OP_SEROUT_FLOW)
 
-_PYCMP = {oc.GE: ">=", oc.LE: "<=", oc.EQ: "==", oc.NE: "!=", oc.GT: ">", oc.LT: "<"}
-_MASKS = (1, 15, 255, 0xFFFF)
 _T_WORD = re.compile(r"\bt\b")
 _TIMED = re.compile(r"t(, _\w+)* \+?= ")  # a line that advances the clock by a run-time duration
 
@@ -55,9 +60,6 @@ _TIMED = re.compile(r"t(, _\w+)* \+?= ")  # a line that advances the clock by a 
 #: computed into temporaries first: Python refuses 200 nested parentheses ("too many nested
 #: parentheses") and a node adds up to 3; `val` also recurses once per level.
 MAX_DEPTH = 32
-#: LOOKDOWN lists longer than this compile to flat `if`s instead of one if/elif chain, which
-#: Python's compiler nests once per `elif` (a 2 KB image can hold about 1,800 items)
-MAX_ELIF = 256
 
 # Expression nodes are tuples: ('c', value) constant, ('r', size, addr) variable read,
 # ('ri', size, base, index, depth) indexed read, ('u', op, a, depth), ('b', op, a, b, depth),
@@ -90,7 +92,7 @@ def _below_16(n: tuple) -> bool:
 def _boolish(n: tuple) -> bool:
     """True when the node can only be 0 or $FFFF (a comparison and logic over comparisons)."""
     if n[0] == "b":
-        if n[1] in _PYCMP:
+        if n[1] in PYCMP:
             return True
         if n[1] in (oc.AND, oc.OR, oc.XOR):
             return _boolish(n[2]) and _boolish(n[3])
@@ -155,8 +157,9 @@ class Block:
 class BlockCompiler:
     """Generates and compiles the Python source of blocks for one Machine."""
 
-    def __init__(self, env: dict) -> None:
+    def __init__(self, env: dict, table: InstructionSet = BS2) -> None:
         self.env = env  # globals of the generated code (RAM, EEPROM, helpers)
+        self.table = table  # the emitters and costs of the instructions
         self.tmp = 0
 
     # ---- expressions ----------------------------------------------------------------------
@@ -257,8 +260,8 @@ class BlockCompiler:
         op, an, bn = n[1], n[2], n[3]
         a, b = self.val(an), self.val(bn)
         bc = bn[1] if bn[0] == "c" else None
-        if op in _PYCMP:
-            return f"(65535 if {a} {_PYCMP[op]} {b} else 0)"
+        if op in PYCMP:
+            return f"(65535 if {a} {PYCMP[op]} {b} else 0)"
         simple = {oc.AND: "&", oc.OR: "|", oc.XOR: "^"}
         if op in simple:
             return f"({a} {simple[op]} {b})"
@@ -302,8 +305,8 @@ class BlockCompiler:
 
     def cond(self, n: tuple) -> str:
         """Python truth expression for an IF condition (non-zero = true)."""
-        if n[0] == "b" and n[1] in _PYCMP:
-            return f"({self.val(n[2])} {_PYCMP[n[1]]} {self.val(n[3])})"
+        if n[0] == "b" and n[1] in PYCMP:
+            return f"({self.val(n[2])} {PYCMP[n[1]]} {self.val(n[3])})"
         if n[0] == "b" and n[1] in (oc.AND, oc.OR, oc.XOR) and _boolish(n):
             a, b = self.cond(n[2]), self.cond(n[3])
             word = {oc.AND: "and", oc.OR: "or", oc.XOR: "!="}[n[1]]
@@ -332,170 +335,12 @@ class BlockCompiler:
         the condition holds, else fall through), ('dyn', python_address), ('halt', pc) or
         ('serin', python_call) (SERIN / flow-controlled SEROUT: the helper returns the next
         address and time). `lines` may hold ('exit_if', condition, addr) markers: leave the
-        block for addr when the condition holds.
+        block for addr when the condition holds. The Python itself is the instruction table's
+        emitter's (stampgen.vm.instructions).
         """
         stack: list = []
         self.run_items(ins.pushes, stack, lines)
-        real_args = [self.val(n) for n in stack]
-        # a stack that holds fewer values than the opcode takes (only in code damaged by a WRITE)
-        # reads zeros, so arguments are taken from the top with negative indexes
-        args = ["0"] * 8 + real_args
-        op, f, nxt = ins.op, ins.fields, ins.end
-        if op == oc.OP_DONE:
-            return None
-        if op == oc.OP_END:
-            return ("halt", END_PC)
-        if op == oc.OP_STOP:
-            return ("halt", STOP_PC)
-        if op == oc.OP_GOTO:
-            return ("goto", f[0])
-        if op == oc.OP_GOSUB:
-            lines.append(f"S[SP[0] & 3] = {f[0]}; SP[0] += 1")
-            return ("gosub", f[0], f[1])
-        if op == oc.OP_RETURN:
-            return ("return",)
-        if op == oc.OP_IF:
-            c = self.cond(stack[-1]) if stack else "0"
-            return ("cond", c, f[0])
-        if op == oc.OP_NEXT:
-            end, start = args[-2], args[-1]
-            cs = self.inline(f[0], lines)
-            cnt, step = self.val(cs[-2]), self.val(cs[-1])
-            size = f[1][-1].size
-            m = _MASKS[size]
-            vm = "_v" if m == 0xFFFF else f"(_v & {m})"
-            if end.isdigit() and start.isdigit():  # constant bounds: direction known now
-                e, s = int(end), int(start)
-                sign = "+" if s <= e else "-"
-                lines.append(f"_v = ({cnt} {sign} {step}) & 65535")
-                self.store(f[1], "_v", lines)
-                return ("cond", f"{min(s, e)} <= {vm} <= {max(s, e)}", f[2])
-            lines.append(f"_e = {end}; _s = {start}; _c = {cnt}; _st = {step}")
-            lines.append("_v = ((_c + _st) if _s <= _e else (_c - _st)) & 65535")
-            self.store(f[1], "_v", lines)
-            inside = f"(_s <= {vm} <= _e if _s <= _e else _e <= {vm} <= _s)"
-            return ("cond", inside, f[2])
-        if op == oc.OP_BRANCH:
-            targets = f[0]
-            lines.append(f"_i = {args[-1]}")
-            return ("dyn", f"({targets!r}[_i] if _i < {len(targets)} else {nxt})")
-        if op == oc.OP_LOOKUP:
-            vals = [self.val(self.inline(e, lines)[-1]) for e in f[0]]
-            lines.append(f"_i = {args[-1]}")
-            lines.append(f"if _i < {len(vals)}:")
-            body: list[str] = []
-            self.store(f[1], f"({', '.join(vals)},)[_i]", body)
-            lines.extend("    " + b for b in body)
-            return None
-        if op == oc.OP_LOOKDOWN:
-            cmp, exprs, wr = f
-            vals = [self.val(self.inline(e, lines)[-1]) for e in exprs]
-            # an if/elif chain: items compared in order, the first match stored, and nothing
-            # allocated (no tuple, no iterator) when it runs
-            lines.append(f"_x = {args[-1]}")
-            pycmp = _PYCMP.get(cmp, "==")
-            if len(vals) > MAX_ELIF:  # flat: the first match is kept, later items not compared
-                lines.append("_k = -1")
-                lines.append(f"if _x {pycmp} {vals[0]}: _k = 0")
-                lines.extend(f"if _k < 0 and _x {pycmp} {v}: _k = {k}"
-                             for k, v in enumerate(vals) if k)
-                lines.append("if _k >= 0:")
-                body = []
-                self.store(wr, "_k", body)
-                lines.extend("    " + b for b in body)
-                return None
-            for k, v in enumerate(vals):
-                lines.append(f"{'elif' if k else 'if'} _x {pycmp} {v}:")
-                body = []
-                self.store(wr, str(k), body)
-                lines.extend("    " + b for b in body)
-            return None
-        if op == oc.OP_RANDOM:
-            self.store(f[0], f"RND({args[-1]})", lines)
-            return None
-        if op == oc.OP_READ:
-            self.store(f[1], f"ee[{args[-1]} & 2047]", lines)
-            return None
-        if op == oc.OP_WRITE:
-            # the byte and the write count inline; the helper only when the byte changes, and
-            # the block is left at once if that changed compiled code
-            lines.append(f"_l = {args[-1]} & 2047; _w = {args[-2]} & 255; EW[_l] += 1")
-            lines.append(("exit_if", "ee[_l] != _w and WRITE(_l, _w)", nxt))
-            return None
-        if op == oc.OP_PAUSE:
-            lines.append(f"t += {args[-1]} * 1000")
-            return None
-        pin_ops = {
-            oc.OP_HIGH: "HIGH", oc.OP_LOW: "LOW", oc.OP_TOGGLE: "TOGGLE", oc.OP_INPUT: "INPUT",
-            oc.OP_OUTPUT: "OUTPUT", oc.OP_REVERSE: "REVERSE",
-        }
-        if op in pin_ops:
-            lines.append(f"PINOP(t, {args[-1]}, {pin_ops[op]!r})")
-            return None
-        if op == oc.OP_PULSOUT:
-            lines.append(f"t = PULSOUT(t, {args[-1]}, {args[-2]})")
-            return None
-        if op in (oc.OP_PULSIN, oc.OP_RCTIME, oc.OP_COUNT):
-            name = {oc.OP_PULSIN: "PULSIN", oc.OP_RCTIME: "RCTIME", oc.OP_COUNT: "COUNT"}[op]
-            lines.append(f"t, _v = {name}(t, {args[-1]}, {args[-2]})")
-            self.store(f[0], "_v", lines)
-            return None
-        if op in (oc.OP_FREQOUT1, oc.OP_FREQOUT2):
-            f2 = args[-1] if op == oc.OP_FREQOUT2 else "0"
-            pin, dur, f1 = (args[-4:-1] if op == oc.OP_FREQOUT2 else args[-3:])
-            lines.append(f"t = FREQOUT(t, {pin}, {dur}, {f1}, {f2})")
-            return None
-        if op == oc.OP_DTMFOUT:
-            keys = [self.val(self.inline(e, lines)[-1]) for e in f[0]]
-            lines.append(f"t = DTMF(t, {args[-3]}, {args[-1]}, {args[-2]}, ({', '.join(keys)},))")
-            return None
-        if op == oc.OP_XOUT:
-            pairs = []
-            for e in f[0]:
-                vs = self.inline(e, lines)
-                pairs.append(f"({self.val(vs[-2])}, {self.val(vs[-1])})")
-            lines.append(f"t = XOUT(t, {args[-2]}, {args[-1]}, ({', '.join(pairs)},))")
-            return None
-        if op == oc.OP_PWM:
-            lines.append(f"t = PWM(t, {args[-1]}, {args[-3]}, {args[-2]})")
-            return None
-        if op in (oc.OP_NAP, oc.OP_SLEEP):
-            name = "NAP" if op == oc.OP_NAP else "SLEEP"
-            lines.append(f"t = {name}(t, {args[-1]})")
-            return None
-        if op == oc.OP_SEROUT_NOFLOW:
-            data = self.serout_data(ins, lines)
-            pace = args[-3] if len(real_args) >= 3 else "0"
-            lines.append(f"t = SEROUT(t, {args[-1]}, {args[-2]}, {pace}, {data})")
-            return None
-        if op == oc.OP_SEROUT_FLOW:
-            data = self.serout_data(ins, lines)
-            return ("serin", f"SEROUTF(t, {ins.addr}, ({', '.join(real_args)},), {data})")
-        if op == oc.OP_SHIFTOUT:
-            pairs = []
-            for e in f[0]:
-                vs = self.inline(e, lines)
-                pairs.append(f"({self.val(vs[-2])}, {self.val(vs[-1])})")
-            lines.append(
-                f"t = SHIFTOUT(t, {args[-2]}, {args[-1]}, {args[-3]}, ({', '.join(pairs)},))"
-            )
-            return None
-        if op == oc.OP_SHIFTIN:
-            counts = [self.val(self.inline(e, lines)[-2]) for e, _ in f[0]]
-            lines.append(
-                f"t, _vs = SHIFTIN(t, {args[-2]}, {args[-1]}, {args[-3]}, ({', '.join(counts)},))"
-            )
-            for k, (_, wr) in enumerate(f[0]):
-                self.store(wr, f"_vs[{k}]", lines)
-            return None
-        if op == oc.OP_BUTTON:
-            down, delay, rate, target, ws, pin = args[-6:]
-            lines.append(f"t, _w, _b = BUTTON(t, {pin}, {down}, {delay}, {rate}, {ws}, {target})")
-            self.store(f[0], "_w", lines)
-            return ("cond", "_b", f[1])
-        if op in SERIN_OPS:
-            return ("serin", f"SERIN(t, {ins.addr}, ({', '.join(real_args)},))")
-        raise AssertionError(op)
+        return self.table[ins.op].emit(self, ins, Args(stack, [self.val(n) for n in stack]), lines)
 
     def serout_data(self, ins: Instr, lines: list[str]) -> str:
         """Python expression of the bytes a SEROUT / DEBUG output sequence sends."""
@@ -585,7 +430,7 @@ class BlockCompiler:
                 exit_to(pos)
                 break
             try:
-                ins = decode_at(stream, pos)
+                ins = decode_at(stream, pos, self.table)
             except DecodeError:
                 if done == 0:
                     raise
@@ -599,7 +444,7 @@ class BlockCompiler:
             how = self.instruction(ins, lines)
             done += 1
             low_bit = max(low_bit, ins.end)
-            cost = instruction_cost(ins.op, ins.nitems)
+            cost = table_cost(self.table, ins.op, ins.nitems)
             texts = [x if isinstance(x, str) else x[1] for x in lines]
             if how is not None and how[0] in ("cond", "dyn", "serin"):
                 texts.append(how[1])
@@ -671,3 +516,8 @@ class BlockCompiler:
         ns: dict = {}
         exec(code, self.env, ns)
         return ns["_block"]
+
+
+__all__ = ["CRASH_PC", "END_PC", "MAX_BLOCK", "MAX_DEPTH", "MAX_ELIF", "N_ADDRESSES", "N_PCS",
+           "STOP_PC", "WAIT_PC", "WAITING_OPS", "Block", "BlockCompiler", "read_code",
+           "write_code"]
