@@ -21,6 +21,7 @@ from stampgen.pbasic import opcodes as oc
 from stampgen.vm import Machine, StopReason, VMError, codegen, emulate, machine
 from stampgen.vm.devices import EventLog
 from stampgen.vm.ops import format_number
+from stampgen.vm.pins import PinIO
 
 HEAD = "' {$STAMP BS2}\n' {$PBASIC 2.5}\nx VAR Word\n"
 W0 = 3  # RAM word of the first Word variable
@@ -277,8 +278,8 @@ def test_count_pulsin_rctime_skip_sampling_when_no_device_drives_a_pin(
     # `stampgen emulate` always attaches its DEBUG printer, a device that drives no pin; COUNT
     # 0, 65535 sampled it every 4 µs: 16 million calls, a dozen wall seconds, to read 0
     calls = []
-    real = Machine._sample
-    monkeypatch.setattr(Machine, "_sample", lambda self, t, pin: calls.append(t) or real(
+    real = PinIO.sample
+    monkeypatch.setattr(PinIO, "sample", lambda self, t, pin: calls.append(t) or real(
         self, t, pin))
     src = HEAD + "COUNT 0, 65535, x\nDEBUG DEC x\nPULSIN 1, 1, x\nDEBUG DEC x\n" \
         "RCTIME 2, 0, x\nDEBUG DEC x, DEC INS\n"
