@@ -11,6 +11,10 @@ keep the robot driving for the whole 60 s:
 
 A third line, for comparison and without a goal, runs RBB's IR roaming program (golden
 corpus) in the walled box: two IR bursts per loop and a turn every few loops.
+
+Each mission is timed cold (the process-wide compiled-code cache cleared before the run:
+compile included) and warm (its blocks already compiled, as in a sweep); the goal is held to
+the cold figure.
 Run: python bench/bench_sim.py [--repeat N] [--profile]
 """
 
@@ -33,6 +37,7 @@ from stampgen.sim.commands import build_firmware  # noqa: E402
 from stampgen.sim.geometry import Circle  # noqa: E402
 from stampgen.sim.loop import run_image  # noqa: E402
 from stampgen.sim.world import Bounds, Pose, World, load_world  # noqa: E402
+from stampgen.vm.cache import DEFAULT_CACHE  # noqa: E402
 
 GOAL = 1000.0
 MISSION_S = 60.0
@@ -54,14 +59,18 @@ WALLED_TOUR = replace(
 )
 
 
-def timed(image: bytes, world: World, repeat: int) -> tuple[float, float, float]:
-    """(median wall s, median CPU s, virtual s) of `repeat` full runs.
+def timed(image: bytes, world: World, repeat: int,
+          cold: bool) -> tuple[float, float, float]:
+    """(median wall s, median CPU s, virtual s) of `repeat` full runs, each with the code
+    cache cleared first if `cold`.
 
     The goal is on wall time; the process's CPU time is printed beside it because on a busy
     machine (this one is shared) the wall time also counts the time others had the core.
     """
     walls, cpus, virtual = [], [], 0.0
     for _ in range(repeat):
+        if cold:
+            DEFAULT_CACHE.clear()
         t0, c0 = time.perf_counter(), time.process_time()
         result = run_image(image, world, max_time_s=MISSION_S, stop_at_rest=False)
         walls.append(time.perf_counter() - t0)
@@ -91,14 +100,17 @@ def main() -> int:
             prof.runcall(run_image, image, world, max_time_s=MISSION_S, stop_at_rest=False)
             print(label)
             pstats.Stats(prof).sort_stats("tottime").print_stats(12)
-        wall, cpu, virtual = timed(image, world, args.repeat)
-        ratio = virtual / wall
-        print(
-            f"{label:32s} {virtual:4.0f} s virtual in {1000 * wall:5.1f} ms wall, "
-            f"{1000 * cpu:5.1f} ms CPU (medians of {args.repeat}): {ratio:5.0f}x real time"
-            + (f" (goal {GOAL:.0f}x)" if goal else " (for comparison)")
-        )
-        ok = ok and (ratio >= GOAL or not goal)
+        for cold in (True, False):
+            wall, cpu, virtual = timed(image, world, args.repeat, cold)
+            ratio = virtual / wall
+            print(
+                f"{label:32s} {'cold' if cold else 'warm'} {virtual:4.0f} s virtual in "
+                f"{1000 * wall:5.1f} ms wall, {1000 * cpu:5.1f} ms CPU "
+                f"(medians of {args.repeat}): {ratio:5.0f}x real time"
+                + ((f" (goal {GOAL:.0f}x)" if cold else "") if goal else " (for comparison)")
+            )
+            if cold:
+                ok = ok and (ratio >= GOAL or not goal)
     return 0 if ok else 1
 
 

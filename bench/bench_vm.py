@@ -3,6 +3,9 @@
 Goal (issue 4): at least 2,000,000 statements per second on the compute benchmark (nested FOR
 loops with arithmetic, READ/WRITE and GOSUB), 500x a real BS2's ~4000/s. The figure is the one
 `stampgen emulate --stats` reports (statements / wall seconds of Machine.run, compile included).
+Each program is timed cold (every run with a fresh stampgen.vm.cache.CodeCache: compile
+included) and warm (a cache already holding the program's blocks, as in a sweep); the goal is
+held to the cold figure.
 Run: python bench/bench_vm.py [--repeat N] [--profile]
 """
 
@@ -21,6 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 from stampgen.pbasic import tokenize  # noqa: E402
 from stampgen.vm import Machine, StopReason  # noqa: E402
+from stampgen.vm.cache import CodeCache  # noqa: E402
 
 GOAL = 2_000_000
 HEAD = "' {$STAMP BS2}\n' {$PBASIC 2.5}\n"
@@ -74,8 +78,8 @@ END
 }
 
 
-def run_once(image: bytes) -> tuple[int, float, Machine]:
-    m = Machine(image)
+def run_once(image: bytes, cache: CodeCache) -> tuple[int, float, Machine]:
+    m = Machine(image, cache=cache)
     t0 = time.perf_counter()
     reason = m.run(until_us=1e12)
     wall = time.perf_counter() - t0
@@ -91,13 +95,18 @@ def main() -> int:
     images = {name: tokenize(src).eeprom for name, src in PROGRAMS.items()}
     result = 0
     for name, image in images.items():
-        rates = []
-        for _ in range(args.repeat):
-            n, wall, m = run_once(image)
-            rates.append(n / wall)
-        med = statistics.median(rates)
+        cold, warm = [], []
+        shared = CodeCache()
+        run_once(image, shared)  # fills the warm cache
+        for _ in range(args.repeat):  # interleaved, so that the machine's load hits both alike
+            n, wall, m = run_once(image, CodeCache())
+            cold.append(n / wall)
+            n, wall, m = run_once(image, shared)
+            warm.append(n / wall)
+        med = statistics.median(cold)
         line = (f"{name:8s} {n:9d} statements  {m.time_us / 1e6:9.1f} virtual s  "
-                f"median {med / 1e6:5.2f} M statements/s  = {med / 4000:6.0f}x a real BS2")
+                f"median cold {med / 1e6:5.2f} M statements/s  = {med / 4000:6.0f}x a real BS2"
+                f", warm {statistics.median(warm) / 1e6:5.2f} M")
         if name == "compute":
             ok = med >= GOAL
             line += f"  (goal {GOAL / 1e6:.1f} M: {'met' if ok else 'NOT met'})"
@@ -106,7 +115,7 @@ def main() -> int:
     if args.profile:
         prof = cProfile.Profile()
         prof.enable()
-        run_once(images["compute"])
+        run_once(images["compute"], CodeCache())
         prof.disable()
         pstats.Stats(prof).sort_stats("tottime").print_stats(8)
     return result

@@ -243,7 +243,7 @@ def test_random_pbasic_that_compiles_runs_without_a_vm_error() -> None:
 
 
 def _outcome(image: bytes) -> tuple:
-    machine._CODE_CACHE.clear()  # compile again, with the current MAX_DEPTH
+    machine.DEFAULT_CACHE.clear()  # compile again, with the current MAX_DEPTH
     m = Machine(image)
     m.feed_input(INPUT)
     m.close_input()
@@ -269,5 +269,5 @@ def test_temporaries_for_deep_expressions_change_no_result(monkeypatch: pytest.M
     try:
         spilled = [_outcome(image) for image in images]
     finally:
-        machine._CODE_CACHE.clear()
+        machine.DEFAULT_CACHE.clear()
     assert spilled == normal

@@ -172,7 +172,7 @@ def test_spilling_every_subexpression_changes_no_result(monkeypatch: pytest.Monk
     image = tokenize(src).eeprom
 
     def run() -> tuple:
-        machine._CODE_CACHE.clear()
+        machine.DEFAULT_CACHE.clear()
         m = Machine(image)
         reason = m.run(until_us=5e6)
         return reason, m.debug_output, m.ram, m.time_us, m.statements, bytes(m.eeprom)
@@ -180,7 +180,7 @@ def test_spilling_every_subexpression_changes_no_result(monkeypatch: pytest.Monk
     normal = run()
     monkeypatch.setattr(codegen, "MAX_DEPTH", 1)
     spilled = run()
-    machine._CODE_CACHE.clear()
+    machine.DEFAULT_CACHE.clear()
     assert normal[0] is StopReason.END and normal[1].count(b"\r") == 5
     assert spilled == normal
 
@@ -189,14 +189,14 @@ def test_code_python_refuses_is_a_vm_error(monkeypatch: pytest.MonkeyPatch) -> N
     # the last resort: if Python's compiler still refused a block (here, by switching the
     # temporaries off), the instruction is refused with its address, after the output so far
     monkeypatch.setattr(codegen, "MAX_DEPTH", 10**9)
-    machine._CODE_CACHE.clear()
+    machine.DEFAULT_CACHE.clear()
     image = assemble([debug(*text("a")), let(_plus_chain(150)), END])
     try:
         with pytest.raises(VMError, match="too large for the VM's compiler") as err:
             emulate(image)
         assert err.value.debug == b"a"
     finally:
-        machine._CODE_CACHE.clear()
+        machine.DEFAULT_CACHE.clear()
 
 
 # ---- the tokenizer's limits are the VM's ----------------------------------------------------

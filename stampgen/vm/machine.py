@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import enum
 import math
-from collections import OrderedDict
 from collections.abc import Callable
 
 from stampgen.errors import StampgenError
 from stampgen.pbasic import opcodes as oc
 from stampgen.vm import ops
+from stampgen.vm.cache import DEFAULT_CACHE, CodeCache
 from stampgen.vm.codegen import (
     CRASH_PC,
     END_PC,
@@ -32,56 +32,14 @@ from stampgen.vm.decode import (
     DecodeError,
     Instr,
     Item,
-    Stream,
     decode_at,
     header,
-    reachable,
 )
 from stampgen.vm.devices import Device
 from stampgen.vm.pins import PinIO, Pins
 from stampgen.vm.serial import SerialChannel, baud_of
 
 GOSUB_DEPTH = 4  # BS2: 4 nested GOSUBs (M22 p.209)
-#: compiled block code by image content and bit address, shared by all machines (a sweep or a
-#: test suite runs the same image many times); the least recently used images are dropped
-_CODE_CACHE: OrderedDict[bytes, dict[int, tuple]] = OrderedDict()
-_CODE_CACHE_IMAGES = 32
-
-
-def _code_cache(image: bytes) -> dict:
-    """The cache entry of one image: block code by address, plus 'stream' and 'low' keys."""
-    blocks = _CODE_CACHE.get(image)
-    if blocks is None:
-        blocks = _CODE_CACHE[image] = {}
-        while len(_CODE_CACHE) > _CODE_CACHE_IMAGES:
-            _CODE_CACHE.popitem(last=False)
-    else:
-        _CODE_CACHE.move_to_end(image)
-    return blocks
-
-
-def _stream_of(image: bytes) -> Stream:
-    """The (immutable) bit stream of an image, shared through the cache."""
-    entry = _code_cache(image)
-    stream = entry.get("stream")
-    if stream is None:
-        stream = entry["stream"] = Stream(image)
-    return stream
-
-
-def _program_low_of(image: bytes, start: int) -> int:
-    """Lowest EEPROM byte of the code reachable in the image as loaded (cached)."""
-    entry = _code_cache(image)
-    low = entry.get("low")
-    if low is None:
-        try:
-            last = max(ins.end for ins in reachable(image).values())
-        except DecodeError:
-            last = start
-        low = entry["low"] = 2047 - (last - 1) // 8
-    return low
-
-
 class VMError(StampgenError):
     """The program cannot go on (an undecodable instruction was reached).
 
@@ -123,14 +81,19 @@ class Machine:
     (a PAUSE 1000 is not cut short). Input for DEBUGIN / SERIN 16 is given with `feed_input`, at
     any time; `close_input()` says no more will come, so a SERIN with a timeout times out at once
     and one without a timeout stops the run with StopReason.INPUT.
+
+    `cache` holds the compiled code of blocks for the machines that run the same image
+    (stampgen.vm.cache; default the bounded process-wide DEFAULT_CACHE).
     """
 
-    def __init__(self, eeprom: bytes | bytearray) -> None:
+    def __init__(self, eeprom: bytes | bytearray, cache: CodeCache | None = None) -> None:
         if len(eeprom) != EEPROM_SIZE:
             raise StampgenError(
                 f"a BS2 EEPROM image is {EEPROM_SIZE} bytes, this one has {len(eeprom)}"
             )
         self.eeprom = bytearray(eeprom)
+        #: compiled code shared with the machines that run the same image
+        self.cache = DEFAULT_CACHE if cache is None else cache
         #: how many times each EEPROM byte was written by WRITE
         self.eeprom_writes = [0] * EEPROM_SIZE
         self._words = [0] * 16
@@ -302,9 +265,9 @@ class Machine:
             raise VMError(f"the program jumped to bit address {pc}, outside the EEPROM")
         if self._stream_dirty:
             self._image_key = bytes(self.eeprom)
-            self._stream = _stream_of(self._image_key)
+            self._stream = self.cache.stream(self._image_key)
             self._stream_dirty = False
-        cached = _code_cache(self._image_key).get(pc)
+        cached = self.cache.block(self._image_key, pc)
         if cached is not None:  # another machine compiled this block of this image already
             code, low_byte = cached
             fn = self._compiler.bind(code)
@@ -326,7 +289,7 @@ class Machine:
             return crashed
         self._fns[pc] = block.fn
         self._code_low = min(self._code_low, block.low_byte)
-        _code_cache(self._image_key)[pc] = (block.code, block.low_byte)
+        self.cache.put_block(self._image_key, pc, block.code, block.low_byte)
         return block.fn
 
     def block_source(self, pc: int) -> str:
@@ -336,7 +299,7 @@ class Machine:
     def _load_program(self) -> None:
         """(Re)read the header and drop every compiled block (after reset or a WRITE into code)."""
         self._image_key = bytes(self.eeprom)
-        self._stream = _stream_of(self._image_key)
+        self._stream = self.cache.stream(self._image_key)
         self._stream_dirty = False
         self._instr_cache.clear()
         if not hasattr(self, "_start"):  # the header is checked once, at reset
@@ -347,11 +310,7 @@ class Machine:
         start = self._start
         # RETURN reads slot ID at bit 14·ID; IDs above the GOSUB count (only from damaged code)
         # read whatever the stream holds there, as the firmware would
-        entry = _code_cache(self._image_key)
-        slots = entry.get("slots")
-        if slots is None:
-            slots = entry["slots"] = self._stream.addresses(0, 256)
-        self._slots[:] = slots
+        self._slots[:] = self.cache.slots(self._image_key, self._stream)
         self._fns[:N_ADDRESSES] = [None] * N_ADDRESSES  # in place: run() holds the list
         self._code_low = min(EEPROM_SIZE, 2047 - (start - 1) // 8)
         if not hasattr(self, "_pc"):
@@ -456,7 +415,7 @@ class Machine:
         self.eeprom[loc] = value
         self._stream_dirty = True  # blocks compiled from now on see the new byte
         if self._program_low is None:
-            self._program_low = _program_low_of(self._loaded, self._start)
+            self._program_low = self.cache.program_low(self._loaded, self._start)
         if loc >= self._program_low:
             self._code_modified = True
         if loc >= self._code_low:
