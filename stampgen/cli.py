@@ -424,10 +424,14 @@ def virtual_stamp_cmd(**options: Any) -> None:
                    "default).")
 @click.option("--raw", is_flag=True,
               help="Write the DEBUG bytes unchanged (no control-code handling).")
+@click.option("--reference", is_flag=True,
+              help="Run on the slow step-by-step reference interpreter instead (one "
+                   "instruction at a time, nothing compiled; DEBUG, pins, LET, jumps, "
+                   "READ/WRITE only), to check a surprising result.")
 @expected_errors
 def emulate_cmd(program: str, max_time: float | None, input_text: str | None,
                 input_file: str | None, trace_path: str | None, stats: bool, fast: bool,
-                speed: float | None, raw: bool) -> None:
+                speed: float | None, raw: bool, reference: bool) -> None:
     """Run a program on the virtual BS2; DEBUG output goes to stdout as it is produced.
 
     PROGRAM is PBASIC source (tokenized first), a 2048-byte EEPROM image, or a corpus JSON file.
@@ -453,7 +457,7 @@ def emulate_cmd(program: str, max_time: float | None, input_text: str | None,
     from stampgen.vm import cli as vm_cli
 
     vm_cli.emulate_command(program, max_time, input_text, input_file, trace_path, stats,
-                           raw=raw, fast=fast, speed=speed)
+                           raw=raw, fast=fast, speed=speed, reference=reference)
 
 
 @main.command("disasm")

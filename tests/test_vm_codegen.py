@@ -15,91 +15,15 @@ those choices (they are tested in test_vm_unknowns.py).
 from __future__ import annotations
 
 import json
-import math
 import random
 from pathlib import Path
 
 from stampgen.pbasic import opcodes as oc
-from stampgen.vm import Machine, ops
-from stampgen.vm.decode import Item, reachable
+from stampgen.vm import Machine
+from stampgen.vm.decode import reachable
+from stampgen.vm.reference import interpret
 
 CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
-BITS = (1, 4, 8, 16)  # bit, nib, byte, word
-UNITS = (256, 64, 32, 16)  # how many of each fit in the 32-byte RAM
-
-
-def _signed(v: int) -> int:
-    return v - 65536 if v & 0x8000 else v
-
-
-UNARY = {
-    oc.SQR: math.isqrt,
-    oc.ABS: lambda a: (65536 - a) & 0xFFFF if a & 0x8000 else a,
-    oc.NOT: lambda a: a ^ 0xFFFF,
-    oc.NEG: lambda a: (65536 - a) & 0xFFFF,
-    oc.DCD: lambda a: 1 << (a & 15),
-    oc.NCD: lambda a: a.bit_length(),
-    oc.SIN: lambda a: ops.SIN_TABLE[a & 255],
-    oc.COS: lambda a: ops.SIN_TABLE[(a + 64) & 255],
-}
-BINARY = {
-    oc.AND: lambda a, b: a & b,
-    oc.OR: lambda a, b: a | b,
-    oc.XOR: lambda a, b: a ^ b,
-    oc.MIN: lambda a, b: b if a < b else a,
-    oc.MAX: lambda a, b: b if a > b else a,
-    oc.ADD: lambda a, b: (a + b) & 0xFFFF,
-    oc.SUB: lambda a, b: (a - b) & 0xFFFF,
-    oc.MULMID: lambda a, b: (a * b >> 8) & 0xFFFF,
-    oc.MUL: lambda a, b: (a * b) & 0xFFFF,
-    oc.MULHIGH: lambda a, b: (a * b) >> 16,
-    oc.MOD: ops.op_mod,
-    oc.DIV: ops.op_div,
-    oc.DIG: ops.op_dig,
-    oc.SHL: ops.op_shl,
-    oc.SHR: ops.op_shr,
-    oc.REV: ops.op_rev,
-    oc.HYP: ops.op_hyp,
-    oc.ATN: ops.op_atn,
-    oc.GE: lambda a, b: 0xFFFF if a >= b else 0,
-    oc.LE: lambda a, b: 0xFFFF if a <= b else 0,
-    oc.EQ: lambda a, b: 0xFFFF if a == b else 0,
-    oc.NE: lambda a, b: 0xFFFF if a != b else 0,
-    oc.GT: lambda a, b: 0xFFFF if a > b else 0,
-    oc.LT: lambda a, b: 0xFFFF if a < b else 0,
-}
-
-
-def _locate(size: int, unit: int) -> tuple[int, int, int]:
-    """(word, shift, mask) of variable number `unit` of a size, wrapping inside the RAM."""
-    bitpos = (unit % UNITS[size]) * BITS[size]
-    return bitpos >> 4, bitpos & 15, (1 << BITS[size]) - 1
-
-
-def interpret(items: tuple[Item, ...], words: list[int]) -> list[int]:
-    """Run items on a value stack over 16 RAM words (no devices: INS = OUTS & DIRS)."""
-    stack: list[int] = []
-    for it in items:
-        if it.kind == "const":
-            stack.append(it.value)
-        elif it.kind == "unary":
-            stack.append(UNARY[it.value](stack.pop()))
-        elif it.kind == "binary":
-            b, a = stack.pop(), stack.pop()
-            stack.append(BINARY[it.value](a, b))
-        else:
-            unit = it.addr + (stack.pop() if it.indexed else 0)
-            w, s, m = _locate(it.size, unit)
-            if it.kind == "read":
-                word = words[1] & words[2] if w == 0 else words[w]
-                stack.append(word >> s & m)
-            else:
-                value = stack.pop()
-                if w:  # INS is read-only
-                    words[w] = words[w] & ~(m << s) & 0xFFFF | (value & m) << s
-    return stack
-
-
 def _random_images() -> list[bytes]:
     out = []
     for path in sorted(CORPUS.glob("rand_*.json")):

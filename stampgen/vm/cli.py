@@ -163,13 +163,22 @@ def run_paced(m: Machine, limit_us: float, speed: float | None,
 
 def emulate_command(program: str, max_time: float | None, input_text: str | None,
                     input_file: str | None, trace_path: str | None, stats: bool,
-                    raw: bool = False, fast: bool = False, speed: float | None = None) -> None:
+                    raw: bool = False, fast: bool = False, speed: float | None = None,
+                    reference: bool = False) -> None:
     """Run PROGRAM; DEBUG to stdout; notes, stats and errors to stderr.
 
     On a terminal (stdin and stdout): real time unless --fast, the keyboard is DEBUGIN (when
     no --input is given), no time limit unless --max-time, Ctrl-] stops.  DEBUG goes through
     the monitor's screen model: ANSI on a terminal, lines on a pipe, bytes with --raw.
     """
+    if reference:
+        given = [name for name, v in (("--input", input_text), ("--input-file", input_file),
+                                      ("--trace", trace_path), ("--speed", speed)) if v]
+        if given:
+            raise UsageError(f"--reference runs without {', '.join(given)} (the reference "
+                             "interpreter has no DEBUGIN input, no trace and no pacing)")
+        reference_command(program, 10.0 if max_time is None else max_time, stats, raw)
+        return
     if input_text is not None and input_file is not None:
         raise UsageError("give --input or --input-file, not both")
     if fast and speed is not None:
@@ -245,6 +254,40 @@ def emulate_command(program: str, max_time: float | None, input_text: str | None
     if reason is StopReason.CRASH:  # "the program will most likely crash" (M22 p.461)
         raise StampgenError(f"the program wrote over its own code with WRITE and crashed at "
                             f"{m.time_us / 1e6:.6f} s: {m.crash_message}")
+
+
+def reference_command(program: str, max_time: float, stats: bool, raw: bool) -> None:
+    """`emulate --reference`: PROGRAM on stampgen.vm.reference, DEBUG to stdout as it comes."""
+    from stampgen.vm.reference import Reference
+
+    if not math.isfinite(max_time):
+        raise UsageError(f"--max-time: give a finite number of seconds, not {max_time}")
+    ref = Reference(load_program(program))
+    out = sys.stdout.buffer
+    render = None if raw else _renderer("ansi" if _is_tty(sys.stdout) else "text")
+    limit_us = max_time * 1e6
+    start = time.perf_counter()
+    sent = 0
+    running = True
+    try:
+        while running and ref.t < limit_us:
+            running = ref.step()
+            if len(ref.debug) > sent:
+                data = bytes(ref.debug[sent:])
+                sent = len(ref.debug)
+                out.write(data if render is None else render(data))
+    finally:
+        if render is not None:
+            out.write(render(None))
+        out.flush()
+    wall = time.perf_counter() - start
+    if running:
+        print(f"stampgen: note: stopped at the virtual time limit ({max_time:g} s); "
+              "the program had not ended (use --max-time to run longer)", file=sys.stderr)
+    if stats:
+        print(json.dumps({"statements": ref.count, "virtual_s": ref.t / 1e6,
+                          "wall_s": round(wall, 6), "reason": "end" if not running else "time",
+                          "interpreter": "reference"}), file=sys.stderr)
 
 
 def _renderer(mode: str) -> Callable[[bytes | None], bytes]:
