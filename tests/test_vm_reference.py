@@ -174,6 +174,7 @@ def test_emulate_reference_refuses_what_it_does_not_run(tmp_path: Path) -> None:
     assert code == 1 and err.count("\n") == 1
     assert err.startswith("stampgen: error: the reference interpreter does not run SERIN")
     trace = tmp_path / "t.csv"
-    code, _, err = _invoke("emulate", str(src), "--reference", "--input", "x", "--trace", str(trace))
+    code, _, err = _invoke("emulate", str(src), "--reference", "--input", "x",
+                           "--trace", str(trace))
     assert code == 2 and "--reference runs without --input, --trace" in err
     assert not trace.exists() and not trace.with_name("t.csv.partial").exists()
