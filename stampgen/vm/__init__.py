@@ -2,10 +2,11 @@
 
 API (stable; other parts of stampgen build on it):
 
-* `Machine(eeprom)`: a BS2 with one 2048-byte image; `.attach(device)`, `.run(until_us=...)` ->
-  `StopReason` (END, STOP, TIME, INPUT, CRASH), `.ram` (32 bytes), `.words`, `.pins`, `.time_us`,
-  `.statements`, `.debug_output`, `.feed_input(bytes)`, `.close_input()`, `.eeprom`,
-  `.eeprom_writes`.
+* `Machine(eeprom, cache=None)`: a BS2 with one 2048-byte image (`cache`: a
+  stampgen.vm.cache.CodeCache of compiled blocks, default the process-wide one);
+  `.attach(device)`, `.run(until_us=...)` -> `StopReason` (END, STOP, TIME, INPUT, CRASH),
+  `.ram` (32 bytes), `.words`, `.pins`, `.time_us`, `.statements`, `.debug_output`,
+  `.feed_input(bytes)`, `.close_input()`, `.eeprom`, `.eeprom_writes`.
 * `emulate(source_or_image, max_time=..., input=b"") -> EmulationResult` (`.debug` bytes, `.reason`,
   `.time_us`, `.statements`, `.machine`).
 * `VMError`: a run that cannot go on (an undecodable instruction reached) raises it from `run` /
@@ -15,6 +16,10 @@ API (stable; other parts of stampgen build on it):
 * `Device` (stampgen.vm.devices): what simulated hardware implements; DEBUG bytes reach devices as
   `serial(t, 16, byte, 9600)` events as they are sent.
 * `disassemble(image)` (stampgen.vm.disasm): the decoded program with bit addresses.
+* `Reference(image)` (stampgen.vm.reference): the slow step-by-step interpreter of a subset
+  (`stampgen emulate --reference`), to check a surprising result of the compiled VM.
+* The instruction table (stampgen.vm.instructions, `BS2`): each opcode's fields, stack layout,
+  cost, emitter and listing format; docs/architecture.md says where to add an instruction.
 
 Behaviour where no source fixes the firmware's (semantics.md §8, vectors/README.md "unknown"),
 chosen here and tested in tests/test_vm_unknowns.py:

@@ -25,7 +25,7 @@ def describe(ins: Instr, table: InstructionSet = BS2) -> str:
     order = spec.source_order
     if order and len(args) == len(order):
         args = [args[i] for i in order]
-    return spec.text(ins, args, stores)
+    return spec.text(ins, args, stores, spec.name)
 
 
 def postfix(ins: Instr) -> str:

@@ -95,8 +95,9 @@ class Args(list):
 
 
 Emitter = Callable[["BlockCompiler", "Instr", Args, list], Exit]
-#: (instruction, arguments in source order, stores the pushes made) -> the disassembly line
-Formatter = Callable[["Instr", list[str], list[str]], str]
+#: (instruction, arguments in source order, stores the pushes made, the table's mnemonic) ->
+#: the disassembly line
+Formatter = Callable[["Instr", list[str], list[str], str], str]
 
 
 @dataclass(frozen=True)
@@ -329,75 +330,75 @@ def _serial_targets(ins: Instr) -> list[int]:
 # ---- disassembly formats --------------------------------------------------------------------
 
 
-def line(ins: Instr, text: str, stores: list[str], name: str | None = None) -> str:
+def line(name: str, text: str, stores: list[str]) -> str:
     """A disassembly line: the pushes' stores, the mnemonic in 8 columns, the arguments."""
     pre = ("; ".join(stores) + "; ") if stores else ""
-    return f"{pre}{name or ins.name:<8} {text}".rstrip()
+    return f"{pre}{name:<8} {text}".rstrip()
 
 
-def plain_text(ins: Instr, args: list[str], stores: list[str]) -> str:
+def plain_text(ins: Instr, args: list[str], stores: list[str], name: str) -> str:
     """The arguments in source order."""
-    return line(ins, ", ".join(args), stores)
+    return line(name, ", ".join(args), stores)
 
 
-def store_text(ins: Instr, args: list[str], stores: list[str]) -> str:
+def store_text(ins: Instr, args: list[str], stores: list[str], name: str) -> str:
     """The arguments, then the variable the result goes to (READ, RANDOM, PULSIN, ...)."""
-    return line(ins, f"{', '.join(args)} -> {target(ins.fields[-1])}", stores)
+    return line(name, f"{', '.join(args)} -> {target(ins.fields[-1])}", stores)
 
 
 def _jump_text(index: int) -> Formatter:
     """The arguments, then the jump address in field `index` (IF, BUTTON)."""
 
-    def text(ins: Instr, args: list[str], stores: list[str]) -> str:
-        return line(ins, f"{', '.join(args)} -> {ins.fields[index]}", stores)
+    def text(ins: Instr, args: list[str], stores: list[str], name: str) -> str:
+        return line(name, f"{', '.join(args)} -> {ins.fields[index]}", stores)
 
     return text
 
 
-def _let_text(ins: Instr, args: list[str], stores: list[str]) -> str:
+def _let_text(ins: Instr, args: list[str], stores: list[str], name: str) -> str:
     return "LET      " + "; ".join(stores)
 
 
-def _goto_text(ins: Instr, args: list[str], stores: list[str]) -> str:
-    return line(ins, f"-> {ins.fields[0]}", stores)
+def _goto_text(ins: Instr, args: list[str], stores: list[str], name: str) -> str:
+    return line(name, f"-> {ins.fields[0]}", stores)
 
 
-def _gosub_text(ins: Instr, args: list[str], stores: list[str]) -> str:
-    return line(ins, f"#{ins.fields[0]} -> {ins.fields[1]}", stores)
+def _gosub_text(ins: Instr, args: list[str], stores: list[str], name: str) -> str:
+    return line(name, f"#{ins.fields[0]} -> {ins.fields[1]}", stores)
 
 
-def _next_text(ins: Instr, args: list[str], stores: list[str]) -> str:
+def _next_text(ins: Instr, args: list[str], stores: list[str], name: str) -> str:
     f = ins.fields
     cs, _ = infix(f[0])
     text = f"{target(f[1])} = {cs[0]} +/- {cs[1]} in [{args[-1]}..{args[-2]}] -> {f[2]}"
-    return line(ins, text, stores)
+    return line(name, text, stores)
 
 
-def _branch_text(ins: Instr, args: list[str], stores: list[str]) -> str:
-    return line(ins, f"{', '.join(args)}, [{', '.join(map(str, ins.fields[0]))}]", stores)
+def _branch_text(ins: Instr, args: list[str], stores: list[str], name: str) -> str:
+    return line(name, f"{', '.join(args)}, [{', '.join(map(str, ins.fields[0]))}]", stores)
 
 
-def _lookup_text(ins: Instr, args: list[str], stores: list[str]) -> str:
+def _lookup_text(ins: Instr, args: list[str], stores: list[str], name: str) -> str:
     f = ins.fields
     lookup = ins.op == oc.OP_LOOKUP
     lst, wr = (f[0], f[1]) if lookup else (f[1], f[2])
     items = ", ".join(infix(e)[0][-1] for e in lst)
     cmp = "" if lookup else oc.OPERATOR_NAMES[f[0]] + " "
-    return line(ins, f"{', '.join(args)}, {cmp}[{items}], {target(wr, 'i')}", stores)
+    return line(name, f"{', '.join(args)}, {cmp}[{items}], {target(wr, 'i')}", stores)
 
 
-def _serout_text(ins: Instr, args: list[str], stores: list[str]) -> str:
+def _serout_text(ins: Instr, args: list[str], stores: list[str], name: str) -> str:
     if args[-2:] == ["84", "16"] and ins.op == oc.OP_SEROUT_NOFLOW:
         name, a = "DEBUG", ""
-    else:
+    else:  # both SEROUT opcodes (the listing's name is the statement's)
         name, a = "SEROUT", serial_head(ins, args)
     text = (a + ", " if a else "") + "["
     text += ", ".join(merge_text([out_item(e) for e in ins.fields[0]]))
     text += "]" + serial_tail(ins, args)
-    return line(ins, text, stores, name)
+    return line(name, text, stores)
 
 
-def _serin_text(ins: Instr, args: list[str], stores: list[str]) -> str:
+def _serin_text(ins: Instr, args: list[str], stores: list[str], name: str) -> str:
     if args == ["1", "84", "16"]:
         name, a = "DEBUGIN", ""
     else:
@@ -405,10 +406,10 @@ def _serin_text(ins: Instr, args: list[str], stores: list[str]) -> str:
     text = (a + ", " if a else "") + "["
     text += ", ".join(in_item(e, w) for e, w in ins.fields[0]) + "]"
     text += serial_tail(ins, args)
-    return line(ins, text, stores, name)
+    return line(name, text, stores)
 
 
-def _shift_text(ins: Instr, args: list[str], stores: list[str]) -> str:
+def _shift_text(ins: Instr, args: list[str], stores: list[str], name: str) -> str:
     f = ins.fields
     out = ins.op == oc.OP_SHIFTOUT
     modes = SHIFTOUT_MODES if out else SHIFTIN_MODES
@@ -419,17 +420,17 @@ def _shift_text(ins: Instr, args: list[str], stores: list[str]) -> str:
         items = [f"{st[-1]}\\{st[-2]}" for st in shifted]
     else:
         items = [target(w) + f"\\{infix(e)[0][-2]}" for e, w in f[0]]
-    return line(ins, f"{', '.join(args)}, [{', '.join(items)}]", stores)
+    return line(name, f"{', '.join(args)}, [{', '.join(items)}]", stores)
 
 
-def _xout_text(ins: Instr, args: list[str], stores: list[str]) -> str:
+def _xout_text(ins: Instr, args: list[str], stores: list[str], name: str) -> str:
     text = f"{', '.join(args)}, [" + ", ".join(xout_item(e) for e in ins.fields[0]) + "]"
-    return line(ins, text, stores)
+    return line(name, text, stores)
 
 
-def _dtmf_text(ins: Instr, args: list[str], stores: list[str]) -> str:
+def _dtmf_text(ins: Instr, args: list[str], stores: list[str], name: str) -> str:
     keys = ", ".join(" ".join(infix(e)[0]) for e in ins.fields[0])
-    return line(ins, f"{', '.join(args)}, [{keys}]", stores)
+    return line(name, f"{', '.join(args)}, [{keys}]", stores)
 
 
 # ---- the BS2 table: one entry per instruction ------------------------------------------------
