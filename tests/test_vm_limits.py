@@ -21,6 +21,7 @@ from stampgen.pbasic import opcodes as oc
 from stampgen.vm import Machine, StopReason, VMError, codegen, emulate, machine
 from stampgen.vm.devices import EventLog
 from stampgen.vm.ops import format_number
+from stampgen.vm.pins import PinIO
 
 HEAD = "' {$STAMP BS2}\n' {$PBASIC 2.5}\nx VAR Word\n"
 W0 = 3  # RAM word of the first Word variable
@@ -171,7 +172,7 @@ def test_spilling_every_subexpression_changes_no_result(monkeypatch: pytest.Monk
     image = tokenize(src).eeprom
 
     def run() -> tuple:
-        machine._CODE_CACHE.clear()
+        machine.DEFAULT_CACHE.clear()
         m = Machine(image)
         reason = m.run(until_us=5e6)
         return reason, m.debug_output, m.ram, m.time_us, m.statements, bytes(m.eeprom)
@@ -179,7 +180,7 @@ def test_spilling_every_subexpression_changes_no_result(monkeypatch: pytest.Monk
     normal = run()
     monkeypatch.setattr(codegen, "MAX_DEPTH", 1)
     spilled = run()
-    machine._CODE_CACHE.clear()
+    machine.DEFAULT_CACHE.clear()
     assert normal[0] is StopReason.END and normal[1].count(b"\r") == 5
     assert spilled == normal
 
@@ -188,14 +189,14 @@ def test_code_python_refuses_is_a_vm_error(monkeypatch: pytest.MonkeyPatch) -> N
     # the last resort: if Python's compiler still refused a block (here, by switching the
     # temporaries off), the instruction is refused with its address, after the output so far
     monkeypatch.setattr(codegen, "MAX_DEPTH", 10**9)
-    machine._CODE_CACHE.clear()
+    machine.DEFAULT_CACHE.clear()
     image = assemble([debug(*text("a")), let(_plus_chain(150)), END])
     try:
         with pytest.raises(VMError, match="too large for the VM's compiler") as err:
             emulate(image)
         assert err.value.debug == b"a"
     finally:
-        machine._CODE_CACHE.clear()
+        machine.DEFAULT_CACHE.clear()
 
 
 # ---- the tokenizer's limits are the VM's ----------------------------------------------------
@@ -277,8 +278,8 @@ def test_count_pulsin_rctime_skip_sampling_when_no_device_drives_a_pin(
     # `stampgen emulate` always attaches its DEBUG printer, a device that drives no pin; COUNT
     # 0, 65535 sampled it every 4 µs: 16 million calls, a dozen wall seconds, to read 0
     calls = []
-    real = Machine._sample
-    monkeypatch.setattr(Machine, "_sample", lambda self, t, pin: calls.append(t) or real(
+    real = PinIO.sample
+    monkeypatch.setattr(PinIO, "sample", lambda self, t, pin: calls.append(t) or real(
         self, t, pin))
     src = HEAD + "COUNT 0, 65535, x\nDEBUG DEC x\nPULSIN 1, 1, x\nDEBUG DEC x\n" \
         "RCTIME 2, 0, x\nDEBUG DEC x, DEC INS\n"
