@@ -437,6 +437,13 @@ def monitor_cmd(**options: Any) -> None:
 @click.option("--boot-window", type=click.FloatRange(0.01, 60), metavar="S",
               help="After a reset without BREAK, run the program if no ID byte came within S "
                    "seconds (default 1.0 on a pty, where BREAK is invisible; 0.3 otherwise).")
+@click.option("--robot", metavar="SPEC",
+              help="Put a simulated Boe-Bot on the pins: ideal, random:SEED or a TOML file "
+                   "(as simulate --robot); the programs you flash drive it.")
+@click.option("--world", metavar="W", help="With --robot: the world it is in (a bundled name or "
+                                           "a file; default an empty floor).")
+@click.option("--speed", type=click.FloatRange(0.01, 1000), default=1.0, show_default=True,
+              metavar="N", help="Run the program (and the robot) N times faster than real time.")
 @expected_errors
 def virtual_stamp_cmd(**options: Any) -> None:
     """Serve a virtual BASIC Stamp 2 that speaks the download protocol, for any downloader.

@@ -295,6 +295,9 @@ def virtual_stamp(
     boot_window: float | None = None,
     force: bool = False,
     idle_timeout: float = 120.0,
+    robot: str | None = None,
+    world: str | None = None,
+    speed: float = 1.0,
 ) -> None:
     from stampgen.bridge import servers
     from stampgen.bridge.urlhandler import protocol_bs2sim
@@ -313,6 +316,14 @@ def virtual_stamp(
         options["eeprom"] = [eeprom]
     if image_path:
         options["image"] = [image_path]
+    if world and not robot:
+        raise UsageError("--world W needs --robot SPEC (the world the simulated robot is in)")
+    if robot:
+        options["robot"] = [robot]
+    if world:
+        options["world"] = [world]
+    if speed != 1.0:
+        options["speed"] = [repr(speed)]
     window = boot_window
     if window is None:
         window = BOOT_WINDOW_PTY_S if use_pty else BOOT_WINDOW_S

@@ -19,6 +19,7 @@ import enum
 import heapq
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
+from typing import Any
 
 from stampgen.bridge import errors
 from stampgen.bridge.protocol import BS2, PACKET_SIZE, Model, bs2_challenge_reply, model_by_name
@@ -113,7 +114,8 @@ class State(enum.Enum):
 class ProgramRunner:
     """Runs an EEPROM image on the virtual BS2 and collects its DEBUG bytes (pin 16)."""
 
-    def __init__(self, eeprom: bytes) -> None:
+    def __init__(self, eeprom: bytes, robot: Any = None) -> None:
+        """`robot`: a `stampgen.bridge.simrobot.SimulatedRobot` to put on the pins, or None."""
         from stampgen.vm import Machine  # the VM engineer's; ImportError means "not yet"
         from stampgen.vm.devices import Device
 
@@ -127,6 +129,8 @@ class ProgramRunner:
         self._out = out
         self.machine = Machine(bytes(eeprom))
         self.machine.attach(_DebugTap())
+        if robot is not None:
+            robot.attach(self.machine)
         self.error: str | None = None
         self.halted = False
 
@@ -178,6 +182,7 @@ class VirtualStamp:
         on_download: Callable[[bytes], None] | None = None,
         on_close: Callable[[], None] | None = None,
         now: float = 0.0,
+        speed: float = 1.0,
     ) -> None:
         self.faults = faults or Faults()
         if self.faults.model:
@@ -192,6 +197,10 @@ class VirtualStamp:
         if eeprom is not None:
             self.eeprom[: len(eeprom)] = eeprom[:size]
         self.runner_factory = runner_factory
+        #: the program's clock runs `speed` times the wall clock's (a simulated robot's
+        #: minutes-long procedure in seconds); the download protocol's timing is not scaled
+        self.speed = speed
+        self.robot: Any = None  #: the simulated robot on the pins (make_stamp's robot=)
         self.on_download = on_download
         self.on_close = on_close
         self.packets_received: list[bytes] = []
@@ -339,8 +348,8 @@ class VirtualStamp:
         if self.state is State.RUNNING and self._to_run is not None and self._echo_sent():
             self._build_runner(now)
         if self.state is State.RUNNING and self.runner is not None:
-            for t_rel, byte in self.runner.advance(now - self.program_start):
-                self._emit(self.program_start + t_rel, byte)
+            for t_rel, byte in self.runner.advance((now - self.program_start) * self.speed):
+                self._emit(self.program_start + t_rel / self.speed, byte)
             if self.runner.error is not None and self.runner_error is None:
                 self.runner_error = self.runner.error
                 self.log.append(f"{now - self._t0:.3f} the program stopped: {self.runner.error}")
@@ -398,7 +407,7 @@ class VirtualStamp:
         elif state is State.WAIT_PKT:
             self._on_download_byte(byte, t)
         elif state is State.RUNNING and self.runner is not None:
-            self.runner.feed(t - self.program_start, bytes([byte]))
+            self.runner.feed((t - self.program_start) * self.speed, bytes([byte]))
         elif state is State.RUNNING and self._to_run is not None:
             self._early_input.append((t, byte))  # DEBUGIN before the machine is built
 
@@ -505,7 +514,7 @@ class VirtualStamp:
             )
         if self.runner is not None:
             for t, byte in early:
-                self.runner.feed(t - self.program_start, bytes([byte]))
+                self.runner.feed((t - self.program_start) * self.speed, bytes([byte]))
 
 
 def eeprom_from_packets(packets: Iterable[bytes], size: int = 2048) -> bytes:

@@ -10,6 +10,9 @@ URL: ``bs2sim://[NAME][?option&option...]``
 * ``eeprom=FILE``: load the EEPROM from FILE at first open and save it after every download,
   so separate processes (`flash`, then `monitor`) see the same Stamp.
 * ``image=FILE``: start with a program already in EEPROM (any input `flash` accepts).
+* ``robot=SPEC``: a simulated Boe-Bot on the pins, ``ideal``, ``random:SEED`` or a TOML file
+  (as `simulate --robot`); ``world=W`` the world it is in (default: an empty floor).
+* ``speed=N``: the program (and the robot) run N times faster than the wall clock (default 1).
 
 Unlike a pseudo-terminal this port carries DTR and BREAK, so the Stamp sees the real reset
 sequence.  DSR follows RTS, like the DSR-RTS loopback on Parallax boards (not with the noecho
@@ -26,8 +29,15 @@ from pathlib import Path
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
 from stampgen.bridge import protocol
-from stampgen.bridge.virtual import BOOT_WINDOW_S, Faults, VirtualStamp, eeprom_from_packets
-from stampgen.errors import StampgenError
+from stampgen.bridge.virtual import (
+    BOOT_WINDOW_S,
+    Faults,
+    ProgramRunner,
+    VirtualStamp,
+    default_runner,
+    eeprom_from_packets,
+)
+from stampgen.errors import StampgenError, UsageError
 
 _SHARED: dict[str, VirtualStamp] = {}
 _SHARED_LOCK = threading.Lock()
@@ -39,7 +49,7 @@ def parse_url(url: str) -> tuple[str, dict[str, list[str]]]:
     if parts.scheme.lower() != "bs2sim":
         raise SerialException(f"expected a bs2sim:// URL, got {url!r}")
     options = urllib.parse.parse_qs(parts.query, keep_blank_values=True)
-    allowed = {"instant", "model", "fault", "eeprom", "image"}
+    allowed = {"instant", "model", "fault", "eeprom", "image", "robot", "world", "speed"}
     unknown = sorted(set(options) - allowed)
     if unknown:
         raise SerialException(
@@ -79,7 +89,27 @@ def make_stamp(
 
             write_atomic(path, data)
 
-    return VirtualStamp(
+    factory = default_runner
+    if options.get("world") and not options.get("robot"):
+        raise UsageError("world= needs robot=SPEC (a world without a robot has nothing in it)")
+    if options.get("robot"):
+        from stampgen.bridge.simrobot import parse_robot
+
+        robot = parse_robot(options["robot"][-1], (options.get("world") or [None])[-1])
+
+        def factory(image: bytes) -> ProgramRunner:
+            return ProgramRunner(image, robot=robot)
+
+    speed = 1.0
+    if options.get("speed"):
+        text = options["speed"][-1]
+        try:
+            speed = float(text)
+        except ValueError:
+            speed = 0.0
+        if not 0.01 <= speed <= 1000:
+            raise UsageError(f"speed={text!r}: a number from 0.01 to 1000")
+    stamp = VirtualStamp(
         model,
         paced="instant" not in options,
         eeprom=eeprom,
@@ -87,7 +117,11 @@ def make_stamp(
         on_download=on_download,
         now=time.monotonic() if now is None else now,
         boot_window_s=boot_window_s,
+        runner_factory=factory,
+        speed=speed,
     )
+    stamp.robot = robot if options.get("robot") else None
+    return stamp
 
 
 class Serial(SerialBase):
