@@ -118,3 +118,17 @@ def test_calibrate_port_against_a_simulated_robot(tmp_path: Path) -> None:
         w = 850 if side == "left" else 650
         assert b.wheel_speed(side, [w])[0] == pytest.approx(a.wheel_speed(side, [w])[0],
                                                             rel=0.015)
+
+
+def test_robot_options_are_checked() -> None:
+    register_url_handlers()
+    for url, words in (("bs2sim://?speed=fast", "speed='fast'"),
+                       ("bs2sim://?speed=0", "0.01 to 1000"),
+                       ("bs2sim://?world=square", "world= needs robot="),
+                       ("bs2sim://?robot=random:x", "--robot 'random:x'")):
+        with pytest.raises(serial.SerialException) as info:
+            serial.serial_for_url(url)
+        assert words in str(info.value)
+    result = CliRunner().invoke(main, ["virtual-stamp", "--pty", "--world", "square"])
+    assert result.exit_code == 2
+    assert result.stderr.startswith("stampgen: error: --world W needs --robot SPEC")
