@@ -467,6 +467,8 @@ def virtual_stamp_cmd(**options: Any) -> None:
       stampgen flash examples/hello.bs2 --port /dev/pts/7 --monitor
       stampgen virtual-stamp --rfc2217 4000             # --fault nak2@3 to test a NAK
       stampgen flash examples/hello.bs2 --port rfc2217://127.0.0.1:4000
+      stampgen virtual-stamp --pty --robot random:7 --speed 20  # a robot on the pins: it
+      stampgen calibrate --port /dev/pts/7 -o cal.toml  # says its pose and wheel turns at rest
     """
     from stampgen.bridge import commands
 

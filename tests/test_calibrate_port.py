@@ -18,7 +18,12 @@ from click.testing import CliRunner
 from stampgen.bridge import register_url_handlers
 from stampgen.bridge.urlhandler import protocol_bs2sim
 from stampgen.cli import main
-from stampgen.design.calibrate import MOVE_RPM, calibrate_command, program_source
+from stampgen.design.calibrate import (
+    MOVE_RPM,
+    calibrate_command,
+    program_image,
+    program_source,
+)
 from stampgen.design.robot import load_calibration
 
 
@@ -132,3 +137,23 @@ def test_robot_options_are_checked() -> None:
     result = CliRunner().invoke(main, ["virtual-stamp", "--pty", "--world", "square"])
     assert result.exit_code == 2
     assert result.stderr.startswith("stampgen: error: --world W needs --robot SPEC")
+
+
+def test_robot_reports_once_when_it_comes_to_rest() -> None:
+    """What `virtual-stamp --robot` tells its operator: one line per stop, none while it moves
+    or stands still."""
+    from stampgen.bridge.simrobot import parse_robot
+    from stampgen.vm.machine import Machine
+
+    robot = parse_robot("ideal", None)
+    m = Machine(program_image())
+    robot.attach(m)
+    m.run(until_us=200_000)
+    assert robot.report_if_settled() is None  # never moved
+    m.feed_input(b"850 650 40\r")
+    m.run(until_us=600_000)
+    assert robot.report_if_settled() is None  # driving
+    m.run(until_us=3_000_000)
+    line = robot.report_if_settled()
+    assert line is not None and line.startswith("robot at rest: x 1")
+    assert robot.report_if_settled() is None

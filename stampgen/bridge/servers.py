@@ -208,6 +208,11 @@ class _LogTail:
         for line in self.stamp.log[self.shown :]:
             self.say(f"virtual Stamp: {line}")
         self.shown = len(self.stamp.log)
+        robot = self.stamp.robot
+        if robot is not None:
+            line = robot.report_if_settled()
+            if line:
+                self.say(f"virtual Stamp: {line}")  # what a person would measure on the floor
 
 
 def parse_host_port(text: str) -> tuple[str, int]:

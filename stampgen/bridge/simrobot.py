@@ -38,6 +38,7 @@ class SimulatedRobot:
 
     def __post_init__(self) -> None:
         self._pose = self.world.start
+        self._reported: tuple[float, ...] = (0.0, 0.0)
         self._circumference = [
             math.pi * s.diameter_cm * (1.0 - s.slip)
             for s in (self.truth.servo("left"), self.truth.servo("right"))
@@ -48,6 +49,20 @@ class SimulatedRobot:
         """Where the robot is now (cm, cm, radians unwrapped: whole turns count)."""
         bot = self.bot
         return self._pose if bot is None else Pose(bot.x, bot.y, bot.theta)
+
+    def report_if_settled(self) -> str | None:
+        """One line once the robot has come to rest after moving (else None): its pose and
+        wheel turns, what a user at `virtual-stamp` reads off instead of a ruler."""
+        bot = self.bot
+        if bot is None or abs(bot.v_left) > 1e-3 or abs(bot.v_right) > 1e-3:
+            return None
+        state = (round(self.turns[0], 3), round(self.turns[1], 3))  # it moved: wheels turned
+        if state == self._reported:
+            return None
+        self._reported = state
+        return (f"robot at rest: x {bot.x:.1f} cm, y {bot.y:.1f} cm, heading "
+                f"{math.degrees(bot.theta):.1f} degrees (turns counted); wheel turns left "
+                f"{self.turns[0]:.3f}, right {self.turns[1]:.3f}")
 
     def attach(self, machine: Any) -> None:
         """Put the robot on a new program's pins, where the previous program left it."""
