@@ -447,6 +447,13 @@ def monitor_cmd(**options: Any) -> None:
 @click.option("--boot-window", type=click.FloatRange(0.01, 60), metavar="S",
               help="After a reset without BREAK, run the program if no ID byte came within S "
                    "seconds (default 1.0 on a pty, where BREAK is invisible; 0.3 otherwise).")
+@click.option("--robot", metavar="SPEC",
+              help="Put a simulated Boe-Bot on the pins: ideal, random:SEED or a TOML file "
+                   "(as simulate --robot); the programs you flash drive it.")
+@click.option("--world", metavar="W", help="With --robot: the world it is in (a bundled name or "
+                                           "a file; default an empty floor).")
+@click.option("--speed", type=click.FloatRange(0.01, 1000), default=1.0, show_default=True,
+              metavar="N", help="Run the program (and the robot) N times faster than real time.")
 @expected_errors
 def virtual_stamp_cmd(**options: Any) -> None:
     """Serve a virtual BASIC Stamp 2 that speaks the download protocol, for any downloader.
@@ -471,6 +478,8 @@ def virtual_stamp_cmd(**options: Any) -> None:
       stampgen flash examples/hello.bs2 --port /dev/pts/7 --monitor
       stampgen virtual-stamp --rfc2217 4000             # --fault nak2@3 to test a NAK
       stampgen flash examples/hello.bs2 --port rfc2217://127.0.0.1:4000
+      stampgen virtual-stamp --pty --robot random:7 --speed 20  # a robot on the pins: it
+      stampgen calibrate --port /dev/pts/7 -o cal.toml  # says its pose and wheel turns at rest
     """
     from stampgen.bridge import commands
 
