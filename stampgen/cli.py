@@ -953,8 +953,9 @@ def sweep_cmd(k1_spec: str, k2_spec: str, worlds: tuple[str, ...], exact: bool,
       stampgen sweep --k1 0.5:10:100 --k2 0:20:100 --world square --plot sweep.png
       stampgen sweep --k1 1:5:5 --k2 5:15:3 --verify 3
       stampgen sweep --k1 1 --k2 0:20:41 --csv k2.csv
-      stampgen sweep --firmware --k1 0.5:5:10 --k2 0:20:10 --robots 20 --csv fw.csv --resume
-      stampgen sweep --firmware ... --world square --world square_obstacle --executor dask:local
+      stampgen sweep --firmware --k1 0.5:5:4 --k2 0:20:3 --robots 3 --csv fw.csv
+      stampgen sweep --firmware --k1 0.5:5:4 --k2 0:20:3 --robots 3 --csv fw.csv --resume
+      stampgen sweep --firmware --k1 1:2:2 --k2 10 --world square_obstacle --executor dask:local
     """
     from stampgen.sim import commands
 

@@ -38,7 +38,7 @@ class User:
         self.asked: list[str] = []
 
     def robot(self):  # type: ignore[no-untyped-def]
-        return protocol_bs2sim._SHARED[self.name].robot
+        return protocol_bs2sim.stamps.get(self.name).robot
 
     def answer(self, q: str) -> str:
         self.asked.append(q)
@@ -77,7 +77,7 @@ def test_the_robot_on_the_pins_moves_with_the_program(tmp_path: Path) -> None:
     port = serial.serial_for_url(f"bs2sim://movetest?robot=ideal&speed=20&image={program}",
                                  timeout=5)
     try:
-        stamp = protocol_bs2sim._SHARED["movetest"]
+        stamp = protocol_bs2sim.stamps.get("movetest")
         deadline = time.monotonic() + 60
         buf = b""
         while b"OK\r" not in buf and time.monotonic() < deadline:
@@ -92,7 +92,7 @@ def test_the_robot_on_the_pins_moves_with_the_program(tmp_path: Path) -> None:
         assert stamp.robot.turns[0] == pytest.approx(pose.x / (math.pi * 6.7), rel=0.05)
     finally:
         port.close()
-        protocol_bs2sim._SHARED.pop("movetest", None)
+        protocol_bs2sim.stamps.forget("movetest")
 
 
 def test_calibrate_port_against_a_simulated_robot(tmp_path: Path) -> None:
@@ -111,7 +111,7 @@ def test_calibrate_port_against_a_simulated_robot(tmp_path: Path) -> None:
         cal = calibrate_command(None, "bs2sim://cal7?robot=random:7&speed=200", str(out), None,
                                 say=lambda s: None, ask=user.answer)
     finally:
-        protocol_bs2sim._SHARED.pop("cal7", None)
+        protocol_bs2sim.stamps.forget("cal7")
     assert out.read_text().startswith("# stampgen calibrate (robot on bs2sim://cal7")
     assert sum("did the" in q for q in user.asked) == 2 * 41  # every centring look was asked
     assert cal.wheelbase_cm == pytest.approx(sim_cal.wheelbase_cm, rel=0.015)
@@ -130,7 +130,7 @@ def test_robot_options_are_checked() -> None:
     for url, words in (("bs2sim://?speed=fast", "speed='fast'"),
                        ("bs2sim://?speed=0", "0.01 to 1000"),
                        ("bs2sim://?world=square", "world= needs robot="),
-                       ("bs2sim://?robot=random:x", "--robot 'random:x'")):
+                       ("bs2sim://?robot=random:x", "robot 'random:x'")):
         with pytest.raises(serial.SerialException) as info:
             serial.serial_for_url(url)
         assert words in str(info.value)
