@@ -208,7 +208,7 @@ class Served:
 
     def __init__(self, proc: subprocess.Popen, url: str, log: list[str]) -> None:
         self.proc, self.url, self.log = proc, url, log
-        host, _, number = url.removeprefix("rfc2217://").rpartition(":")
+        host, _, number = url.split("?")[0].removeprefix("rfc2217://").rpartition(":")
         self.address = (host.strip("[]"), int(number))
 
     def count(self, *needles: str) -> int:
@@ -241,7 +241,9 @@ def virtual_stamp(*args: str) -> Iterator[Served]:
         except queue.Empty:
             raise AssertionError("virtual-stamp printed no URL") from None
         assert url.startswith("rfc2217://"), log
-        yield Served(proc, url, log)
+        # pyserial's RFC 2217 client gives the server 3 s to negotiate at open: too short for a
+        # server starved on a loaded machine (tests/test_bridge_e2e.py does the same)
+        yield Served(proc, f"{url}?timeout={WALL:g}", log)
     finally:
         proc.terminate()
         try:
