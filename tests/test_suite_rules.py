@@ -46,3 +46,16 @@ def test_a_lone_checkout_skips_what_needs_shared_and_ci_refuses(tmp_path: Path) 
     (tmp_path / "shared" / "corpus" / "x.json").write_text("{}")
     proc = _pytest(root, {"STAMPGEN_REQUIRE_SHARED": "1"})
     assert proc.returncode == 0 and "3 passed" in proc.stdout, proc.stdout
+
+
+def test_under_load_runs_its_command_with_ctrl_c_working() -> None:
+    """tools/under_load.sh starts the command in the background; without job control bash
+    would start it with SIGINT ignored, and every Ctrl-C test failed under the script (not
+    under load): the command must see Python's own SIGINT handler."""
+    script = HERE.parent / "tools" / "under_load.sh"
+    check = ("import signal, sys; "
+             "sys.exit(signal.getsignal(signal.SIGINT) is not signal.default_int_handler)")
+    proc = subprocess.run(["bash", str(script), "-n", "1", "-k", "1", "--", sys.executable, "-c",
+                           check], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "passed 1 of 1 runs with 1 busy loops" in proc.stdout

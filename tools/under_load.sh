@@ -54,6 +54,9 @@ for _ in $(seq 1 "$loops"); do
 done
 echo "under_load.sh: $loops busy loops (pids ${pids[*]}) beside $runs run(s) of: $*"
 
+# Job control on: without it bash starts background commands with SIGINT ignored, and a Python
+# started that way never raises KeyboardInterrupt, so every Ctrl-C test would fail here.
+set -m
 passed=0
 for i in $(seq 1 "$runs"); do
     start=$(date +%s)
