@@ -24,8 +24,21 @@ Progress = Callable[[int, str], contextlib.AbstractContextManager[Any]]
 
 
 class _NoBar:
+    """A progress bar nobody watches (not on a terminal): also its own context manager."""
+
+    def __enter__(self) -> _NoBar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
     def update(self, n: int) -> None:
         """Progress nobody watches."""
+
+
+def no_progress(total: int, label: str) -> _NoBar:
+    """A `Progress` that draws nothing, for runs off a terminal."""
+    return _NoBar()
 
 
 def _discard(text: str) -> None:

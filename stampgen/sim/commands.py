@@ -18,6 +18,7 @@ from stampgen.errors import UsageError
 from stampgen.files import refuse_same_file, same_path, write_atomic
 
 # the firmware's library side lives in stampgen.sim.firmware; these names stay importable here
+from stampgen.report import no_progress
 from stampgen.sim.firmware import (  # noqa: F401 (re-exported)
     Firmware,
     avoidance_of,
@@ -460,7 +461,7 @@ def sweep_command(
     if period_ms is None:
         period_ms = firmware_period_ms(reference)
     avoidance = avoidance_of(reference.record)
-    bar = progress or _no_progress
+    bar = progress or no_progress
     with bar(len(k1s) * len(k2s), "sweep") as pairs:
         result = sweep(
             k1s,
@@ -544,21 +545,6 @@ def sweep_command(
     return result
 
 
-class _NoBar:
-    """What a progress bar offers, doing nothing (not on a terminal)."""
-
-    def __enter__(self) -> _NoBar:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        return None
-
-    def update(self, n: int) -> None:
-        """Nothing to draw."""
-
-
-def _no_progress(total: int, label: str) -> _NoBar:
-    return _NoBar()
 
 
 def reference_firmware(

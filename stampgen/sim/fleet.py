@@ -42,6 +42,7 @@ import numpy as np
 from stampgen.design.robot import DEFAULT_ROBOT, Robot
 from stampgen.errors import Interrupted, StampgenError, UsageError
 from stampgen.files import write_atomic
+from stampgen.report import no_progress
 from stampgen.sim.executor import Executor
 from stampgen.sim.world import World
 
@@ -348,7 +349,7 @@ def fleet_sweep(
     build_tasks = [BuildTask(tuple(pts), worlds[w], spec) for (w, _), pts in groups.items()]
     image_of: dict[tuple[int, str, str], tuple[str | None, str | None]] = {}
     images: dict[str, bytes] = {}
-    bar = progress or _no_bar
+    bar = progress or no_progress
     total_runs = len(todo_keys)
     sim_cpu, ran = 0.0, 0
     appender = None
@@ -436,19 +437,6 @@ def _check_manifest(side: Path, manifest: dict[str, Any]) -> None:
                              f"{name.replace('_', ' ')}; use the same arguments or a new --csv")
 
 
-class _NoBar:
-    def __enter__(self) -> _NoBar:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        return None
-
-    def update(self, n: int) -> None:
-        """Not on a terminal: nothing to draw."""
-
-
-def _no_bar(total: int, label: str) -> _NoBar:
-    return _NoBar()
 
 
 # ---- report and plot -------------------------------------------------------------------------
